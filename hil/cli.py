@@ -2,6 +2,9 @@
 
 This module only builds the tree and turns the suite's errors into one line on stderr and an exit code:
 0 fine, 1 the check or run failed, 2 bad usage or unreadable input. Never a traceback for bad input.
+
+`COMMANDS` names every subcommand, its module and its one-line help, so the tree imports only the module of the
+command being run (`hil cfg check` never imports the safety path or scipy); `hil --help` imports none of them.
 """
 
 from __future__ import annotations
@@ -9,39 +12,68 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from hil.errors import HilError
 
 Runner = Callable[[argparse.Namespace], int]
 
-#: Modules whose `register(tree)` adds their subcommands, in the order `hil --help` lists them.
-COMMAND_MODULES: tuple[str, ...] = (
-    "hil.commands.cfg",
-    "hil.commands.radar_capture",
-    "hil.commands.radar_emulate",
-    "hil.commands.rig",
-    "hil.commands.safety",
-    "hil.commands.robot",
-    "hil.commands.demo",
-)
+#: Every subcommand: its path, the module whose `register(tree)` adds it, its help; in `hil --help` order.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "cfg check": ("hil.commands.cfg",
+                  "the firmware's verdict on radar .cfg files, errors at the causing line, derived parameters"),
+    "capture record": ("hil.commands.radar_capture", "record a radar data port (arrival times included) to a file"),
+    "capture decode": ("hil.commands.radar_capture", "decode a recording or a raw byte dump of a data port"),
+    "emulate radar": ("hil.commands.radar_emulate", "run emulated radar modules on pseudo-terminals"),
+    "rig boot": ("hil.commands.rig", "power the ring one module at a time and report where each enumerated"),
+    "safety config": ("hil.commands.safety",
+                      "validate a safety configuration and show its values and protective distances"),
+    "safety log": ("hil.commands.safety", "summarise a decision log; --replay re-runs it through the supervisor"),
+    "emulate ur": ("hil.commands.robot", "run the UR controller emulator (RTDE, dashboard, script ports)"),
+    "demo": ("hil.commands.demo", "the main job: the emulated ring, a person and the arm, judged from ground truth"),
+}
 
 
 class CommandTree:
-    """Subcommands addressed by their path ("cfg check", "emulate radar"); groups are made as paths need them."""
+    """Subcommands addressed by their path ("cfg check", "emulate radar"); groups are made as paths need them.
 
-    def __init__(self, prog: str, description: str) -> None:
+    `commands` maps each path to (module, help); `load(argv)` registers the modules that `argv` needs and, for
+    every other command, a parser that only carries its help (enough for listings and usage errors)."""
+
+    def __init__(self, prog: str, description: str,
+                 commands: Mapping[str, tuple[str, str]] | None = None) -> None:
         self.parser = argparse.ArgumentParser(prog=prog, description=description)
         self._subparsers = {(): self.parser.add_subparsers(dest="command", metavar="COMMAND", required=True)}
         self._prog = prog
+        self._commands = dict(commands or {})
 
-    def add(self, path: str, help: str, run: Runner, description: str | None = None) -> argparse.ArgumentParser:
-        """Add the command at `path`; returns its parser for the caller's options."""
+    def add(self, path: str, help: str | None, run: Runner,
+            description: str | None = None) -> argparse.ArgumentParser:
+        """Add the command at `path` (help None: the one in the command table); returns its parser."""
         words = tuple(path.split())
+        if help is None:
+            help = self._commands[path][1]
         parent = self._group(words[:-1])
         parser = parent.add_parser(words[-1], help=help, description=description or help)
         parser.set_defaults(run=run)
         return parser
+
+    def load(self, argv: Sequence[str]) -> None:
+        """Register the modules the command line asks for (all of a group for `hil GROUP --help`), and a bare
+        parser for every other command."""
+        words = tuple(a for a in argv if not a.startswith("-"))
+        paths = {path: tuple(path.split()) for path in self._commands}
+        chosen = [p for p, w in paths.items() if words[:len(w)] == w]
+        if not chosen and words:
+            chosen = [p for p, w in paths.items() if w[:len(words)] == words]
+        modules = {self._commands[p][0] for p in chosen}
+        for module in dict.fromkeys(self._commands[p][0] for p in self._commands):
+            if module in modules:
+                importlib.import_module(module).register(self)
+        for path, (module, help) in self._commands.items():
+            if module not in modules:
+                words_ = paths[path]
+                self._group(words_[:-1]).add_parser(words_[-1], help=help, description=help)
 
     def _group(self, words: tuple[str, ...]) -> argparse._SubParsersAction:
         if words not in self._subparsers:
@@ -66,15 +98,21 @@ class CommandTree:
             return 0
 
 
-def build_tree() -> CommandTree:
-    tree = CommandTree("hil", "Radar-ring HIL suite: validate radar configurations, run emulators, bring up the rig.")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(tree)
+def build_tree(argv: Sequence[str] | None = None) -> CommandTree:
+    """The `hil` tree with the modules `argv` needs (every module when `argv` is None)."""
+    tree = CommandTree("hil", "Radar-ring HIL suite: validate radar configurations, run emulators, bring up the rig.",
+                       COMMANDS)
+    if argv is None:
+        for module in dict.fromkeys(m for m, _ in COMMANDS.values()):
+            importlib.import_module(module).register(tree)
+    else:
+        tree.load(argv)
     return tree
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return build_tree().main(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return build_tree(argv).main(argv)
 
 
 if __name__ == "__main__":

@@ -18,10 +18,6 @@ from pathlib import Path
 
 from hil.cli import CommandTree
 from hil.errors import InputError
-from pcb_tools.board import load_board
-from pcb_tools.checks import run_checks
-from pcb_tools.extrinsics import extrinsics_json, extrinsics_text
-from pcb_tools.udev import RULES_FILE, udev_rules
 
 MARKS = {"pass": "ok  ", "warn": "WARN", "fail": "FAIL"}
 
@@ -33,6 +29,9 @@ def _board_argument(parser: argparse.ArgumentParser) -> None:
 def _check(args: argparse.Namespace) -> int:
     if args.coverage_range_m is not None and not args.coverage_range_m > 0:
         raise InputError(f"--coverage-range-m: must be greater than 0, got {args.coverage_range_m:g}")
+    from pcb_tools.board import load_board
+    from pcb_tools.checks import run_checks
+
     board = load_board(args.board)
     checks = run_checks(board, coverage_range_m=args.coverage_range_m)
     failed = any(c.status == "fail" for c in checks)
@@ -48,6 +47,9 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _udev(args: argparse.Namespace) -> int:
+    from pcb_tools.board import load_board
+    from pcb_tools.udev import udev_rules
+
     text = udev_rules(load_board(args.board), hub_location=args.hub_location, group=args.group)
     if args.output:
         try:
@@ -60,6 +62,9 @@ def _udev(args: argparse.Namespace) -> int:
 
 
 def _extrinsics(args: argparse.Namespace) -> int:
+    from pcb_tools.board import load_board
+    from pcb_tools.extrinsics import extrinsics_json, extrinsics_text
+
     board = load_board(args.board)
     if args.json:
         print(json.dumps(extrinsics_json(board), indent=2))
@@ -75,7 +80,7 @@ def build_tree() -> CommandTree:
     p.add_argument("--json", action="store_true", help='print {"checks": [{"name", "status", "detail", ...}]}')
     p.add_argument("--coverage-range-m", type=float, metavar="R",
                    help="judge coverage at R metres from the ring's centre (default: far from the ring)")
-    p = tree.add("udev-rules", f"print udev rules ({RULES_FILE}) naming each slot's ports by USB path", _udev)
+    p = tree.add("udev-rules", "print udev rules naming each slot's ports by USB path", _udev)
     _board_argument(p)
     p.add_argument("--hub-location", metavar="LOC", help='pin the hub to this host USB location, e.g. "1-2"')
     p.add_argument("--group", default="plugdev", help="group given the sequencer and hub port power (plugdev)")

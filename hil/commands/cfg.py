@@ -15,8 +15,7 @@ from hil.radar.commands import Firmware
 
 
 def register(tree) -> None:
-    parser = tree.add(
-        "cfg check", "the firmware's verdict on radar .cfg files, errors at the causing line, derived parameters", run,
+    parser = tree.add("cfg check", None, run,
         description="Run each radar .cfg through a model of the mmWave SDK 3.5 out-of-box firmware, line by line "
                     "from a fresh boot, and report what the firmware would refuse (at the line that causes it), "
                     "what it accepts but cannot do, and the derived radar parameters.",

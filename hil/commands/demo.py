@@ -19,18 +19,13 @@ import time
 from pathlib import Path
 
 from hil.errors import InputError
-from hil.rig import load_rig
-from hil.safety.config import load_safety_config
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
-from hil.scenarios.report import as_json, summary
-from hil.scenarios.run import play
-from hil.scenarios.world import World
 
 DEFAULT_OUT = Path("out") / "demo"
 
 
 def register(tree) -> None:
-    p = tree.add("demo", "the main job: the emulated ring, a person and the arm, judged from ground truth", run,
+    p = tree.add("demo", None, run,
                  description="Boot the emulated ring through the sequencer, send each radar its cfg, start the UR "
                              "emulator, the safety path and the arm's motion, play a scenario and judge it against "
                              "the ground truth: no instant where the arm moves while a person is within S_p.")
@@ -52,6 +47,12 @@ def run(args: argparse.Namespace) -> int:
             print(textwrap.fill(s.shows, 110, initial_indent=" " * 17, subsequent_indent=" " * 17))
         return 0
     chosen = scenario(args.scenario)
+    from hil.rig import load_rig
+    from hil.safety.config import load_safety_config
+    from hil.scenarios.report import as_json, summary
+    from hil.scenarios.run import play
+    from hil.scenarios.world import World
+
     description = load_rig(args.rig)
     if not description.emulated:
         raise InputError("the demo plays scenarios on the emulated rig (ground truth, fault injection); "

@@ -22,7 +22,7 @@ from hil.rig import load_rig
 
 
 def register(tree) -> None:
-    p = tree.add("capture record", "record a radar data port (arrival times included) to a file", run_record)
+    p = tree.add("capture record", None, run_record)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", metavar="P", help="the data port: a device path, a pty or a pyserial URL")
     where.add_argument("--slot", type=int, metavar="K", help="the data port of slot K in the rig description")
@@ -32,7 +32,7 @@ def register(tree) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("out", metavar="OUT", help="the recording to write")
 
-    p = tree.add("capture decode", "decode a recording or a raw byte dump of a data port", run_decode)
+    p = tree.add("capture decode", None, run_decode)
     p.add_argument("--json", action="store_true", help="print the counts as one JSON object")
     p.add_argument("--format", choices=FORMATS, default="sdk3",
                    help="sdk3: the out-of-box demo (default); pplcount: the 3D People Counting lab")

@@ -50,7 +50,7 @@ class _Stop(Exception):
 
 
 def register(tree) -> None:
-    p = tree.add("emulate radar", "run emulated radar modules on pseudo-terminals", run, description=(
+    p = tree.add("emulate radar", None, run, description=(
         "Emulated IWR6843AOP modules (SDK 3.5 out-of-box demo) on pseudo-terminals, serving until SIGINT or SIGTERM. "
         "Prints one JSON line per module: {\"slot\": k, \"cli\": PATH, \"data\": PATH}."))
     p.add_argument("--count", type=int, metavar="N", help="emulate slots 0..N-1 (default: every slot of the board)")

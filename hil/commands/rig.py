@@ -18,8 +18,7 @@ from hil.rig import load_rig
 
 
 def register(tree) -> None:
-    parser = tree.add(
-        "rig boot", "power the ring one module at a time and report where each enumerated", run,
+    parser = tree.add("rig boot", None, run,
         description="All channels off, then per slot: power on through the sequencer, wait for its CP2105 at its "
                     "hub port, read the banner and version on its CLI, next slot. Works on the emulated rig by "
                     "default and on a bench with --rig.",

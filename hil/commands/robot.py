@@ -11,6 +11,6 @@ from hil.robot.emulator.serve import add_arguments, run
 
 
 def register(tree) -> None:
-    parser = tree.add("emulate ur", "run the UR controller emulator (RTDE, dashboard, script ports)", run,
+    parser = tree.add("emulate ur", None, run,
                       description=__doc__.split("\n\n")[0])
     add_arguments(parser)

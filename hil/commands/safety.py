@@ -14,7 +14,6 @@ import json
 import numpy as np
 
 from hil.safety.config import load_safety_config
-from hil.safety.decisions import read_log, replay, timeline
 from hil.safety.distance import DistanceModel, position_uncertainty_m, radar_figures
 from pcb_tools.board import load_board
 
@@ -23,11 +22,10 @@ REFERENCE_RANGES_M = (1.0, 2.0, 3.0)
 
 
 def register(tree) -> None:
-    p = tree.add("safety config", "validate a safety configuration and show its values and protective distances",
-                 run_config)
+    p = tree.add("safety config", None, run_config)
     p.add_argument("file", nargs="?", metavar="FILE", help="a safety config over the shipped defaults")
     p.add_argument("--json", action="store_true", help="print one JSON document")
-    p = tree.add("safety log", "summarise a decision log; --replay re-runs it through the supervisor", run_log)
+    p = tree.add("safety log", None, run_log)
     p.add_argument("file", metavar="FILE", help="a decision log (JSON lines)")
     p.add_argument("--replay", action="store_true", help="replay the recorded events and compare every decision")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -64,6 +62,8 @@ def run_config(args: argparse.Namespace) -> int:
 
 
 def run_log(args: argparse.Namespace) -> int:
+    from hil.safety.decisions import read_log, replay, timeline   # the supervisor: scipy
+
     log = read_log(args.file)
     line = timeline(log)
     judged = ~np.isnan(line.separation_m)

@@ -10,14 +10,14 @@ import tty
 import numpy as np
 import pytest
 
-from hil.cli import COMMAND_MODULES, CommandTree
+from hil.cli import COMMANDS, CommandTree
 from hil.commands import radar_capture
 from hil.radar.frames import Frame, encode_frame
 
 
 def hil(argv: list[str]) -> int:
     """The `hil` command with the capture commands (the tree as `hil.cli.build_tree` makes it, capture part)."""
-    tree = CommandTree("hil", "test")
+    tree = CommandTree("hil", "test", COMMANDS)
     radar_capture.register(tree)
     return tree.main(argv)
 
@@ -29,7 +29,7 @@ def frames(count: int) -> bytes:
 
 
 def test_the_capture_commands_are_in_the_hil_tree():
-    assert "hil.commands.radar_capture" in COMMAND_MODULES
+    assert COMMANDS["capture record"][0] == COMMANDS["capture decode"][0] == "hil.commands.radar_capture"
 
 
 def test_decode_json_shape(tmp_path, capsys):

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from hil.cli import COMMAND_MODULES, main
+from hil.cli import COMMANDS, main
 from hil.radar.cli import RadarCli
 from hil.radar.reader import FrameReader
 from pcb_tools.board import PROFILES_DIR
@@ -41,7 +41,7 @@ def stop(proc: subprocess.Popen, sig: int) -> int:
 
 
 def test_the_command_is_in_the_hil_tree():
-    assert "hil.commands.radar_emulate" in COMMAND_MODULES
+    assert COMMANDS["emulate radar"][0] == "hil.commands.radar_emulate"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
