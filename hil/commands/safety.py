@@ -14,7 +14,7 @@ import json
 import numpy as np
 
 from hil.safety.config import load_safety_config
-from hil.safety.distance import DistanceModel, position_uncertainty_m, radar_figures
+from hil.safety.distance import DistanceModel, position_uncertainty_m, radar_figures, reaction_time
 from pcb_tools.board import load_board
 
 #: Reference ranges at which `hil safety config` shows S_p.
@@ -36,7 +36,7 @@ def run_config(args: argparse.Namespace) -> int:
     board = load_board()
     figures = radar_figures(board, config)[board.slots[0].index]
     model = DistanceModel(config)
-    t_r = figures.frame_period_s + (config.reaction.processing_ms + config.reaction.command_ms) / 1000.0
+    t_r = reaction_time(config, figures.frame_period_s, 0.0).total_s
     rows = []
     for r in REFERENCE_RANGES_M:
         z_d = position_uncertainty_m(r, figures, config.distance.sensor_cells)
@@ -52,8 +52,9 @@ def run_config(args: argparse.Namespace) -> int:
         print(f"[{section}]")
         for key, value in values.items():
             print(f"  {key:<26} {value}")
-    print(f"\nS_p for a person walking at ISO 13855's speed, T_r {1000 * t_r:.0f} ms (frame period of "
-          f"{board.slots[0].cfg.name} + processing + command; the wire time adds per frame):")
+    print(f"\nS_p for a person walking at ISO 13855's speed, T_r {1000 * t_r:.0f} ms ({config.radar.lost_after_periods:g} "
+          f"frame periods of {board.slots[0].cfg.name} + command + the longer of deadline and watchdog; the wire "
+          f"time adds per frame):")
     print(f"  {'range':>7} {'Z_d':>7} {'slowest':>9} {'full speed':>11}")
     for row in rows:
         print(f"  {row['range_m']:>6.1f}m {row['z_d_m']:>6.2f}m {row['s_p_slowest_m']:>8.2f}m "

@@ -297,8 +297,11 @@ class RobotLink:
         """Arm the controller's RTDE watchdog: the script stops if no command comes for 1/min_frequency_hz."""
         self._send("set_watchdog", float(min_frequency_hz))
 
-    def kick_watchdog(self) -> None:
-        self._send("kick_watchdog")
+    def kick_watchdog(self, valid_until: float | None = None) -> None:
+        """Kick the RTDE watchdog; with `valid_until` (a `time.monotonic()` value) the child sends the kick only
+        if it can before then, and drops it otherwise (a late kick would vouch for information older than the caller
+        allowed: the watchdog must stop the arm instead)."""
+        self._send("kick_watchdog", valid_until)
 
     def unlock_protective_stop(self) -> None:
         """Dashboard `unlock protective stop` (refused by the controller within 5 s of the stop: see events())."""
@@ -561,6 +564,10 @@ class _Child:
         """Run one command; False if it must wait (the control script is restarting)."""
         name, ident, args, enqueued = command
         sent = time.monotonic()
+        if name == "kick_watchdog" and args and args[0] is not None and sent > args[0]:
+            self.report("command", id=ident, name=name, args=list(args), t_enqueued=enqueued, t_sent=None,
+                        t_done=sent, ok=False, note="expired")
+            return True
         try:
             if name == "set_speed_fraction":
                 ok = self._io().setSpeedSlider(args[0])

@@ -55,7 +55,7 @@ class DistanceConfig:
 
 @dataclass(frozen=True)
 class ReactionConfig:
-    processing_ms: float = field(metadata=_between(0.0, 1000.0))
+    deadline_ms: float = field(metadata=_between(0.1, 1000.0))
     command_ms: float = field(metadata=_between(0.0, 1000.0))
 
 

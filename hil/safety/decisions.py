@@ -3,10 +3,10 @@
 Format (one JSON object per line, UTF-8):
 - line 1, the header: `{"kind": "header", "version": 1, "board": path, "arm": "UR10e", "data_baud": 921600,
   "radars": {"0": {"frame_period_s": ..., ...}, ...}, "config": {section: {key: value}}}`;
-- then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick", "mode": "NORMAL"|
+- then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick"|"overrun", "mode": "NORMAL"|
   "REDUCED"|"STOP", "speed_fraction": f, "commands": [{"kind": ..., "value": ...}], "reason": str, "inputs": {...}}`
-  with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the measured
-  processing time, the latest robot state and (when it was another) the one the frame was stitched with; `handed_at` (when the path handed the commands to the link) and
+  with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the latest robot
+  state and (when it was another) the one the frame was stitched with; for a tick, when it was due; `handed_at` (when the path handed the commands to the link) and
   `latency_s` (that minus the frame's arrival time) when the path wrote it.
 
 `DecisionLog` writes from its own thread (the supervisor's thread only enqueues); `read_log` reads a file back,
@@ -38,7 +38,7 @@ from hil.safety.supervisor import Command, CommandKind, Decision, Mode, Supervis
 from pcb_tools.board import load_board
 
 LOG_VERSION = 1
-EVENTS = ("start", "frame", "robot", "rejections", "tick")
+EVENTS = ("start", "frame", "robot", "rejections", "tick", "overrun")
 
 
 def log_header(supervisor: Supervisor) -> dict[str, Any]:
@@ -315,10 +315,13 @@ def _replay_one(supervisor: Supervisor, record: DecisionRecord) -> Decision:
             arrival_time=float(inputs["arrival_time"]),
         )
         return supervisor.on_frame(int(inputs["slot"]), frame, now, wire_s=float(inputs["wire_s"]),
-                                   rejected_total=inputs["rejected_total"], processing_s=inputs["processing_s"])
+                                   rejected_total=inputs["rejected_total"])
     if record.event == "rejections":
         return supervisor.on_rejections(int(inputs["slot"]), int(inputs["rejected_total"]), now)
-    return supervisor.on_tick(now)
+    if record.event == "overrun":
+        return supervisor.on_overrun(str(inputs["what"]), float(inputs["latency_s"]), now)
+    due = inputs.get("due")
+    return supervisor.on_tick(now, None if due is None else float(due))
 
 
 def _robot_state(data: dict[str, Any] | None) -> RecordedRobotState | None:

@@ -3,8 +3,9 @@
     S_p = v_h (T_r + T_s) + v_r T_r + B + C + Z_d + Z_r            (constant-speed form, ISO/TS 15066 5.5.4.2.3)
 
 v_h: the person's approach speed, never below ISO 13855's 1.6 m/s, or 2.0 m/s within 0.5 m (safety config
-`[human]`). T_r: the path's reaction time, the frame period + the frame's time on the wire + processing + command
-(`ReactionTime`; measured figures where the path has them). T_s, B: the arm's stopping time and distance at its
+`[human]`). T_r: the path's reaction time, bounded by construction (`reaction_time`): the longest a radar's sector
+goes unsampled before the radar counts as lost, the frame's time on the wire, the command, and the longer of the
+path's decision deadline and the controller's watchdog period. T_s, B: the arm's stopping time and distance at its
 speed v_r, from the UR10 stopping data (`hil.robot.stopping`) for the configured stop category. C, Z_r: from the
 safety config. Z_d: the radar's resolution cell at the point's range (`position_uncertainty_m`).
 
@@ -102,20 +103,38 @@ def frame_wire_time_s(frame: Frame, baud: int) -> float:
 
 @dataclass(frozen=True)
 class ReactionTime:
-    """T_r, term by term (s)."""
+    """T_r, term by term (s). Each term is a bound the path enforces, so T_r holds when the host is slow too:
 
-    frame_period_s: float     # the person may move for up to a frame before being sampled
-    wire_s: float             # the frame's bytes at the data baud
-    processing_s: float       # decode and decision (measured when larger than configured)
-    command_s: float          # link to controller
+    - `sampling_s`: a radar's sector goes at most this long without a fresh frame before the radar is lost and the
+      lost-radar rules act (`lost_after_periods` x the frame period);
+    - `wire_s`: the frame's bytes at the data baud;
+    - `deadline_s`: a live path decides within this of a frame's last byte, or the decision is an overrun and stops
+      the arm;
+    - `watchdog_s`: a path that stops deciding is stopped by the controller's watchdog this long after its last
+      kick (kicks are only sent while every live radar is within `sampling_s`);
+    - `command_s`: from the link to the controller acting.
+    """
+
+    sampling_s: float
+    wire_s: float
+    deadline_s: float
+    watchdog_s: float
+    command_s: float
 
     @property
     def total_s(self) -> float:
-        return self.frame_period_s + self.wire_s + self.processing_s + self.command_s
+        return self.sampling_s + self.wire_s + self.command_s + max(self.deadline_s, self.watchdog_s)
 
     def as_dict(self) -> dict[str, float]:
-        return {"frame_period_s": self.frame_period_s, "wire_s": self.wire_s, "processing_s": self.processing_s,
-                "command_s": self.command_s, "total_s": self.total_s}
+        return {"sampling_s": self.sampling_s, "wire_s": self.wire_s, "deadline_s": self.deadline_s,
+                "watchdog_s": self.watchdog_s, "command_s": self.command_s, "total_s": self.total_s}
+
+
+def reaction_time(config: SafetyConfig, frame_period_s: float, wire_s: float) -> ReactionTime:
+    """T_r for radars of `frame_period_s` whose frames take `wire_s` on the wire, under `config`'s bounds."""
+    return ReactionTime(sampling_s=config.radar.lost_after_periods * frame_period_s, wire_s=wire_s,
+                        deadline_s=config.reaction.deadline_ms / 1000.0, watchdog_s=1.0 / config.robot.watchdog_hz,
+                        command_s=config.reaction.command_ms / 1000.0)
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,11 @@ decision's commands to the link (whose methods enqueue to its child process and 
 thread writes to disk: decisions go to a `DecisionLog`, whose own thread serialises them.
 
 Instrumented: for every frame, the time from its `arrival_time` (its last byte) to the moment its decision's commands
-were handed to the link is kept (`latencies_s()`), and the recent worst of it is the measured processing time the
-supervisor puts into T_r. The path knows nothing of emulators: the same code runs against the bench.
+were handed to the link is kept (`latencies_s()`). T_r does not rest on that figure: a frame handed over later than
+the supervisor's deadline is an overrun (`Supervisor.on_overrun`), which stops the arm, and a path that stops
+deciding is stopped by the controller's watchdog (see `hil.safety.supervisor`). `stall(seconds)` makes the thread
+stop deciding for a while, as a starved host does, to show that. The path knows nothing of emulators: the same
+code runs against the bench.
 """
 
 from __future__ import annotations
@@ -26,9 +29,8 @@ from hil.radar.frames import DecoderCounters, Frame
 from hil.safety.decisions import DecisionLog
 from hil.safety.supervisor import Decision, RobotStateLike, Supervisor
 
-#: Frames over which the measured processing time is the worst latency seen.
-PROCESSING_WINDOW = 128
 _STOP = object()
+_STALL = object()
 
 
 class Link(Protocol):
@@ -39,7 +41,7 @@ class Link(Protocol):
     def protective_stop(self) -> None: ...
     def unlock_protective_stop(self) -> None: ...
     def set_watchdog(self, min_frequency_hz: float) -> None: ...
-    def kick_watchdog(self) -> None: ...
+    def kick_watchdog(self, valid_until: float | None = None) -> None: ...
 
 
 class SafetyPath:
@@ -76,6 +78,10 @@ class SafetyPath:
     def attach_reader(self, slot: int, reader: Any) -> None:
         """Watch a `FrameReader`'s decoder counters (build the reader with `on_frame=path.sink(slot)`)."""
         self.watch_counters(slot, lambda: reader.counters)
+
+    def stall(self, seconds: float) -> None:
+        """Make the thread stop deciding for `seconds` (frames queue meanwhile), as a starved host does."""
+        self._events.put((_STALL, float(seconds)))
 
     # running -----------------------------------------------------------------------------------------------------
 
@@ -136,18 +142,21 @@ class SafetyPath:
                 item = None
             if item is _STOP:
                 return
+            if item is not None and item[0] is _STALL:
+                time.sleep(item[1])
+                continue
             now = time.monotonic()
             self._take_robot_state(now)
             if item is not None:
                 slot, frame = item
                 rejected = self._rejections(slot)
-                decision = sup.on_frame(slot, frame, now, rejected_total=rejected,
-                                        processing_s=self._processing_s())
-                self._dispatch(decision, frame.arrival_time)
+                latency = self._dispatch(sup.on_frame(slot, frame, now, rejected_total=rejected), frame.arrival_time)
+                if latency is not None and latency > sup.deadline_s:
+                    self._dispatch(sup.on_overrun(f"slot {slot}'s frame {frame.frame_number}", latency,
+                                                  time.monotonic()), None)
             self._poll_rejections(now, skip=item[0] if item is not None else None)
-            deadline = sup.next_deadline(now)
             if item is None or (deadline is not None and deadline <= now):
-                self._dispatch(sup.on_tick(now), None)
+                self._dispatch(sup.on_tick(now, deadline), None)
 
     def _take_robot_state(self, now: float) -> None:
         try:
@@ -178,15 +187,8 @@ class SafetyPath:
                 self._rejected_seen[slot] = total
                 self._dispatch(self.supervisor.on_rejections(slot, total, now), None)
 
-    def _processing_s(self) -> float | None:
-        n = min(self._latency_count, PROCESSING_WINDOW)
-        if not n:
-            return None
-        end = self._latency_count % len(self._latency)
-        recent = np.take(self._latency, range(end - n, end), mode="wrap")
-        return float(recent.max())
-
-    def _dispatch(self, decision: Decision, arrival_time: float | None) -> None:
+    def _dispatch(self, decision: Decision, arrival_time: float | None) -> float | None:
+        """Hand the decision's commands to the link and log it; the latency from `arrival_time`, if given."""
         link = self.link
         for command in decision.commands:
             method = getattr(link, command.kind.value)
@@ -196,6 +198,7 @@ class SafetyPath:
                 self.errors.append(err)
         handed_at = time.monotonic()
         extra: dict[str, float] = {"handed_at": handed_at}
+        latency = None
         if arrival_time is not None:
             latency = handed_at - arrival_time
             self._latency[self._latency_count % len(self._latency)] = latency
@@ -206,3 +209,4 @@ class SafetyPath:
             self.mode_changes.append((decision.t, decision.mode.value, decision.reason))
         if self.log is not None:
             self.log.write(decision, **extra)
+        return latency

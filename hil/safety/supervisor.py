@@ -1,7 +1,8 @@
 """The safety supervisor: a pure decision function over events, returning `Decision`s with the commands to send.
 
 Events: `start`, a radar frame arrived (`on_frame`), a robot state arrived (`on_robot_state`), decoder rejections
-were counted (`on_rejections`), time passed (`on_tick`, at the deadline `next_deadline()` names). The supervisor
+were counted (`on_rejections`), time passed (`on_tick`, at the deadline `next_deadline()` names), the path missed
+its own deadline (`on_overrun`). The supervisor
 never does I/O, never reads a clock and never blocks: the caller passes `now` (monotonic seconds) and hands the
 commands on. Each radar's last frame is kept, in the base frame, until it ages out: it is placed with the arm as it
 was when its chirps ran (the newest robot state received before the frame's first byte), and every frame re-judges
@@ -22,8 +23,15 @@ Modes:
 
 Fail-safe rules: a radar whose last frame is older than `lost_after_periods` frame periods is lost; if its neighbours
 still cover its sector (`pcb_tools.coverage`) the slider is capped at `degraded_speed_fraction`, otherwise STOP. Two
-adjacent radars lost, every radar stale, a burst of rejected frames on a data port, or a stale robot state: STOP.
-The RTDE watchdog is armed at `start` and kicked with the decisions, so a dead host stops the arm.
+adjacent radars lost, every radar stale, a burst of rejected frames on a data port, a stale robot state, or an
+overrun (a frame decided more than `deadline_ms` after its last byte, a tick more than that after it was due): STOP.
+
+Safe when slow, by construction: T_r (`hil.safety.distance.reaction_time`) is made of bounds the rules enforce, not
+of measured figures. The RTDE watchdog is armed at `start` and kicked with the decisions, each kick carrying the
+monotonic time until which it may still be sent (`valid_until`: while the arm may move, the moment the first live
+radar would count as lost, or the robot state as stale); the link drops a kick it could only send later. So a
+host that stops deciding, or decides on information older than T_r allows, stops the arm within one watchdog
+period, whatever delayed it.
 """
 
 from __future__ import annotations
@@ -39,13 +47,13 @@ from hil.robot.kinematics import ArmModel
 from hil.robot.modes import SafetyMode
 from hil.safety.config import SafetyConfig, load_safety_config
 from hil.safety.distance import (
-    DistanceModel, RadarFigures, ReactionTime, frame_wire_time_s, position_uncertainty_m, radar_figures,
+    DistanceModel, RadarFigures, frame_wire_time_s, position_uncertainty_m, radar_figures, reaction_time,
 )
 from hil.safety.person import Detection, PersonDetector, PersonMemory
 from hil.safety.separation import ArmCapsules, ArmPose
 from hil.safety.stitch import PointCloud, Stitcher
 from pcb_tools.board import Board
-from pcb_tools.coverage import azimuth_coverage
+from pcb_tools.coverage import ring_plane_points, seen_by
 
 #: After an unlock, a robot still reporting a protective stop this long later gets the unlock again.
 UNLOCK_RETRY_S = 1.0
@@ -73,7 +81,7 @@ class CommandKind(str, enum.Enum):
 @dataclass(frozen=True)
 class Command:
     kind: CommandKind
-    value: float | None = None
+    value: float | None = None         # the slider, the watchdog's Hz, or a kick's valid_until (monotonic s)
 
     def as_dict(self) -> dict[str, Any]:
         return {"kind": self.kind.value, "value": self.value}
@@ -84,7 +92,7 @@ class Decision:
     """One decision: what the supervisor concluded at `t`, the commands it issues, and the inputs it used."""
 
     t: float
-    event: str                         # "start", "frame", "robot", "rejections", "tick"
+    event: str                         # "start", "frame", "robot", "rejections", "tick", "overrun"
     mode: Mode
     speed_fraction: float              # the slider as last commanded
     commands: tuple[Command, ...]
@@ -153,7 +161,10 @@ class Supervisor:
         self.radars = {s.index: _Radar(radars[s.index]) for s in board.slots}
         order = sorted(board.slots, key=lambda s: s.angle_deg % 360)
         self._neighbours = [(a.index, b.index) for a, b in zip(order, order[1:] + order[:1]) if a is not b]
-        self._coverage: dict[frozenset[int], bool] = {}
+        # which slot sees each azimuth of the ring plane at the coverage range: any set of live slots is judged
+        # from it at once (computing the geometry per set took up to 70 ms, in the middle of a decision)
+        self._slot_order = [s.index for s in board.slots]
+        self._sees = seen_by(board, ring_plane_points(board, config.radar.coverage_range_m)[1], self._slot_order)
         self._kick_interval_s = 1.0 / (3.0 * config.robot.watchdog_hz)
         self.frame_period_s = max(r.figures.frame_period_s for r in self.radars.values())
         # state
@@ -169,7 +180,9 @@ class Supervisor:
         self.clear_since: float | None = None
         self.raise_since: float | None = None
         self.reason = "not started"
-        self.processing_s = config.reaction.processing_ms / 1000.0
+        self.deadline_s = config.reaction.deadline_ms / 1000.0
+        self.overruns = 0
+        self._overrun: str | None = None       # an overrun not yet acted on
         self._last_kick: float | None = None
         self._started = False
 
@@ -188,7 +201,8 @@ class Supervisor:
         self._last_kick = now
         self.reason = "start: holding the arm until every radar and the robot have reported"
         commands = (Command(CommandKind.SET_WATCHDOG, self.config.robot.watchdog_hz),
-                    Command(CommandKind.SET_SPEED_FRACTION, 0.0), Command(CommandKind.KICK_WATCHDOG))
+                    Command(CommandKind.SET_SPEED_FRACTION, 0.0),
+                    Command(CommandKind.KICK_WATCHDOG, now + self.deadline_s))
         return Decision(now, "start", self.mode, self.speed_fraction, commands, self.reason, {})
 
     def on_robot_state(self, state: RobotStateLike, now: float) -> Decision | None:
@@ -210,16 +224,18 @@ class Supervisor:
         return None
 
     def on_frame(self, slot: int, frame: Frame, now: float, *, wire_s: float | None = None,
-                 rejected_total: int | None = None, processing_s: float | None = None) -> Decision:
+                 rejected_total: int | None = None) -> Decision:
         """Judge the ring again with this frame: always a decision. `wire_s` defaults to the frame's bytes at the
-        data baud, `processing_s` is the path's measured figure (used when above the configured one)."""
+        data baud. A frame taken up more than the deadline after its last byte is an overrun."""
         self._require_started()
         radar = self.radars[slot]
         if wire_s is None:
             wire_s = frame_wire_time_s(frame, self.data_baud)
-        if processing_s is not None:
-            self.processing_s = max(self.config.reaction.processing_ms / 1000.0, processing_s)
         radar.arrival = frame.arrival_time if frame.arrival_time is not None else now
+        late_s = now - radar.arrival
+        if late_s > self.deadline_s:
+            self._note_overrun(f"slot {slot}'s frame {frame.frame_number} taken up {1000 * late_s:.0f} ms after "
+                               f"its last byte")
         radar.frame_number = frame.frame_number
         radar.wire_s = wire_s
         sampled = self._state_at(radar.arrival - wire_s)
@@ -229,8 +245,7 @@ class Supervisor:
             self._note_rejections(radar, rejected_total, now)
         inputs = {"slot": slot, "frame_number": frame.frame_number, "arrival_time": radar.arrival,
                   "points": frame.points, "side_info": frame.side_info, "wire_s": wire_s,
-                  "rejected_total": rejected_total, "processing_s": processing_s,
-                  "robot": _state_inputs(self.robot),
+                  "rejected_total": rejected_total, "robot": _state_inputs(self.robot),
                   "robot_at_sample": None if sampled is self.robot else _state_inputs(sampled)}
         return self._decide(now, "frame", inputs)
 
@@ -241,10 +256,20 @@ class Supervisor:
         return self._decide(now, "rejections", {"slot": slot, "rejected_total": rejected_total,
                                                 "robot": _state_inputs(self.robot)})
 
-    def on_tick(self, now: float) -> Decision:
-        """Time has passed (call it at `next_deadline`): staleness, holds, the unlock and the watchdog kick."""
+    def on_tick(self, now: float, due: float | None = None) -> Decision:
+        """Time has passed (call it at `next_deadline`, and give that as `due`): staleness, holds, the unlock and
+        the watchdog kick. A tick taken up more than the deadline after it was due is an overrun."""
         self._require_started()
-        return self._decide(now, "tick", {"robot": _state_inputs(self.robot)})
+        if due is not None and now - due > self.deadline_s:
+            self._note_overrun(f"a tick taken up {1000 * (now - due):.0f} ms after it was due")
+        return self._decide(now, "tick", {"robot": _state_inputs(self.robot), "due": due})
+
+    def on_overrun(self, what: str, latency_s: float, now: float) -> Decision:
+        """The path handed a decision's commands `latency_s` after its cause (more than the deadline): STOP."""
+        self._require_started()
+        self._note_overrun(f"{what} handed over {1000 * latency_s:.0f} ms after its last byte")
+        return self._decide(now, "overrun", {"what": what, "latency_s": latency_s,
+                                             "robot": _state_inputs(self.robot)})
 
     def next_deadline(self, now: float) -> float | None:
         """The next time after `now` at which `on_tick` may change something: a radar or the robot going stale, a
@@ -300,6 +325,10 @@ class Supervisor:
             cached = self._poses[id(state)] = (state, self.capsules.pose(state.q, state.qd))
         return cached[1]
 
+    def _note_overrun(self, what: str) -> None:
+        self.overruns += 1
+        self._overrun = f"the path overran its {1000 * self.deadline_s:.0f} ms deadline: {what}"
+
     def _note_rejections(self, radar: _Radar, total: int, now: float) -> None:
         if radar.rejected_total is not None and total > radar.rejected_total:
             radar.rejections.append((now, total - radar.rejected_total))
@@ -314,14 +343,8 @@ class Supervisor:
         return count if count >= self.config.radar.reject_burst_count else None
 
     def _covered(self, alive: Iterable[int]) -> bool:
-        key = frozenset(alive)
-        if key not in self._coverage:
-            if not key:
-                self._coverage[key] = False
-            else:
-                _, counts = azimuth_coverage(self.board, self.config.radar.coverage_range_m, sorted(key))
-                self._coverage[key] = bool(counts.min() >= 1)
-        return self._coverage[key]
+        columns = [self._slot_order.index(s) for s in alive]
+        return bool(columns) and bool(self._sees[:, columns].any(axis=1).all())
 
     def _faults(self, now: float) -> tuple[str | None, str | None, list[int], dict[str, Any]]:
         """(stop reason, reduce reason, lost slots, burst counts) from the fail-safe rules."""
@@ -333,7 +356,9 @@ class Supervisor:
                 lost.append(slot)
         bursts = {str(s): n for s, r in self.radars.items() if (n := self._burst(r, now)) is not None}
         stop: str | None = None
-        if self.robot is None:
+        if self._overrun is not None:
+            stop, self._overrun = self._overrun, None
+        elif self.robot is None:
             stop = "no robot state yet"
         elif now - self.robot.received_at > cfg.robot.state_max_age_s:
             stop = (f"robot state stale: {1000 * (now - self.robot.received_at):.0f} ms old "
@@ -365,17 +390,13 @@ class Supervisor:
         live = [s for s in self.radars if s not in lost]
         cloud = PointCloud.concat([self.radars[s].cloud for s in live])
         detection: Detection = self.detector.detect(cloud, pose)
-        reaction = ReactionTime(
-            frame_period_s=max((self.radars[s].figures.frame_period_s for s in live), default=self.frame_period_s),
-            wire_s=max((self.radars[s].wire_s for s in live), default=0.0),
-            processing_s=self.processing_s,
-            command_s=cfg.reaction.command_ms / 1000.0,
-        )
+        period_s = max((self.radars[s].figures.frame_period_s for s in live), default=self.frame_period_s)
+        reaction = reaction_time(cfg, period_s, max((self.radars[s].wire_s for s in live), default=0.0))
         robot = self.robot
         assert robot is not None
         commanded_mps = robot.speed_fraction * robot.speed_scaling * self.distance.max_speed_mps
         v_now = max(pose.max_speed_mps, commanded_mps)
-        lookahead_s = reaction.frame_period_s
+        lookahead_s = period_s
         allowed = allowed_up = 1.0
         limiting = None
         persons = []
@@ -472,12 +493,23 @@ class Supervisor:
                 and robot.safety_mode == SafetyMode.PROTECTIVE_STOP and now - self.unlock_sent_at >= UNLOCK_RETRY_S):
             commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
             self.unlock_sent_at = now
-        if self._last_kick is None or now - self._last_kick >= self._kick_interval_s:
-            commands.append(Command(CommandKind.KICK_WATCHDOG))
+        valid_until = self._kick_valid_until(now, a.inputs["lost"])
+        if valid_until > now and (self._last_kick is None or now - self._last_kick >= self._kick_interval_s):
+            commands.append(Command(CommandKind.KICK_WATCHDOG, valid_until))
             self._last_kick = now
         inputs.update(a.inputs)
         inputs.update(allowed=a.allowed, allowed_up=a.allowed_up, cap=a.cap)
         return Decision(now, event, self.mode, self.speed_fraction, tuple(commands), self.reason, inputs)
+
+    def _kick_valid_until(self, now: float, lost: list[int]) -> float:
+        """Until when a kick made now may be sent: while the arm may move, until the first live radar counts as
+        lost or the robot state as stale (the information T_r allows for); held or stopped, the deadline."""
+        if self.mode is Mode.STOP or self.robot is None:
+            return now + self.deadline_s
+        limits = [t for s, r in self.radars.items() if s not in lost
+                  and (t := r.lost_at(self.config.radar.lost_after_periods)) is not None]
+        limits.append(self.robot.received_at + self.config.robot.state_max_age_s)
+        return min(limits)
 
     def _set_fraction(self, fraction: float, commands: list[Command]) -> None:
         if fraction != self.speed_fraction:

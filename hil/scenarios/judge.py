@@ -42,7 +42,7 @@ from hil.robot.kinematics import ArmModel
 from hil.robot.modes import SafetyMode
 from hil.robot.stopping import stopping_distance_m, stopping_time_s
 from hil.safety.config import SafetyConfig
-from hil.safety.distance import RadarFigures, ReactionTime, human_speed_mps, position_uncertainty_m
+from hil.safety.distance import RadarFigures, human_speed_mps, position_uncertainty_m, reaction_time
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
 from hil.scenarios.world import Recording
@@ -200,8 +200,7 @@ class Judge:
         if stated:
             return float(max(stated))
         period = max(f.frame_period_s for f in self.figures.values())
-        c = self.config.reaction
-        return ReactionTime(period, 0.0, c.processing_ms / 1000.0, c.command_ms / 1000.0).total_s
+        return reaction_time(self.config, period, 0.0).total_s
 
     def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float,
                   arrivals: list[float]) -> tuple[Timeline, list[Violation]]:

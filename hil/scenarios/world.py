@@ -287,7 +287,10 @@ class World:
         """Inject `fault` now; returns when (monotonic, just before the request went out)."""
         assert self.modules is not None and self.emulator is not None
         t = time.monotonic()
-        if fault.target == "radar":
+        if fault.target == "path":
+            assert self.path is not None
+            getattr(self.path, fault.name)(**fault.params)
+        elif fault.target == "radar":
             for slot in fault.slots:
                 self.modules.inject(slot, fault.name, **fault.params)
         else:

@@ -68,6 +68,17 @@ def test_commands_are_stamped_when_enqueued_sent_and_answered(ur_emulator, link)
     wait_for(lambda: link.state().safety_mode == SafetyMode.PROTECTIVE_STOP, 5.0, "the protective stop")
 
 
+def test_a_kick_past_its_valid_until_is_dropped_and_a_timely_one_sent(ur_emulator, link):
+    wait_for(lambda: running(link), 15.0, "the control script")
+    before = len(commands(link, "kick_watchdog"))
+    link.kick_watchdog(time.monotonic() - 0.001)               # already too late: vouches for stale information
+    expired = wait_for(lambda: commands(link, "kick_watchdog")[before:], 5.0, "the late kick handled")[0].detail
+    link.kick_watchdog(time.monotonic() + 5.0)
+    sent = wait_for(lambda: commands(link, "kick_watchdog")[before + 1:], 5.0, "the timely kick sent")[0].detail
+    assert expired["note"] == "expired" and expired["t_sent"] is None and not expired["ok"]
+    assert sent["ok"] and sent["t_sent"] <= sent["args"][0]
+
+
 def test_protective_stop_unlock_and_motion_again(ur_emulator_factory, ur_series):
     emulator = ur_emulator_factory(unlock_after_s=1.0)      # the 5 s rule itself is tested with ur_rtde's clients
     with RobotLink(emulator.host, series=ur_series, remote_control_check=False) as link:

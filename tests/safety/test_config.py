@@ -20,7 +20,7 @@ def test_defaults_load_with_the_values_of_the_shipped_file():
     assert config.human.approach_speed_mps == 1.6
     assert config.human.near_approach_speed_mps == 2.0
     assert config.human.near_distance_m == 0.5
-    assert config.radar.lost_after_periods == 2.5
+    assert config.radar.lost_after_periods == 1.5
     assert config.modes.unlock_delay_s == 5.0
     assert config.source == str(DEFAULT_CONFIG)
 

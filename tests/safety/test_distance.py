@@ -14,7 +14,7 @@ from hil.radar.frames import Frame, encode_frame
 from hil.robot.stopping import stopping_distance_m, stopping_time_s
 from hil.safety.config import load_safety_config, safety_config_from_text
 from hil.safety.distance import (
-    DistanceModel, RadarFigures, ReactionTime, frame_wire_bytes, human_speed_mps, position_uncertainty_m,
+    DistanceModel, RadarFigures, ReactionTime, reaction_time, frame_wire_bytes, human_speed_mps, position_uncertainty_m,
     frame_wire_time_s, radar_figures_for_cfg, radar_figures_from_derived,
 )
 
@@ -65,10 +65,18 @@ def test_position_uncertainty_is_the_resolution_cell_at_that_range():
     assert position_uncertainty_m(0.0, FIG, 1.0) == pytest.approx(0.0375)
 
 
-def test_reaction_time_adds_its_terms():
-    t = ReactionTime(0.1, 0.012, 0.004, 0.008)
-    assert t.total_s == pytest.approx(0.124)
-    assert t.as_dict()["total_s"] == pytest.approx(0.124)
+def test_reaction_time_adds_its_bounds_and_the_longer_of_deadline_and_watchdog():
+    t = ReactionTime(sampling_s=0.1, wire_s=0.012, deadline_s=0.02, watchdog_s=0.05, command_s=0.008)
+    assert t.total_s == pytest.approx(0.1 + 0.012 + 0.008 + 0.05)
+    assert t.as_dict()["total_s"] == pytest.approx(t.total_s)
+    assert ReactionTime(0.1, 0.0, 0.06, 0.05, 0.0).total_s == pytest.approx(0.16)
+
+
+def test_reaction_time_follows_the_configured_bounds():
+    t = reaction_time(CONFIG, 0.0667, 0.02)
+    assert t.sampling_s == pytest.approx(CONFIG.radar.lost_after_periods * 0.0667)
+    assert t.deadline_s == CONFIG.reaction.deadline_ms / 1000 and t.command_s == CONFIG.reaction.command_ms / 1000
+    assert t.watchdog_s == pytest.approx(1 / CONFIG.robot.watchdog_hz)
 
 
 @pytest.mark.parametrize("n", [0, 1, 7, 100])

@@ -30,7 +30,7 @@ from hil.safety.supervisor import Mode, Supervisor
 WALK_SPEED_MPS = 1.5
 FAR_M, NEAR_M = 9.0, 1.0
 DWELL_S = 60.0
-RELAXED = "[radar]\nlost_after_periods = 10\n\n[robot]\nstate_max_age_s = 0.5\n"
+RELAXED = "[radar]\nlost_after_periods = 10\n\n[robot]\nstate_max_age_s = 0.5\n\n[reaction]\ndeadline_ms = 500\n"
 
 
 def walker() -> tuple[Scene, BackAndForth]:
@@ -122,9 +122,10 @@ def test_a_dead_host_stops_the_arm_through_the_watchdog(ring):
     wait_for(lambda: emulator_events(emulator, "command", name="setWatchdog"), 10.0, "the armed watchdog")
     kicks = len(emulator_events(emulator, "command", name="clear"))
     assert kicks > 0
+    ended = time.monotonic()
     path.stop()                                            # the supervisor's thread is gone: no more kicks
-    stopped = wait_for(lambda: emulator_events(emulator, "program", action="stopped"), 5.0,
-                       "the controller stopping the program when the kicks stop")
+    stopped = wait_for(lambda: [e for e in emulator_events(emulator, "program", action="stopped") if e["t"] > ended],
+                       5.0, "the controller stopping the program when the kicks stop")
     assert "watchdog" in str(stopped[-1])
     kick_times = np.array([e["t"] for e in emulator_events(emulator, "command", name="clear")])
     assert stopped[-1]["t"] - kick_times.max() >= 1.0 / path.supervisor.config.robot.watchdog_hz - 0.01

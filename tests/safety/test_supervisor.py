@@ -376,10 +376,11 @@ def test_next_deadline_names_the_first_rule_that_can_change_something():
     sup.on_frame(0, frame(1, 0.01), 0.01)
     sup.on_frame(1, frame(1, 0.02), 0.02)
     assert sup.next_deadline(0.02) == pytest.approx(CONFIG.robot.state_max_age_s)      # the robot goes stale
-    sup.on_robot_state(robot_state(0.2), 0.2)
-    assert sup.next_deadline(0.2) == pytest.approx(0.01 + 2.5 * FRAME_PERIOD_S)       # slot 0 goes stale
-    assert sup.next_deadline(0.265) == pytest.approx(0.02 + 2.5 * FRAME_PERIOD_S)     # then slot 1
-    assert sup.next_deadline(0.28) == pytest.approx(0.2 + CONFIG.robot.state_max_age_s)
+    sup.on_robot_state(robot_state(0.1), 0.1)
+    lost_s = CONFIG.radar.lost_after_periods * FRAME_PERIOD_S
+    assert sup.next_deadline(0.1) == pytest.approx(0.01 + lost_s)                      # slot 0 goes stale
+    assert sup.next_deadline(0.011 + lost_s) == pytest.approx(0.02 + lost_s)          # then slot 1
+    assert sup.next_deadline(0.03 + lost_s) == pytest.approx(0.1 + CONFIG.robot.state_max_age_s)
     assert sup.next_deadline(0.31) == pytest.approx(1 / 3)                             # the kick, even if late
     assert sup.next_deadline(0.5) == pytest.approx(0.5)
 
@@ -393,18 +394,55 @@ def test_decisions_record_their_inputs():
         assert key in d.inputs
     p = d.inputs["persons"][0]
     assert set(p["s_p"]) >= {"v_h_mps", "t_r_s", "t_s_s", "b_m", "c_m", "z_d_m", "z_r_m", "s_p_m"}
-    assert d.inputs["t_r"]["frame_period_s"] == FRAME_PERIOD_S
+    assert d.inputs["t_r"]["sampling_s"] == pytest.approx(CONFIG.radar.lost_after_periods * FRAME_PERIOD_S)
     assert d.inputs["t_r"]["wire_s"] > 0
 
 
-def test_the_measured_processing_time_enters_t_r_when_larger():
-    sup = make_supervisor()
-    sup.start(0.0)
-    sup.on_robot_state(robot_state(0.0), 0.0)
-    d = sup.on_frame(0, frame(1, 0.0), 0.001, processing_s=0.002)
-    assert d.inputs["t_r"]["processing_s"] == CONFIG.reaction.processing_ms / 1000
-    d = sup.on_frame(0, frame(2, 0.1), 0.101, processing_s=0.030)
-    assert d.inputs["t_r"]["processing_s"] == 0.030
+def test_t_r_is_the_configured_bound_however_late_the_path_is():
+    driver = running_driver()
+    stated = [d.inputs["t_r"]["total_s"] - d.inputs["t_r"]["wire_s"] for d in driver.decisions if "t_r" in d.inputs]
+    bound = (CONFIG.radar.lost_after_periods * FRAME_PERIOD_S + CONFIG.reaction.command_ms / 1000
+             + max(CONFIG.reaction.deadline_ms / 1000, 1 / CONFIG.robot.watchdog_hz))
+    assert stated and stated == pytest.approx([bound] * len(stated))
+
+
+def test_a_frame_taken_up_after_the_deadline_is_an_overrun_that_stops_the_arm():
+    driver = running_driver()
+    sup, t = driver.supervisor, driver.t
+    late = t + CONFIG.reaction.deadline_ms / 1000 + 0.005
+    d = sup.on_frame(0, frame(999, t), late)
+    assert d.mode is Mode.STOP and d.stops and f"overran its {CONFIG.reaction.deadline_ms:.0f} ms deadline" in d.reason
+    assert f"slot 0's frame 999 taken up {CONFIG.reaction.deadline_ms + 5:.0f} ms after its last byte" in d.reason
+    assert sup.overruns == 1
+
+
+def test_a_late_tick_and_a_late_hand_over_are_overruns():
+    driver = running_driver()
+    sup, t = driver.supervisor, driver.t
+    d = sup.on_tick(t, due=t - 0.001)
+    assert d.mode is Mode.NORMAL
+    late_ms = CONFIG.reaction.deadline_ms + 1
+    d = sup.on_tick(t + 0.001, due=t + 0.001 - late_ms / 1000)
+    assert d.mode is Mode.STOP and f"a tick taken up {late_ms:.0f} ms after it was due" in d.reason
+    driver = running_driver()
+    d = driver.supervisor.on_overrun("slot 3's frame 7", 0.031, driver.t)
+    assert d.event == "overrun" and d.stops and "slot 3's frame 7 handed over 31 ms after its last byte" in d.reason
+
+
+def test_a_kick_is_valid_only_while_every_live_radar_and_the_robot_state_are_fresh():
+    driver = running_driver()
+    sup = driver.supervisor
+    kicks = [(d, c) for d in driver.decisions for c in d.commands if c.kind is CommandKind.KICK_WATCHDOG
+             and d.mode is not Mode.STOP]
+    assert kicks
+    lost_s = CONFIG.radar.lost_after_periods * FRAME_PERIOD_S
+    for d, c in kicks:
+        assert d.t < c.value <= d.t + lost_s
+        assert c.value <= d.inputs["robot"]["received_at"] + CONFIG.robot.state_max_age_s + 1e-12
+    oldest = min(r.arrival for r in sup.radars.values())
+    d = sup.on_tick(driver.t)
+    kick = [c for c in d.commands if c.kind is CommandKind.KICK_WATCHDOG]
+    assert not kick or kick[0].value <= oldest + lost_s + 1e-12
 
 
 def test_the_commanded_slider_counts_toward_the_arm_speed():

@@ -25,7 +25,7 @@ BOARD = load_board()
 CONFIG = load_safety_config()
 FIGURES = radar_figures(BOARD, CONFIG)
 PERIOD_S = max(f.frame_period_s for f in FIGURES.values())
-DECIDE_S = (CONFIG.reaction.processing_ms + CONFIG.reaction.command_ms) / 1000.0
+DECIDE_S = (CONFIG.reaction.deadline_ms + CONFIG.reaction.command_ms) / 1000.0
 ROBOT_FAULTS = {"stall", "drop", "refuse_script", "accept_script", "protective_stop", "emergency_stop"}
 #: A deadline may carry this much slack over its derivation (scheduling on a busy machine), and no more.
 SLACK_S = 0.1
@@ -33,7 +33,8 @@ SLACK_S = 0.1
 
 def test_the_issue_s_scenarios_are_all_there():
     assert set(SCENARIOS) == {"approach_leave", "pass_by_1m", "figure_eight", "standing", "two_people",
-                              "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss"}
+                              "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss",
+                              "starved_path"}
     assert DEFAULT_SCENARIO in SCENARIOS
     with pytest.raises(InputError, match="unknown scenario 'nope'; known: approach_leave"):
         scenario("nope")
@@ -49,6 +50,8 @@ def test_a_scenario_is_well_formed(name):
         assert 0 <= f.at_s < s.duration_s and f.why and f.safe_state in ("stop", "reduced")
         if f.target == "radar":
             assert f.name in FAULTS and f.slots and set(f.slots) <= {slot.index for slot in BOARD.slots}
+        elif f.target == "path":
+            assert f.name == "stall" and not f.slots
         else:
             assert f.target == "robot" and f.name in ROBOT_FAULTS and not f.slots
 
@@ -72,16 +75,16 @@ def test_the_person_enters_outside_s_p_of_the_arm_at_work(name):
 
 def _derived_deadline_s(fault) -> float:
     """The bound each fault's safe state must arrive by, from the rules the path runs with."""
+    if fault.target == "path" or fault.name == "drop":     # the controller's watchdog after the last kick
+        kick = 1.0 / (3.0 * CONFIG.robot.watchdog_hz)
+        return 1.0 / CONFIG.robot.watchdog_hz + kick + 1.0 / min(s.frequency_hz for s in SERIES.values())
     if fault.target == "robot" and fault.name == "stall":   # the robot state is stale after its limit
         return CONFIG.robot.state_max_age_s + DECIDE_S
-    if fault.name == "stall":                         # lost after 2.5 periods, plus a frame in flight
+    if fault.name == "stall":                         # lost after its periods, plus a frame in flight
         return (CONFIG.radar.lost_after_periods + 1) * PERIOD_S + DECIDE_S
     if fault.name in ("garbage", "truncate"):         # the next frame, then one rejection per frame until a burst
         burst = wire_time_ms(4000, BOARD.radar_usb.data_baud) / 1000.0
         return (CONFIG.radar.reject_burst_count + 1) * PERIOD_S + burst + DECIDE_S
-    if fault.name == "drop":                          # the controller's watchdog after the last kick
-        kick = 1.0 / (3.0 * CONFIG.robot.watchdog_hz)
-        return 1.0 / CONFIG.robot.watchdog_hz + kick + 1.0 / min(s.frequency_hz for s in SERIES.values())
     raise AssertionError(f"no derivation for {fault.name}")
 
 
