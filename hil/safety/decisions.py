@@ -6,7 +6,8 @@ Format (one JSON object per line, UTF-8):
 - then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick"|"overrun", "mode": "NORMAL"|
   "REDUCED"|"STOP", "speed_fraction": f, "commands": [{"kind": ..., "value": ...}], "reason": str, "inputs": {...}}`
   with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the latest robot
-  state and (when it was another) the one the frame was stitched with; for a tick, when it was due; `handed_at` (when the path handed the commands to the link) and
+  state and (when it was another) the one the frame was stitched with; for a tick, when it was due; arrays (points,
+  side info) as `{"dtype": "<f4", "shape": [n, 4], "base64": ...}`, their bytes exactly (a list of rows is read too); `handed_at` (when the path handed the commands to the link) and
   `latency_s` (that minus the frame's arrival time) when the path wrote it.
 
 `DecisionLog` writes from its own thread (the supervisor's thread only enqueues); `read_log` reads a file back,
@@ -16,6 +17,8 @@ events through a fresh supervisor built from the header, which reproduces the re
 
 from __future__ import annotations
 
+import base64
+import binascii
 import enum
 import json
 import math
@@ -60,8 +63,9 @@ def decision_record(decision: Decision, **extra: Any) -> dict[str, Any]:
 
 
 def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
+    if isinstance(value, np.ndarray):        # raw bytes: exact, and a hundred times cheaper than a list of rows
+        data = np.ascontiguousarray(value)
+        return {"dtype": data.dtype.str, "shape": list(data.shape), "base64": base64.b64encode(data).decode()}
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, enum.Enum):
@@ -306,12 +310,10 @@ def _replay_one(supervisor: Supervisor, record: DecisionRecord) -> Decision:
     if state is not None:
         supervisor.on_robot_state(state, now)
     if record.event == "frame":
-        points = inputs["points"]
-        side = inputs["side_info"]
         frame = Frame(
             int(inputs["frame_number"]),
-            points=None if points is None else np.asarray(points, dtype=np.float32).reshape(-1, 4),
-            side_info=None if side is None else np.asarray(side, dtype=np.int16).reshape(-1, 2),
+            points=logged_array(inputs["points"], np.float32, 4),
+            side_info=logged_array(inputs["side_info"], np.int16, 2),
             arrival_time=float(inputs["arrival_time"]),
         )
         return supervisor.on_frame(int(inputs["slot"]), frame, now, wire_s=float(inputs["wire_s"]),
@@ -322,6 +324,21 @@ def _replay_one(supervisor: Supervisor, record: DecisionRecord) -> Decision:
         return supervisor.on_overrun(str(inputs["what"]), float(inputs["latency_s"]), now)
     due = inputs.get("due")
     return supervisor.on_tick(now, None if due is None else float(due))
+
+
+def logged_array(value: Any, dtype: type, width: int) -> np.ndarray | None:
+    """An array as the log holds it (`_jsonable`'s form, or a list of rows) as (n, width) of `dtype`; ValueError
+    when it is neither."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        try:
+            raw = base64.b64decode(value["base64"], validate=True)
+            array = np.frombuffer(raw, dtype=np.dtype(value["dtype"])).reshape(value["shape"])
+        except (KeyError, TypeError, binascii.Error) as err:
+            raise ValueError(f"not a logged array: {err}") from None
+        return array.astype(dtype).reshape(-1, width)
+    return np.asarray(value, dtype=dtype).reshape(-1, width)
 
 
 def _robot_state(data: dict[str, Any] | None) -> RecordedRobotState | None:

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import InputError
-from hil.safety.decisions import DecisionLog, log_header, parse_log, read_log, replay
+from hil.safety.decisions import DecisionLog, dumps, log_header, logged_array, parse_log, read_log, replay
 from hil.safety.supervisor import CommandKind, Mode
 from tests.safety.ring import RingDriver, make_supervisor
 
@@ -63,7 +63,8 @@ def test_the_log_reads_back_what_was_decided(recorded):
     modes = {r.mode for r in log.records}
     assert modes == {Mode.STOP, Mode.NORMAL, Mode.REDUCED}
     frame = next(r for r in log.records if r.event == "frame" and r.inputs["persons"])
-    assert len(frame.inputs["points"]) > 0 and len(frame.inputs["points"][0]) == 4
+    points = logged_array(frame.inputs["points"], np.float32, 4)
+    assert len(points) > 0 and points.dtype == np.float32
 
 
 def test_replay_reproduces_every_decision(recorded):
@@ -177,3 +178,19 @@ def test_the_writer_keeps_going_after_an_unserialisable_record(tmp_path):
     assert isinstance(log.error, TypeError)
     assert log.written == 1
     assert len(read_log(tmp_path / "x.jsonl").records) == 1
+
+
+@given(st.lists(st.tuples(*[st.floats(-1e6, 1e6, width=32)] * 4), max_size=40))
+@settings(max_examples=50, deadline=None)
+def test_arrays_are_logged_as_their_exact_bytes(rows):
+    points = np.array(rows, dtype=np.float32).reshape(-1, 4)
+    logged = json.loads(dumps({"points": points}))["points"]
+    np.testing.assert_array_equal(logged_array(logged, np.float32, 4), points)
+    np.testing.assert_array_equal(logged_array(points.tolist(), np.float32, 4), points)
+
+
+@pytest.mark.parametrize("value", [{"dtype": "<f4", "shape": [1, 4], "base64": "not base64!"},
+                                   {"dtype": "<f4", "shape": [3, 4], "base64": "AAAA"}, {"shape": [1]}])
+def test_a_broken_logged_array_is_a_value_error(value):
+    with pytest.raises(ValueError):
+        logged_array(value, np.float32, 4)
