@@ -2,7 +2,10 @@
 
 ur_rtde keeps the Python GIL during its blocking calls (a constructor waiting 5 s for the control script, a reconnect
 waiting for data), so it never runs in the caller's process. The parent side (`RobotLink`) only reads shared memory
-and puts commands on a queue: nothing it offers blocks, except `close()` and the explicit `wait_for_state()`.
+and writes commands to a pipe: nothing it offers blocks, except `close()` and the explicit `wait_for_state()`. A
+command is one write of a pickled tuple, from the caller's own thread (no feeder thread to wake, and a write below
+PIPE_BUF is atomic); the pipe is non-blocking, so a child that stopped reading costs the caller a `LinkBackedUp`
+error, never a wait.
 
 The child reads the state at the controller rate and publishes each new snapshot to shared memory (a sequence
 counter makes a torn read detectable; the parent retries, then keeps its last good snapshot). It takes commands
@@ -27,7 +30,9 @@ import faulthandler
 import math
 import multiprocessing as mp
 import os
+import pickle
 import queue
+import struct
 import threading
 import time
 import traceback
@@ -36,7 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.errors import DeviceTimeout, HilError
+from hil.errors import DeviceError, DeviceTimeout, HilError
 from hil.robot.modes import RobotMode, RobotStatusBits, SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
 
@@ -53,6 +58,10 @@ _MOTION = ("speed_j",)
 _STOPS = ("protective_stop", "stop")
 _NOT_REPLAYED = ("speed_j", "kick_watchdog")
 Command = tuple[str, int, tuple, float]       # name, id, args, enqueued at
+
+
+class LinkBackedUp(DeviceError):
+    """The child has not read its commands for so long that the pipe is full: the command was not sent."""
 
 
 @dataclass(frozen=True)
@@ -86,7 +95,7 @@ class _Generation:
     """One child process and the channels that belong to it alone."""
 
     process: Any
-    commands: Any
+    commands: Any                # the write end of the command pipe (non-blocking)
     events: Any
     shared: Any
     started_at: float
@@ -144,7 +153,10 @@ class RobotLink:
         with self._lock:
             generation, self._generation = self._generation, None
         if generation is not None:
-            generation.commands.put(("close", 0, (), time.monotonic()))
+            try:
+                _write(generation.commands, ("close", 0, (), time.monotonic()))
+            except (OSError, LinkBackedUp):
+                pass                      # a child that cannot read is killed below
             generation.process.join(timeout_s)
             if generation.process.is_alive():
                 generation.process.kill()
@@ -168,14 +180,19 @@ class RobotLink:
 
     def _spawn(self) -> _Generation:
         shared = _CTX.RawArray("d", _SLOTS)
-        commands, events = _CTX.Queue(), _CTX.Queue()
-        process = _CTX.Process(target=_child_main, args=(self._config, commands, events, shared),
+        (receive, send), events = _CTX.Pipe(duplex=False), _CTX.Queue()
+        process = _CTX.Process(target=_child_main, args=(self._config, receive, events, shared),
                                name=f"robot-link-{self.host}", daemon=True)
         process.start()
-        generation = _Generation(process, commands, events, shared, time.monotonic())
+        receive.close()
+        os.set_blocking(send.fileno(), False)
+        generation = _Generation(process, send, events, shared, time.monotonic())
         with self._lock:
             for ident, (name, args, enqueued) in sorted(self._unsent.items()):
-                commands.put((name, ident, args, enqueued))
+                try:
+                    _write(send, (name, ident, args, enqueued))
+                except LinkBackedUp:
+                    break
         return generation
 
     def _supervise(self) -> None:
@@ -271,7 +288,10 @@ class RobotLink:
             self._ids += 1
             ident = self._ids
             self._unsent[ident] = (name, args, enqueued)
-        generation.commands.put((name, ident, args, enqueued))
+        try:
+            _write(generation.commands, (name, ident, args, enqueued))
+        except OSError as err:                # the child's end is gone: the supervisor starts a fresh child
+            raise DeviceError(f"{name}: the link's child is gone ({err})", where=f"robot {self.host}") from None
         return ident
 
     def set_speed_fraction(self, fraction: float) -> None:
@@ -308,10 +328,20 @@ class RobotLink:
         self._send("unlock_protective_stop")
 
 
+def _write(conn: Any, command: Command) -> None:
+    """One command in `multiprocessing.Connection`'s framing (a 4-byte length, then the pickle), in one write."""
+    data = pickle.dumps(command, protocol=pickle.HIGHEST_PROTOCOL)
+    try:
+        os.write(conn.fileno(), struct.pack("!i", len(data)) + data)
+    except BlockingIOError:
+        raise LinkBackedUp(f"{command[0]}: not sent, the link's child has stopped reading its commands",
+                           where="robot link") from None
+
+
 def _release(generation: _Generation) -> None:
-    for q in (generation.commands, generation.events):
-        q.cancel_join_thread()
-        q.close()
+    generation.commands.close()
+    generation.events.cancel_join_thread()
+    generation.events.close()
 
 
 def _to_state(v: Sequence[float]) -> RobotState:
@@ -536,15 +566,14 @@ class _Child:
 
     def _take_commands(self) -> bool:
         """Wait for commands until the next state poll; False when the parent asked to close."""
-        try:
-            batch = [self.commands.get(timeout=self.period_s)]
-        except queue.Empty:
+        if not self.commands.poll(self.period_s):
             return True
-        while True:
+        batch = []
+        while self.commands.poll(0):
             try:
-                batch.append(self.commands.get_nowait())
-            except queue.Empty:
-                break
+                batch.append(self.commands.recv())
+            except EOFError:                  # the parent is gone
+                return False
         if any(c[0] == "close" for c in batch):
             return False
         self.pending, dropped = _collapse(self.pending + batch)
