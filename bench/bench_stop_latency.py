@@ -1,23 +1,38 @@
 """Benchmark: the stop path end to end, from the last byte of the frame that shows an intrusion to the stop's
-arrival at the UR emulator, with six radars streaming on this machine.
+arrival at the UR emulator, with six radars streaming on this machine, and every frame's latency on the way.
 
 The whole emulated world of the scenarios (`hil.scenarios.world`: the UR emulator and ur_rtde's link, six radar
 modules riding the arm, booted through the sequencer, the safety path, the arm at work) and a person who steps into
-slot 0's view 3.5 m out and out of reach again every 2 s (`cell_intrusions`), so each entry is an intrusion and a
+slot 0's view 4.2 m out and out of reach again every 2 s (`cell_intrusions`), so each entry is an intrusion and a
 stop. To get many stops in a minute or two the robot's unlock delay is shortened to 0.3 s in both the UR emulator
 (`unlock_after_s`) and the path (`modes.unlock_delay_s`, with a 0.3 s clear hold; the person steps out of sight,
 so the path's memory of a vanished person, `person.vanish_hold_s`, is 0.3 s too): UR's real rule is 5 s. Nothing
-else differs from `hil demo`. Prints p50 / p99 / max of the latency (target p99 <= 10 ms, DESIGN.md), its two parts
-(last byte -> the path's decision, decision -> arrival: the link's child process and RTDE), the path's own figure
-for every frame, the stops' count and the machine's load.
+else differs from `hil demo`.
 
-    .venv/bin/python bench/bench_stop_latency.py [--seconds S] [--series e|cb3] [--out DIR]
+Prints, with the machine's load beside them:
+- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md) and its two parts (last byte -> the path's
+  decision, decision -> arrival: the link's child process and RTDE);
+- every frame's arrival -> commands handed (target p99 <= 5 ms), split where the time goes: the emulator's write
+  -> the path reading it (the port, the scheduler, the interpreter lock), read -> decision started (frames and
+  robot states ahead of it), the decision, the hand-over to the link; the path's overruns, kicks the link dropped as
+  expired, watchdog stops and garbage-collector pauses in the path's process;
+- T_r as the decisions stated it (median, max), and violations against ground truth;
+- each process's CPU share (world = the path's process, the UR emulator, ur_rtde's child, the radar emulator, hogs).
+
+`--hogs N` starts N CPU-bound processes at normal priority beside the world; `--no-realtime` runs every role at
+normal scheduling (the safety config's `[realtime]` policies set to `normal`).
+
+    .venv/bin/python bench/bench_stop_latency.py [--seconds S] [--hogs N] [--no-realtime] [--series e|cb3] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -25,56 +40,151 @@ import numpy as np
 
 from hil.rig import load_rig
 from hil.safety.config import safety_config_from_text
+from hil.scenarios import logs
 from hil.scenarios.catalog import Scenario
 from hil.scenarios.latency import stop_latencies, summary_ms
 from hil.scenarios.run import play
 from hil.scenarios.world import World
 
 QUICK_UNLOCK = "[modes]\nunlock_delay_s = 0.3\nclear_hold_s = 0.3\n\n[person]\nvanish_hold_s = 0.3\n"
+NO_REALTIME = '\n[realtime]\npath = "normal"\nlink = "normal"\nemulators = "normal"\n'
+HOG = "while True: pass"
 
 
 def line(name: str, values_ms) -> str:
     a = np.asarray(values_ms, float)
     if not len(a):
-        return f"{name:<44} no samples"
+        return f"{name:<46} no samples"
     p50, p99 = np.percentile(a, [50, 99])
-    return f"{name:<44} p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  max {a.max():6.2f} ms  (n = {len(a)})"
+    return f"{name:<46} p50 {p50:7.2f} ms  p99 {p99:7.2f} ms  max {a.max():7.2f} ms  (n = {len(a)})"
+
+
+def cpu_seconds(pid: int | None) -> float:
+    """User + system CPU seconds of process `pid` and its threads so far (0 once it is gone)."""
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class GcPauses:
+    """Garbage-collector pauses in this process (the path's), by generation."""
+
+    def __init__(self) -> None:
+        self.pauses: list[tuple[int, float]] = []
+        self._started = 0.0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._started = time.perf_counter()
+        else:
+            self.pauses.append((info["generation"], time.perf_counter() - self._started))
+
+
+def breakdown(rec, frames_by_key: dict) -> dict[str, list[float]]:
+    """Per frame decided in the window: where its latency went (ms)."""
+    out: dict[str, list[float]] = {"written -> read (port, scheduler, GIL)": [], "read -> decision started": [],
+                                   "decision": [], "hand-over to the link": []}
+    for r in logs.decisions(rec.decision_log, rec.t0, rec.t_end):
+        if r["event"] != "frame" or "decided_at" not in r:
+            continue
+        inputs = r["inputs"]
+        written = frames_by_key.get((inputs["slot"], inputs["frame_number"]))
+        arrival = float(inputs["arrival_time"])
+        if written is not None and abs(written - arrival) < 1.0:
+            out["written -> read (port, scheduler, GIL)"].append(max(0.0, arrival - written) * 1000)
+        out["read -> decision started"].append((r["t"] - arrival) * 1000)
+        out["decision"].append((r["decided_at"] - r["t"]) * 1000)
+        out["hand-over to the link"].append((r["handed_at"] - r["decided_at"]) * 1000)
+    return out
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=90.0, help="how long the intrusions go on (default 90 s)")
+    parser.add_argument("--seconds", type=float, default=120.0, help="how long the intrusions go on (default 120 s)")
+    parser.add_argument("--hogs", type=int, default=0, help="CPU-bound processes beside the world (default 0)")
+    parser.add_argument("--no-realtime", action="store_true", help="every role at normal scheduling")
     parser.add_argument("--series", choices=("e", "cb3"), default=None, help="the controller (default: the rig's)")
     parser.add_argument("--out", metavar="DIR", help="keep the logs there (default: a temporary directory)")
     args = parser.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="bench_stop_latency_")
-    config = safety_config_from_text(QUICK_UNLOCK, "bench: unlock 0.3 s")
+    text = QUICK_UNLOCK + (NO_REALTIME if args.no_realtime else "")
+    config = safety_config_from_text(text, "bench: unlock 0.3 s" + (", no real-time" if args.no_realtime else ""))
     world = World(load_rig(), out, config=config, series=args.series, unlock_after_s=0.3)
     scenario = Scenario("intrusions", "repeated intrusions", "cell_intrusions", args.seconds, ("NORMAL", "STOP"),
                         "a person stepping into view and out again every 2 s")
+    gc_pauses = GcPauses()
+    hogs: list[subprocess.Popen] = []
     started = time.monotonic()
     try:
         world.start()
         boot_s = time.monotonic() - started
-        outcome = play(world, scenario, progress=lambda text: None)
+        assert world.link is not None and world.emulator is not None and world.modules is not None
+        pids = {"world (the path's process)": os.getpid(), "UR emulator": world.emulator.pid,
+                "ur_rtde child (link)": world.link.child_pid, "radar emulator": world.modules.pid}
+        hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.hogs)]
+        for i, hog in enumerate(hogs):
+            pids[f"hog {i + 1}"] = hog.pid
+        realtime = world.realtime()
+        cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        gc.callbacks.append(gc_pauses)
+        load_before = os.getloadavg()[0]
+        t_cpu = time.monotonic()
+        outcome = play(world, scenario, progress=lambda _: None)
+        cpu = {name: (cpu_seconds(pid) - cpu_before[name]) / (time.monotonic() - t_cpu) for name, pid in pids.items()}
+        gc.callbacks.remove(gc_pauses)
+        load_after = os.getloadavg()[0]
         path_ms = world.path.latencies_s() * 1000.0 if world.path is not None else []
+        overruns = world.path.supervisor.overruns if world.path is not None else 0
+        expired = sum(1 for e in world.link.events() if e.kind == "command" and e.detail.get("note") == "expired")
     finally:
+        for hog in hogs:
+            hog.kill()
         world.close()
     rec = outcome.recording
     samples = stop_latencies(rec.decision_log, rec.frame_log, rec.ur_log, rec.t0, rec.t_end)
     summary = summary_ms(samples)
-    load = os.getloadavg()
-    print(f"world up in {boot_s:.1f} s ({world.series}-series), {args.seconds:.0f} s of intrusions, "
-          f"load average {load[0]:.2f} / {load[1]:.2f}")
+    frames = {(f["slot"], f["frame_number"]): f["last_byte_s"] for f in logs.frame_records(rec.frame_log, rec.t0,
+                                                                                           rec.t_end)}
+    records = logs.decisions(rec.decision_log, rec.t0, rec.t_end)
+    t_r = [r["inputs"]["t_r"]["total_s"] * 1000 for r in records if isinstance(r["inputs"].get("t_r"), dict)]
+    watchdog = [s for s in logs.stop_arrivals(rec.ur_log, rec.t0, rec.t_end) if "watchdog" in s[1]]
+    print(f"world up in {boot_s:.1f} s ({world.series}-series), {args.seconds:.0f} s of intrusions, {args.hogs} hogs, "
+          f"load average {load_before:.2f} before / {load_after:.2f} after (1 min), {os.cpu_count()} cores")
+    print("scheduling: " + ", ".join(f"{role.replace('_', ' ')} {policy}" for role, policy in realtime.items()))
     print(line("stop: frame's last byte -> stop at the UR", [s.latency_s * 1000 for s in samples]))
     print(line("  last byte -> the path's decision", [(s.decided_t - s.last_byte_t) * 1000 for s in samples]))
     print(line("  decision -> stop at the UR (link, RTDE)", [(s.arrived_t - s.decided_t) * 1000 for s in samples]))
-    print(line("path: every frame's arrival -> commands handed", path_ms))
+    print(line("every frame: arrival -> commands handed", path_ms))
+    for name, values in breakdown(rec, frames).items():
+        print(line(f"  {name}", values))
+    gen2 = [p * 1000 for g, p in gc_pauses.pauses if g == 2]
+    worst = max((p for _, p in gc_pauses.pauses), default=0.0) * 1000
+    print(f"overruns: {overruns}; kicks dropped as expired: {expired}; watchdog stops: {len(watchdog)}; "
+          f"GC pauses: {len(gc_pauses.pauses)} (longest {worst:.2f} ms, {len(gen2)} full)")
+    if t_r:
+        print(f"T_r as stated: median {np.median(t_r):.1f} ms, max {max(t_r):.1f} ms")
+    print("CPU (share of one core): " + ", ".join(f"{name} {100 * share:.0f} %" for name, share in cpu.items()))
+    emulated = sum(share for name, share in cpu.items() if name in ("UR emulator", "ur_rtde child (link)",
+                                                                      "radar emulator"))
+    print(f"  the emulated world (UR emulator + link child + radars): {100 * emulated:.0f} % of a core")
     v = outcome.verdict
     print(f"stops decided on a frame: {summary['n']}; violations against ground truth: {len(v.violations)}; "
           f"frames per radar: {sorted(rec.frames.values())}")
-    target = "met" if summary["p99"] is not None and summary["p99"] <= 10.0 else "NOT met"
-    print(f"target p99 <= 10 ms: {target}; logs in {out}")
+    for x in v.violations[:5]:
+        print(f"  violation at {x.t:.3f} s: separation {x.separation_m:.2f} m < S_p {x.s_p_m:.2f} m, arm at "
+              f"{x.arm_speed_mps:.2f} m/s ({x.link})")
+    every = float(np.percentile(path_ms, 99)) if len(path_ms) else float("nan")
+    print(f"targets: stop p99 <= 10 ms {'met' if summary['p99'] is not None and summary['p99'] <= 10 else 'NOT met'}"
+          f", every-frame p99 <= 5 ms {'met' if every <= 5 else 'NOT met'}; logs in {out}")
+    with open(os.path.join(out, "bench.json"), "w") as f:
+        json.dump({"stop_ms": summary, "every_frame_p99_ms": every, "overruns": overruns, "cpu": cpu,
+                   "realtime": realtime, "violations": [x.__dict__ for x in v.violations], "hogs": args.hogs,
+                   "t0": rec.t0}, f, indent=2)
     return 0
 
 

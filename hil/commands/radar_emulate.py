@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from hil.errors import HilError, InputError
+from hil.realtime import ThreadPolicy
 from hil.radar.commands import Firmware
 from hil.radar.emulator.faults import FAULTS
 from hil.radar.emulator.host import LocalModules
@@ -74,6 +75,8 @@ def register(tree) -> None:
     p.add_argument("--pose-series", choices=sorted(SERIES), default="e",
                    help="the arm of --pose-rtde: e (UR10e) or cb3 (UR10) (default %(default)s)")
     p.add_argument("--no-arm-echoes", action="store_true", help="with --pose-rtde: the radars do not see the arm")
+    p.add_argument("--realtime", default="normal", metavar="POLICY",
+                   help="schedule every thread so, where permitted: normal (default), fifo:N or nice:N")
 
 
 def _slots(args: argparse.Namespace, board_slots: int) -> list[int]:
@@ -117,6 +120,11 @@ SWITCH_INTERVAL_S = 0.0002
 
 
 def run(args: argparse.Namespace) -> int:
+    try:
+        policy = ThreadPolicy.parse(args.realtime)
+    except ValueError as err:
+        raise InputError(f"--realtime: {err}") from None
+    policy.apply("the radar emulator")                  # before any thread: they all inherit it
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rig = load_rig(args.rig)
     board = load_board(args.board) if args.board else rig.board

@@ -1021,9 +1021,11 @@ def _cell_far_walker(t0: float | None) -> Scene:
 
 
 def _cell_intrusions(t0: float | None) -> Scene:
-    """A person stepping into slot 0's view 3.5 m out, walking to and fro there for 0.8 s, and out of reach again
-    (9 m away) for 1.2 s, every 2 s: the stop-latency benchmark's repeated intrusions."""
-    person = Person(Intrusions(_ahead(0, 9.0), _ahead(0, 3.6), _ahead(0, 3.0)), id=0)
+    """A person stepping into slot 0's view 4.2 m out, walking to and fro toward 3.6 m for 0.8 s, and out of reach
+    again (9 m away) for 1.2 s, every 2 s: the stop-latency benchmark's repeated intrusions. The person appears
+    between two frames, so they must appear outside the S_p owed at that instant even with the arm at full speed
+    (about 3.5 m from the tool with the reaction already under way): one stepping in at 3.6 m appeared inside it."""
+    person = Person(Intrusions(_ahead(0, 9.0), _ahead(0, 4.2), _ahead(0, 3.6)), id=0)
     return Scene([person], cell(), name="cell_intrusions", t0=t0)
 
 

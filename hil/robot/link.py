@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hil.errors import DeviceError, DeviceTimeout, HilError
+from hil.realtime import ThreadPolicy
 from hil.robot.modes import RobotMode, RobotStatusBits, SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
 
@@ -105,16 +106,19 @@ class RobotLink:
     """ur_rtde in a child process; the caller reads snapshots and sends commands without ever waiting.
 
     `series` sets the child's polling period (500 Hz e-Series, 125 Hz CB3; ur_rtde itself asks the controller for its
-    rate). `stale_after_s`: `is_stale()`'s limit. `remote_control_check`: False sets ur_rtde's
+    rate); `state_hz` asks for fewer states (the receive recipe's frequency and the polling both: a safety path
+    that allows a state 100 ms of age needs far fewer than 500 a second). `stale_after_s`: `is_stale()`'s limit. `remote_control_check`: False sets ur_rtde's
     FLAG_DISABLE_REMOTE_CONTROL_CHECK, None and True keep ur_rtde's check (PolyScope >= 5.6 on a host other than
     localhost). `max_speed_fraction`: the slider's cap (the rig's bench safety limit). `reconnect_after_s`: no new
     state for this long and the child reconnects. `hang_after_s`: a child silent for this long is replaced.
+    `realtime`: the child's scheduling (`hil.realtime`: normal, nice:N, fifo:N; a FIFO priority also goes to
+    ur_rtde's own threads, its `rt_priority`).
     """
 
     def __init__(self, host: str, *, series: str = "e", stale_after_s: float = 0.1,
                  remote_control_check: bool | None = None, max_speed_fraction: float = 1.0,
                  dashboard_port: int = DASHBOARD_PORT, reconnect_after_s: float = 1.0,
-                 hang_after_s: float = 8.0) -> None:
+                 hang_after_s: float = 8.0, state_hz: float | None = None, realtime: str = "normal") -> None:
         if not 0.0 < max_speed_fraction <= 1.0:
             raise ValueError(f"max_speed_fraction must be in (0, 1], got {max_speed_fraction}")
         self.host = host
@@ -122,7 +126,8 @@ class RobotLink:
         self.stale_after_s = stale_after_s
         self.max_speed_fraction = max_speed_fraction
         self._config = {"host": host, "series": series, "remote_control_check": remote_control_check,
-                        "dashboard_port": dashboard_port, "reconnect_after_s": reconnect_after_s}
+                        "dashboard_port": dashboard_port, "reconnect_after_s": reconnect_after_s,
+                        "state_hz": state_hz, "realtime": str(ThreadPolicy.parse(realtime))}
         self.hang_after_s = hang_after_s
         self._generation: _Generation | None = None
         self._events: deque[LinkEvent] = deque(maxlen=10000)
@@ -366,7 +371,11 @@ class _Child:
         self.host = config["host"]
         self.dashboard_port = config["dashboard_port"]
         self.reconnect_after_s = config["reconnect_after_s"]
-        self.period_s = 1.0 / (125.0 if config["series"] == "cb3" else 500.0)
+        controller_hz = 125.0 if config["series"] == "cb3" else 500.0
+        self.state_hz = min(config["state_hz"] or controller_hz, controller_hz)
+        self.period_s = 1.0 / self.state_hz
+        self.policy = ThreadPolicy.parse(config["realtime"])
+        self.rt_priority = self.policy.fifo_priority
         self.remote_control_check = config["remote_control_check"]
         self.commands, self.events, self.shared = commands, events, shared
         self.receive: Any = None
@@ -390,12 +399,13 @@ class _Child:
         self.shared[_HEARTBEAT] = time.monotonic()
 
     def run(self) -> None:
+        policy = self.policy.apply("the robot link's child")     # before ur_rtde's threads: they inherit it
         import dashboard_client
         import rtde_control
         import rtde_io
         import rtde_receive
         self.lib = (rtde_receive, rtde_io, rtde_control, dashboard_client)
-        self.report("started", pid=os.getpid())
+        self.report("started", pid=os.getpid(), realtime=policy)
         code = 0
         try:
             while True:
@@ -434,7 +444,7 @@ class _Child:
             return
         rtde_receive = self.lib[0]
         try:
-            self.receive = rtde_receive.RTDEReceiveInterface(self.host)
+            self.receive = rtde_receive.RTDEReceiveInterface(self.host, self.state_hz, rt_priority=self.rt_priority)
         except RuntimeError as err:
             self._failed("receive", now, err)
             return
@@ -470,7 +480,8 @@ class _Child:
             if self.remote_control_check is False:
                 value |= int(flags.FLAG_DISABLE_REMOTE_CONTROL_CHECK)
             try:
-                self.control = rtde_control.RTDEControlInterface(self.host, -1.0, value)
+                self.control = rtde_control.RTDEControlInterface(self.host, -1.0, value,
+                                                                 rt_priority=self.rt_priority)
                 self.report("connected", interface="control")
                 if self.watchdog_hz:
                     self.control.setWatchdog(self.watchdog_hz)

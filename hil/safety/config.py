@@ -111,6 +111,31 @@ class ModesConfig:
     unlock_delay_s: float = field(metadata=_NON_NEGATIVE)
 
 
+def _is_policy(text: str) -> bool:
+    from hil.realtime import ThreadPolicy
+    try:
+        ThreadPolicy.parse(text)
+    except ValueError:
+        return False
+    return True
+
+
+_POLICY = _rule(_is_policy, "normal, fifo:N (1-99) or nice:N (-20..19)")
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    path: str = field(metadata=_POLICY)
+    link: str = field(metadata=_POLICY)
+    emulators: str = field(metadata=_POLICY)
+    lock_memory: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
+
+    def policy(self, role: str) -> "ThreadPolicy":
+        """The `hil.realtime.ThreadPolicy` of `role` ("path", "link" or "emulators")."""
+        from hil.realtime import ThreadPolicy
+        return ThreadPolicy.parse(getattr(self, role), self.lock_memory and role == "path")
+
+
 @dataclass(frozen=True)
 class SafetyConfig:
     """Every parameter of the safety path; the sections mirror `default.toml`."""
@@ -124,6 +149,7 @@ class SafetyConfig:
     arm: ArmConfig
     tool: ToolConfig
     modes: ModesConfig
+    realtime: RealtimeConfig
     source: str = field(default="", compare=False)    # the file(s) it was read from, for messages and logs
 
     def as_dict(self) -> dict[str, dict[str, Any]]:

@@ -7,8 +7,10 @@ Format (one JSON object per line, UTF-8):
   "REDUCED"|"STOP", "speed_fraction": f, "commands": [{"kind": ..., "value": ...}], "reason": str, "inputs": {...}}`
   with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the latest robot
   state and (when it was another) the one the frame was stitched with; for a tick, when it was due; arrays (points,
-  side info) as `{"dtype": "<f4", "shape": [n, 4], "base64": ...}`, their bytes exactly (a list of rows is read too); `handed_at` (when the path handed the commands to the link) and
-  `latency_s` (that minus the frame's arrival time) when the path wrote it.
+  side info) as `{"dtype": "<f4", "shape": [n, 4], "base64": ...}`, their bytes exactly (a list of rows is read
+  too); when the path wrote it, `handed_at` (when it handed the commands to the link), for a frame `decided_at`
+  (when the decision was made: `t` to it is the decision, from it to `handed_at` the hand-over) and `latency_s`
+  (`handed_at` minus the frame's arrival time).
 
 `DecisionLog` writes from its own thread (the supervisor's thread only enqueues); `read_log` reads a file back,
 refusing malformed lines with an `InputError` naming the file, the line and the rule; `replay` runs the recorded

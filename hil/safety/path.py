@@ -1,36 +1,56 @@
-"""The running safety path: radar readers and the robot link wired to the supervisor in one thread.
+"""The running safety path: the radars' data ports and the robot link wired to the supervisor in one thread.
 
-Frames reach the thread through its event queue (each `FrameReader` gets `sink(slot)` as its `on_frame`); the
-thread waits only on that queue, with a timeout equal to the supervisor's next deadline, and on every wake takes the
-link's latest robot state (`RobotLink.state()` never blocks), hands the supervisor what happened, and pushes the
-decision's commands to the link (whose methods enqueue to its child process and return at once). Nothing on this
-thread writes to disk: decisions go to a `DecisionLog`, whose own thread serialises them.
+The thread is a reactor. It waits in one `poll()` on every data port handed to `attach_port` (an open pyserial port
+with a file descriptor: a tty, a pty), on a wake-up pipe for frames that come from elsewhere (`sink(slot)`, e.g. the
+`on_frame` of a `FrameReader` on a port without a descriptor, such as an `rfc2217://` URL), and at most until the
+supervisor's next deadline. Bytes are read and decoded on this thread, and each frame is decided the moment its
+last byte is read: no reader threads contend with it for the interpreter lock, and no queue lies between a frame
+and its decision. On every wake it takes the link's latest robot state (`RobotLink.state()` never blocks), hands the
+supervisor what happened, and pushes the decision's commands to the link (whose methods write to its child process
+and return at once). Nothing on this thread writes to disk: decisions go to a `DecisionLog`, whose own thread
+serialises them.
 
 Instrumented: for every frame, the time from its `arrival_time` (its last byte) to the moment its decision's commands
 were handed to the link is kept (`latencies_s()`). T_r does not rest on that figure: a frame handed over later than
 the supervisor's deadline is an overrun (`Supervisor.on_overrun`), which stops the arm, and a path that stops
 deciding is stopped by the controller's watchdog (see `hil.safety.supervisor`). `stall(seconds)` makes the thread
-stop deciding for a while, as a starved host does, to show that. The path knows nothing of emulators: the same
-code runs against the bench.
+stop deciding for a while, as a starved host does, to show that. `realtime` (a `hil.realtime.ThreadPolicy`) is
+applied to the thread when it starts. With `collect_garbage`, the caller has turned the interpreter's automatic
+garbage collection off (`gc.disable()`) and the path runs the young generations itself, on its own thread, once
+enough objects have piled up: a collection runs on whichever thread allocates, and one on a normal-priority thread
+that the kernel then preempts holds the interpreter lock all that time (142 ms seen). The path knows nothing of
+emulators: the same code runs against the bench.
 """
 
 from __future__ import annotations
 
+import gc
+import math
+import os
 import queue
+import select
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from hil.errors import HilError
-from hil.radar.frames import DecoderCounters, Frame
+from hil.errors import DeviceDisconnected, HilError
+from hil.radar.frames import DecoderCounters, Frame, FrameDecoder
+from hil.radar.port import PORT_ERRORS
+from hil.radar.reader import LINE_IDLE_S
+from hil.realtime import ThreadPolicy
 from hil.safety.decisions import DecisionLog
 from hil.safety.supervisor import Decision, RobotStateLike, Supervisor
 
+#: With `collect_garbage`: the young generations are collected once this many objects are pending (a collection
+#: then takes about a millisecond).
+GC_PENDING_OBJECTS = 5000
 _STOP = object()
 _STALL = object()
+_HANGUP = select.POLLHUP | select.POLLERR | select.POLLNVAL
 
 
 class Link(Protocol):
@@ -44,21 +64,43 @@ class Link(Protocol):
     def kick_watchdog(self, valid_until: float | None = None) -> None: ...
 
 
+@dataclass
+class _Port:
+    """A data port the path's thread reads itself."""
+
+    slot: int
+    port: Any                          # an open pyserial port with a file descriptor
+    decoder: FrameDecoder
+    name: str
+    last_data: float = 0.0             # monotonic time of its last bytes
+    error: DeviceDisconnected | None = None
+
+
 class SafetyPath:
-    """Runs `supervisor` on a thread of its own; `start()`, then feed it frames through `sink(slot)`."""
+    """Runs `supervisor` on a thread of its own; `attach_port` the data ports (or feed frames through `sink`),
+    then `start()`."""
 
     def __init__(self, supervisor: Supervisor, link: Link, *, log: DecisionLog | None = None,
-                 max_latencies: int = 1 << 16) -> None:
+                 max_latencies: int = 1 << 16, realtime: ThreadPolicy | None = None,
+                 collect_garbage: bool = False) -> None:
         self.supervisor = supervisor
         self.link = link
         self.log = log
+        self.realtime = realtime
+        self.realtime_applied: str | None = None          # what the thread got, once it runs
+        self.collect_garbage = collect_garbage
+        self.gc_pauses_s: list[float] = []                # the collections the path ran, how long each took
         self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._ports: dict[int, _Port] = {}
         self._counters: dict[int, Callable[[], DecoderCounters]] = {}
         self._rejected_seen: dict[int, int] = {}
         self._latency = np.zeros(max_latencies)
         self._latency_count = 0
         self.decisions = 0
-        self.errors: list[BaseException] = []            # link errors the thread survived
+        self.errors: list[BaseException] = []            # link errors and lost ports the thread survived
         self.error: BaseException | None = None           # what ended the thread, if anything did
         self.mode_changes: list[tuple[float, str, str]] = []      # (t, mode, reason)
         self._last_state_at: float | None = None
@@ -66,10 +108,28 @@ class SafetyPath:
 
     # wiring ------------------------------------------------------------------------------------------------------
 
+    def attach_port(self, slot: int, port: Any, *, decoder: FrameDecoder | None = None,
+                    label: str | None = None) -> FrameDecoder:
+        """Read slot `slot`'s open data port on the path's thread (before `start`); returns its decoder, whose
+        counters are the port's (give the previous path's `decoder` to keep them across a restart)."""
+        if self._thread.is_alive():
+            raise RuntimeError("attach the data ports before the path starts")
+        port.fileno()                                      # a port without a descriptor needs a FrameReader
+        port.timeout = 0                                   # read what is there, never wait on this thread
+        name = label or f"slot {slot} data"
+        decoder = decoder if decoder is not None else FrameDecoder(name=name)
+        self._ports[slot] = _Port(slot, port, decoder, name)
+        self._counters[slot] = lambda: decoder.counters
+        return decoder
+
     def sink(self, slot: int) -> Callable[[Frame], None]:
-        """The `on_frame` callback for slot `slot`'s reader: enqueues the frame and returns at once."""
-        put = self._events.put
-        return lambda frame: put((slot, frame))
+        """The `on_frame` callback for slot `slot`'s reader: enqueues the frame, wakes the path, returns at once."""
+        put, wake = self._events.put, self._wake
+
+        def deliver(frame: Frame) -> None:
+            put((slot, frame))
+            wake()
+        return deliver
 
     def watch_counters(self, slot: int, counters: Callable[[], DecoderCounters]) -> None:
         """Let the path read slot `slot`'s decoder counters (rejections) on every wake."""
@@ -79,9 +139,20 @@ class SafetyPath:
         """Watch a `FrameReader`'s decoder counters (build the reader with `on_frame=path.sink(slot)`)."""
         self.watch_counters(slot, lambda: reader.counters)
 
+    def counters(self, slot: int) -> DecoderCounters:
+        """Slot `slot`'s decoder counters (an attached port's, or a watched reader's)."""
+        return self._counters[slot]()
+
     def stall(self, seconds: float) -> None:
-        """Make the thread stop deciding for `seconds` (frames queue meanwhile), as a starved host does."""
+        """Make the thread stop deciding for `seconds` (bytes and frames wait meanwhile), as a starved host does."""
         self._events.put((_STALL, float(seconds)))
+        self._wake()
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"\0")
+        except BlockingIOError:                            # the pipe is full of wake-ups already
+            pass
 
     # running -----------------------------------------------------------------------------------------------------
 
@@ -90,12 +161,20 @@ class SafetyPath:
         return self
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """End the thread (the watchdog then stops the arm unless someone else kicks it) and close the log."""
+        """End the thread (the watchdog then stops the arm unless someone else kicks it) and close the log; the
+        attached ports stay open (they are the caller's)."""
         if self._thread.is_alive():
             self._events.put(_STOP)
+            self._wake()
             self._thread.join(timeout_s)
         if self.log is not None:
             self.log.close()
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._wake_r = self._wake_w = -1
 
     def __enter__(self) -> "SafetyPath":
         return self.start()
@@ -123,6 +202,8 @@ class SafetyPath:
         return {"frames": int(len(lat)), "p50": float(p50), "p99": float(p99), "max": float(lat.max())}
 
     def _run(self) -> None:
+        if self.realtime is not None:
+            self.realtime_applied = self.realtime.apply("the safety path's thread")
         try:
             self._loop()
         except BaseException as err:      # kept for the caller; with no more kicks the watchdog stops the arm
@@ -132,31 +213,102 @@ class SafetyPath:
     def _loop(self) -> None:
         sup = self.supervisor
         self._dispatch(sup.start(time.monotonic()), None)
-        events = self._events
+        poller = select.poll()
+        poller.register(self._wake_r, select.POLLIN)
+        by_fd: dict[int, _Port] = {}
+        for p in self._ports.values():
+            by_fd[p.port.fileno()] = p
+            poller.register(p.port.fileno(), select.POLLIN)
         while True:
-            deadline = sup.next_deadline(time.monotonic())
-            timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
-            try:
-                item = events.get(timeout=timeout)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
-                return
-            if item is not None and item[0] is _STALL:
-                time.sleep(item[1])
-                continue
+            now = time.monotonic()
+            deadline = sup.next_deadline(now)
+            wait = math.inf if deadline is None else deadline - now
+            held = [p.last_data + LINE_IDLE_S for p in by_fd.values() if p.decoder.holding]
+            if held:
+                wait = min(wait, min(held) - now)
+            ready = poller.poll(None if wait == math.inf else max(0, math.ceil(wait * 1000.0)))
             now = time.monotonic()
             self._take_robot_state(now)
-            if item is not None:
-                slot, frame = item
-                rejected = self._rejections(slot)
-                latency = self._dispatch(sup.on_frame(slot, frame, now, rejected_total=rejected), frame.arrival_time)
-                if latency is not None and latency > sup.deadline_s:
-                    self._dispatch(sup.on_overrun(f"slot {slot}'s frame {frame.frame_number}", latency,
-                                                  time.monotonic()), None)
-            self._poll_rejections(now, skip=item[0] if item is not None else None)
-            if item is None or (deadline is not None and deadline <= now):
+            for fd, flags in ready:
+                if fd == self._wake_r:
+                    if not self._take_events():
+                        return
+                    now = time.monotonic()
+                else:
+                    p = by_fd[fd]
+                    if not self._read(p, flags):
+                        poller.unregister(fd)
+                        del by_fd[fd]
+            for p in by_fd.values():
+                if p.decoder.holding and now - p.last_data >= LINE_IDLE_S:
+                    for frame in p.decoder.idle():
+                        self._decide_frame(p.slot, frame, p.decoder.counters.rejected_total)
+            self._poll_rejections(now)
+            if deadline is not None and deadline <= now:
                 self._dispatch(sup.on_tick(now, deadline), None)
+            if self.collect_garbage and gc.get_count()[0] >= GC_PENDING_OBJECTS:
+                started = time.perf_counter()
+                gc.collect(1)
+                self.gc_pauses_s.append(time.perf_counter() - started)
+
+    def _take_events(self) -> bool:
+        """Frames from sinks, stalls; False when asked to stop."""
+        try:
+            while os.read(self._wake_r, 4096):
+                pass
+        except BlockingIOError:
+            pass
+        while True:
+            try:
+                item = self._events.get_nowait()
+            except queue.Empty:
+                return True
+            if item is _STOP:
+                return False
+            if item[0] is _STALL:
+                time.sleep(item[1])
+                continue
+            slot, frame = item
+            self._take_robot_state(time.monotonic())
+            self._decide_frame(slot, frame, self._rejections(slot))
+
+    def _read(self, p: _Port, flags: int) -> bool:
+        """Read what the port has and decide each frame it completes; False once the port is gone."""
+        try:
+            data = p.port.read(p.port.in_waiting or 1)
+        except PORT_ERRORS as err:                         # the far end went away
+            return self._lost(p, err)
+        if not data:
+            return self._lost(p, "hang-up") if flags & _HANGUP else True
+        p.last_data = t = time.monotonic()
+        before = p.decoder.counters.rejected_total
+        frames = p.decoder.feed(data, t)
+        total = p.decoder.counters.rejected_total
+        for frame in frames:
+            self._decide_frame(p.slot, frame, total)
+        if not frames and total != before:
+            self._rejected_seen[p.slot] = total
+            self._dispatch(self.supervisor.on_rejections(p.slot, total, time.monotonic()), None)
+        return True
+
+    def _lost(self, p: _Port, err: object) -> bool:
+        for frame in p.decoder.finish():
+            self._decide_frame(p.slot, frame, p.decoder.counters.rejected_total)
+        c = p.decoder.counters
+        p.error = DeviceDisconnected(f"the port went away ({err}) after {c.frames} frames, {c.bytes} bytes",
+                                     where=p.name)
+        self.errors.append(p.error)                       # the supervisor sees the radar go stale
+        return False
+
+    def _decide_frame(self, slot: int, frame: Frame, rejected: int | None) -> None:
+        sup = self.supervisor
+        if rejected is not None:
+            self._rejected_seen[slot] = rejected
+        decision = sup.on_frame(slot, frame, time.monotonic(), rejected_total=rejected)
+        latency = self._dispatch(decision, frame.arrival_time, time.monotonic())
+        if latency is not None and latency > sup.deadline_s:
+            self._dispatch(sup.on_overrun(f"slot {slot}'s frame {frame.frame_number}", latency, time.monotonic()),
+                           None)
 
     def _take_robot_state(self, now: float) -> None:
         try:
@@ -174,21 +326,21 @@ class SafetyPath:
         counters = self._counters.get(slot)
         if counters is None:
             return None
-        total = counters().rejected_total
-        self._rejected_seen[slot] = total
-        return total
+        return counters().rejected_total
 
-    def _poll_rejections(self, now: float, skip: int | None) -> None:
+    def _poll_rejections(self, now: float) -> None:
         for slot, counters in self._counters.items():
-            if slot == skip:
-                continue
+            if slot in self._ports:
+                continue                                   # seen as its bytes are decoded
             total = counters().rejected_total
             if total != self._rejected_seen.get(slot):
                 self._rejected_seen[slot] = total
                 self._dispatch(self.supervisor.on_rejections(slot, total, now), None)
 
-    def _dispatch(self, decision: Decision, arrival_time: float | None) -> float | None:
-        """Hand the decision's commands to the link and log it; the latency from `arrival_time`, if given."""
+    def _dispatch(self, decision: Decision, arrival_time: float | None,
+                  decided_at: float | None = None) -> float | None:
+        """Hand the decision's commands to the link and log it (with when it was `decided_at`, for the breakdown
+        of a frame's latency); the latency from `arrival_time`, if given."""
         link = self.link
         for command in decision.commands:
             method = getattr(link, command.kind.value)
@@ -198,6 +350,8 @@ class SafetyPath:
                 self.errors.append(err)
         handed_at = time.monotonic()
         extra: dict[str, float] = {"handed_at": handed_at}
+        if decided_at is not None:
+            extra["decided_at"] = decided_at
         latency = None
         if arrival_time is not None:
             latency = handed_at - arrival_time

@@ -39,6 +39,7 @@ class Outcome:
     latencies: list[StopLatency]
     boot: BootReport | None = None
     picture: Path | None = None
+    realtime: dict[str, str] | None = None           # each role's scheduling (`World.realtime`)
 
     @property
     def passed(self) -> bool:
@@ -64,6 +65,7 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
         "stop_latency_ms": {k: latency[k] for k in ("p50", "p99", "max")},
         "modes": [{"t": m["t"], "mode": m["mode"], "reason": m["reason"]} for m in v.modes],
         "report": None if outcome.picture is None else str(outcome.picture),
+        "realtime": outcome.realtime,
     }
 
 
@@ -84,6 +86,9 @@ def summary(outcome: Outcome) -> str:
                        f"{r.cli} / {r.data}")
     frames = ", ".join(f"{slot}: {n}" for slot, n in sorted(rec.frames.items()))
     out.append(f"frames per radar: {frames}")
+    if outcome.realtime:
+        out.append("scheduling: " + ", ".join(f"{role.replace('_', ' ')} {policy}"
+                                              for role, policy in outcome.realtime.items()))
     out.append(f"modes (scene seconds): {v.mode_at_start} at 0.00 s")
     for m in v.modes:
         out.append(f"  {m['t']:6.2f} s  {m['mode']:<7}  {m['reason']}")

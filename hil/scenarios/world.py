@@ -8,10 +8,16 @@
    the UR emulator's arm (`FollowRobot`: the child follows the arm's joint state over RTDE, and the radars see the
    arm's links too), logging the last byte of every frame;
 4. the emulated rig around them (`EmulatedRig`: sequencer, hub, USB) and `Rig.boot()`, one module at a time;
-5. each slot's cfg validated and sent over its CLI (it ends with `sensorStart`), a `FrameReader` per data port;
-6. the safety path (`SafetyPath` over `Supervisor.for_board`, its `DecisionLog`), the readers feeding it;
+5. each slot's cfg validated and sent over its CLI (it ends with `sensorStart`), each data port opened;
+6. the safety path (`SafetyPath` over `Supervisor.for_board`, its `DecisionLog`), reading the data ports on its own
+   thread;
 7. the arm's work (`ArmMotion`), scaled by the slider the path sets;
-8. the interpreter tuned for the path (`SWITCH_INTERVAL_S`, `GC_THRESHOLD`; put back by `close()`).
+8. the interpreter tuned for the path (`SWITCH_INTERVAL_S`; the automatic garbage collection off, the path runs the
+   young generations itself; put back by `close()`).
+
+Scheduling follows the safety config's `[realtime]` plan (`hil.realtime`): the path's thread and the link's child
+first, the two emulator processes next, the rest of this process at normal priority; `realtime` says what each got.
+The link asks for `STATE_HZ` robot states a second, not the controller's 500.
 
 `World.play(scenario)` resets the world (faults lifted, the idle scene, the path back in NORMAL: after a stop that
 takes the path's own resume, the clear hold and the robot's unlock delay) and plays one scenario: its scene from a
@@ -33,7 +39,9 @@ from hil.emulated_rig import EmulatedRig
 from hil.errors import BringUpError, HilError
 from hil.radar.cli import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
-from hil.radar.reader import FrameReader
+from hil.radar.frames import FrameDecoder
+from hil.radar.port import DATA_BAUD, open_serial
+from hil.realtime import process_policy
 from hil.radar.scene import Scene, make_scene
 from hil.rig import RigDescription
 from hil.robot.emulator.process import EmulatorProcess
@@ -57,12 +65,15 @@ LOG_DECIMATION = {"e": 4, "cb3": 1}
 #: lock within a fraction of a millisecond, not after Python's default 5 ms (the radar emulator's process does the
 #: same for its data threads).
 SWITCH_INTERVAL_S = 0.0005
-#: Once the world is up, what exists lives until it closes (`gc.freeze`) and young collections come less often:
-#: a full collection over the readers', the path's and the logs' objects paused the path for up to 100 ms.
-GC_THRESHOLD = (50_000, 50, 100)
+#: Once the world is up, what exists lives until it closes (`gc.freeze`), and the automatic collection is off: the
+#: path collects the young generations on its own thread (`SafetyPath(collect_garbage=True)`). A full collection
+#: paused the path for up to 100 ms, and a young one on a preempted normal-priority thread for 142 ms.
 #: How long the path may take to be back in NORMAL between scenarios: a stop's unlock delay, the clear hold, the
 #: link reconnecting after a link-loss scenario.
 SETTLE_TIMEOUT_S = 30.0
+#: Robot states a second the link asks for: the path allows a state 100 ms of age and stitches each frame with the
+#: state of its chirps; 125 Hz (every 8 ms, 8 mm of arm motion at 1 m/s) is plenty and a quarter of the work.
+STATE_HZ = 125.0
 #: What the radars see between scenarios: someone walking beyond the guarded range.
 IDLE_SCENE = "cell_far_walker"
 READY_TIMEOUT_S = 30.0
@@ -117,12 +128,13 @@ class World:
         self.rig: Rig | None = None
         self.boot: BootReport | None = None
         self.clis: dict[int, RadarCli] = {}
-        self.readers: dict[int, FrameReader] = {}
+        self.data_ports: dict[int, object] = {}             # each slot's open data port (pyserial)
+        self.decoders: dict[int, FrameDecoder] = {}          # and its decoder, kept across path restarts
         self.path: SafetyPath | None = None
         self.motion: ArmMotion | None = None
         self.started_at: float | None = None
         self._switch_interval: float | None = None
-        self._gc_threshold: tuple[int, ...] | None = None
+        self._gc_enabled: bool | None = None
 
     # -- bring-up ------------------------------------------------------------------------------------------------
 
@@ -141,19 +153,20 @@ class World:
         except BaseException:
             self.close()
             raise
-        self._gc_threshold = gc.get_threshold()
         gc.collect()
         gc.freeze()
-        gc.set_threshold(*GC_THRESHOLD)
+        self._gc_enabled = gc.isenabled()
+        gc.disable()
         return self
 
     def _start_robot(self) -> None:
+        rt = self.config.realtime
         self.emulator = EmulatorProcess(series=self.series, log_path=self.ur_log,
                                         log_decimation=LOG_DECIMATION.get(self.series, 1),
-                                        unlock_after_s=self.unlock_after_s).start()
+                                        unlock_after_s=self.unlock_after_s, realtime=rt.emulators).start()
         self.emulator.set_q(home(self.arm).tolist())
         self.say(f"UR emulator ({self.arm.name}) on {self.emulator.host}; arm at home")
-        self.link = RobotLink(self.emulator.host, series=self.series)
+        self.link = RobotLink(self.emulator.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
         self.link.start()
         self.link.wait_for_state(timeout_s=READY_TIMEOUT_S)
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
@@ -165,7 +178,7 @@ class World:
             [s.index for s in self.board.slots], board=self.board, scene=make_scene(IDLE_SCENE),
             firmware=self.description.radar_firmware, boot_delay_s=e.enumeration_delay_s + e.boot_delay_s,
             wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, self.series),
-            frame_log_path=self.frame_log)
+            frame_log_path=self.frame_log, realtime=self.config.realtime.emulators)
         emulated = EmulatedRig(self.description, host=self.modules)
         self.rig = Rig(self.description, emulated.devices, emulation=emulated)
         self.boot = self.rig.boot(on_slot=lambda r: self.say(r.line()))
@@ -180,15 +193,9 @@ class World:
         for slot in self.board.slots:
             report = self.boot.slot(slot.index)
             assert report.data is not None
-            self.readers[slot.index] = FrameReader(report.data, label=f"slot {slot.index} data",
-                                                   on_frame=self._sink(slot.index)).start()
-
-    def _sink(self, slot: int) -> Callable:
-        def deliver(frame) -> None:
-            path = self.path
-            if path is not None:
-                path.sink(slot)(frame)
-        return deliver
+            name = f"slot {slot.index} data"
+            self.data_ports[slot.index] = open_serial(report.data, DATA_BAUD, timeout_s=0, name=name)
+            self.decoders[slot.index] = FrameDecoder(name=name)
 
     def _start_path(self) -> None:
         self._new_path()
@@ -199,9 +206,10 @@ class World:
     def _new_path(self) -> None:
         assert self.link is not None
         supervisor = Supervisor.for_board(self.board, self.arm, self.config)
-        path = SafetyPath(supervisor, self.link, log=DecisionLog(self.decision_log, log_header(supervisor)))
-        for slot, reader in self.readers.items():
-            path.attach_reader(slot, reader)
+        path = SafetyPath(supervisor, self.link, log=DecisionLog(self.decision_log, log_header(supervisor)),
+                          realtime=self.config.realtime.policy("path"), collect_garbage=True)
+        for slot, port in self.data_ports.items():
+            path.attach_port(slot, port, decoder=self.decoders[slot])
         self.path = path.start()
 
     def restart_path(self, config: SafetyConfig | None = None, *, log_name: str = "decisions") -> None:
@@ -216,6 +224,13 @@ class World:
         self.decision_log = self.out_dir / f"{log_name}.jsonl"
         self._new_path()
         self.say(f"safety path restarted ({self.config.source}), decisions in {self.decision_log.name}")
+
+    def realtime(self) -> dict[str, str]:
+        """What each role runs with ("SCHED_FIFO 80", "SCHED_OTHER (... not permitted)"), read back from the OS."""
+        return {"path": (self.path.realtime_applied if self.path is not None else None) or "not running",
+                "link_child": process_policy(self.link.child_pid if self.link is not None else None),
+                "ur_emulator": process_policy(self.emulator.pid if self.emulator is not None else None),
+                "radar_emulator": process_policy(self.modules.pid if self.modules is not None else None)}
 
     # -- scenarios -------------------------------------------------------------------------------------------------
 
@@ -259,7 +274,7 @@ class World:
         assert self.modules is not None and self.emulator is not None and self.path is not None
         say = progress or self.say
         self.settle()
-        frames_before = {s: r.counters.frames for s, r in self.readers.items()}
+        frames_before = {s: d.counters.frames for s, d in self.decoders.items()}
         scene = make_scene(scenario.scene, t0=time.monotonic())
         self.modules.set_scene(scene)
         t0 = scene.t0
@@ -279,7 +294,7 @@ class World:
             wake = min(end, t0 + pending[0].at_s if pending else end)
             time.sleep(max(0.0, min(0.05, wake - time.monotonic())))
         recording.t_end = time.monotonic()
-        recording.frames = {s: r.counters.frames - frames_before[s] for s, r in self.readers.items()}
+        recording.frames = {s: d.counters.frames - frames_before[s] for s, d in self.decoders.items()}
         self._idle()                # the path can start its way back to NORMAL while the recording is judged
         return recording
 
@@ -319,8 +334,8 @@ class World:
             self.motion.close()
         if self.path is not None:
             self.path.stop()
-        for reader in self.readers.values():
-            reader.stop()
+        for port in self.data_ports.values():
+            port.close()
         for cli in self.clis.values():
             cli.close()
         if self.rig is not None:
@@ -332,14 +347,15 @@ class World:
         if self.emulator is not None:
             self.emulator.stop()
         self.motion = self.path = self.rig = self.modules = self.link = self.emulator = None
-        self.readers, self.clis = {}, {}
+        self.data_ports, self.decoders, self.clis = {}, {}, {}
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
-        if self._gc_threshold is not None:
-            gc.set_threshold(*self._gc_threshold)
+        if self._gc_enabled is not None:
             gc.unfreeze()
-            self._gc_threshold = None
+            if self._gc_enabled:
+                gc.enable()
+            self._gc_enabled = None
 
     def __enter__(self) -> World:
         return self.start()

@@ -125,9 +125,9 @@ def test_a_data_stall(world, judge):
 
 
 def test_a_garbage_burst(world, judge):
-    before = world.readers[0].counters.rejected_total
+    before = world.decoders[0].counters.rejected_total
     outcome = played(world, judge, "garbage_burst")
-    assert world.readers[0].counters.rejected_total - before >= world.config.radar.reject_burst_count
+    assert world.decoders[0].counters.rejected_total - before >= world.config.radar.reject_burst_count
     assert "rejected frames" in first_stop(outcome)["reason"]
     assert outcome.recording.frames[0] > 50, "the decoder recovered at the next intact frame"
 

@@ -142,7 +142,8 @@ class ModuleProcess:
     def __init__(self, slots: Sequence[int], *, board: Board | None = None, scene: Scene | None = None,
                  firmware: Firmware | str = Firmware.XWR64XX_AOP, boot_delay_s: float = 0.25,
                  wire_pacing: bool = True, pose: PoseSource | FollowRobot | None = None, seed: int = 0,
-                 frame_log_path: str | Path | None = None, replay_path: str | Path | None = None) -> None:
+                 frame_log_path: str | Path | None = None, replay_path: str | Path | None = None,
+                 realtime: str = "normal") -> None:
         self.board = board or load_board()
         self.scene = scene if scene is not None else make_scene("default")
         _check_named(self.scene)
@@ -167,6 +168,8 @@ class ModuleProcess:
             argv += ["--frame-log", str(frame_log_path)]
         if replay_path is not None:
             argv += ["--replay", str(replay_path)]
+        if realtime != "normal":
+            argv += ["--realtime", realtime]
         self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, bufsize=1)
         self._lines: queue.Queue[str | None] = queue.Queue()

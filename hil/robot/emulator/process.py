@@ -54,7 +54,7 @@ class EmulatorProcess:
 
     def __init__(self, host: str | None = None, *, series: str = "e", log_path: str | Path | None = None,
                  log_decimation: int = 1, local_control: bool = False, unlock_after_s: float | None = None,
-                 config: EmulatorConfig | None = None) -> None:
+                 config: EmulatorConfig | None = None, realtime: str = "normal") -> None:
         base = config or EmulatorConfig()
         self._fixed_host = host
         self.host = host or base.host
@@ -63,6 +63,7 @@ class EmulatorProcess:
         self.log_decimation = log_decimation
         self.local_control = local_control
         self.unlock_after_s = base.unlock_after_s if unlock_after_s is None else unlock_after_s
+        self.realtime = realtime             # every emulator thread's scheduling (`hil.realtime`)
         self.ports = {"rtde": base.rtde_port, "dashboard": base.dashboard_port, "script": base.script_port,
                       "secondary": base.secondary_port}
         self._proc: subprocess.Popen[str] | None = None
@@ -94,6 +95,8 @@ class EmulatorProcess:
             cmd += ["--log", str(self.log_path)]
         if self.local_control:
             cmd.append("--local-control")
+        if self.realtime != "normal":
+            cmd += ["--realtime", self.realtime]
         self._stderr_tail = []
         self._listening = queue.Queue()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -137,6 +140,10 @@ class EmulatorProcess:
     @property
     def running(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        return None if self._proc is None else self._proc.pid
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the emulator to quit (closing its stdin); kill it if it does not."""

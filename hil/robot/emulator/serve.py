@@ -19,6 +19,7 @@ import threading
 from typing import Any
 
 from hil.errors import HilError, InputError
+from hil.realtime import ThreadPolicy
 from hil.robot.emulator.controller import SERIES, Controller, EmulatorConfig
 
 
@@ -43,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="answer the dashboard as a robot in local control (e-Series)")
     parser.add_argument("--control", action="store_true",
                         help="read fault-injection commands (JSON lines) on stdin; exit when stdin closes")
+    parser.add_argument("--realtime", default="normal", metavar="POLICY",
+                        help="schedule every thread so, where permitted: normal (default), fifo:N or nice:N")
 
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
@@ -58,6 +61,10 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
         raise InputError(f"--unlock-after-s must be 0 or more seconds, got {args.unlock_after_s}")
     if args.log_decimation < 1:
         raise InputError(f"--log-decimation must be 1 or more, got {args.log_decimation}")
+    try:
+        ThreadPolicy.parse(args.realtime)
+    except ValueError as err:
+        raise InputError(f"--realtime: {err}") from None
     return EmulatorConfig(host=args.host, series=args.series, rtde_port=args.rtde_port,
                           dashboard_port=args.dashboard_port, script_port=args.script_port,
                           secondary_port=args.secondary_port, log_path=args.log, log_decimation=args.log_decimation,
@@ -66,6 +73,7 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    ThreadPolicy.parse(args.realtime).apply("the UR emulator")     # before any thread: they all inherit it
     controller = Controller(config)
     try:
         controller.start()

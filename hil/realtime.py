@@ -1,0 +1,112 @@
+"""Scheduling by role, where the operating system permits it.
+
+A policy is written `fifo:N` (SCHED_FIFO at priority N, 1-99), `nice:N` (normal scheduling at nice N, -20..19) or
+`normal`. The plan (the safety config's `[realtime]` section holds it):
+- the safety path's thread: `fifo:80`. It makes every stop and never spins (it waits in `poll()` on its ports), so
+  it can take a core whenever it needs one without ever holding one;
+- the robot link's child (ur_rtde) and the emulators' processes: raised among the normal tasks (`nice:-10`,
+  `nice:-5`), so a CPU-bound job beside them gets a small share of the CPU they want, yet the kernel still shares
+  it. Not real-time: ur_rtde busy-waits while it connects, and on a 2-core host with the UR emulator also at a
+  real-time priority, `fifo:79` for the link starved the emulator and hung the connection (2 of 6 starts beside two
+  CPU hogs); `fifo` for the link is for a bench whose controller is another machine;
+- everything else (loggers, the arm's motion, the test runner, other jobs) at normal scheduling.
+Linux schedules threads, so `ThreadPolicy.apply()` acts on the calling thread only; threads it starts afterwards
+inherit the policy (so a process applies it first). Where a policy is not permitted (no CAP_SYS_NICE or rtprio
+limit, another OS) it says so in one warning line on stderr and the thread runs as before: the safety path stays
+safe without it (its reaction time is bounded by construction, see `hil.safety.supervisor`), it only misses its
+deadline more often on a busy host.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+import threading
+from dataclasses import dataclass
+
+#: mlockall(2) flags: pages mapped now and later stay in memory (no page fault in the middle of a decision).
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_warned: set[str] = set()
+_lock = threading.Lock()
+
+
+@dataclass(frozen=True)
+class ThreadPolicy:
+    """How one role's thread is scheduled (see the module docstring); `lock_memory` also mlockall()s."""
+
+    kind: str = "normal"           # "normal", "fifo" or "nice"
+    value: int = 0                 # the FIFO priority or the nice value
+    lock_memory: bool = False
+
+    @classmethod
+    def parse(cls, text: str, lock_memory: bool = False) -> ThreadPolicy:
+        """`normal`, `fifo:N` or `nice:N`; ValueError naming the rule otherwise."""
+        kind, _, value = text.strip().partition(":")
+        if kind == "normal" and not value:
+            return cls(lock_memory=lock_memory)
+        try:
+            number = int(value)
+        except ValueError:
+            number = None
+        if kind == "fifo" and number is not None and 1 <= number <= 99:
+            return cls("fifo", number, lock_memory)
+        if kind == "nice" and number is not None and -20 <= number <= 19:
+            return cls("nice", number, lock_memory)
+        raise ValueError(f"{text!r} is not a policy: normal, fifo:N (1-99) or nice:N (-20..19)")
+
+    def __str__(self) -> str:
+        return "normal" if self.kind == "normal" else f"{self.kind}:{self.value}"
+
+    @property
+    def fifo_priority(self) -> int:
+        """The SCHED_FIFO priority, 0 when the policy is not real-time (what ur_rtde's `rt_priority` takes)."""
+        return self.value if self.kind == "fifo" else 0
+
+    def apply(self, role: str) -> str:
+        """Apply to the calling thread; returns what it runs with: `fifo:80`, `nice:-10`, `normal`, or `normal (...)`
+        saying what was refused."""
+        if self.lock_memory:
+            _lock_memory(role)
+        try:
+            if self.kind == "fifo":
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.value))
+            elif self.kind == "nice":
+                os.setpriority(os.PRIO_PROCESS, 0, self.value)    # Linux: the calling thread
+        except (PermissionError, AttributeError, OSError) as err:
+            reason = "not permitted" if isinstance(err, PermissionError) else f"not available ({err})"
+            warn(f"{role} runs at normal priority: {self} is {reason} (grant CAP_SYS_NICE or an rtprio limit; see "
+                 f"the README's section on scheduling)")
+            return f"normal ({self} {reason})"
+        return str(self)
+
+
+def process_policy(pid: int | None) -> str:
+    """The policy of process `pid`'s main thread, as `ThreadPolicy` writes it."""
+    if pid is None:
+        return "not running"
+    try:
+        if os.sched_getscheduler(pid) == os.SCHED_FIFO:
+            return f"fifo:{os.sched_getparam(pid).sched_priority}"
+        nice = os.getpriority(os.PRIO_PROCESS, pid)
+    except (AttributeError, OSError):
+        return "unknown"
+    return f"nice:{nice}" if nice else "normal"
+
+
+def warn(text: str) -> None:
+    """One line on stderr, once per distinct text and process."""
+    with _lock:
+        if text in _warned:
+            return
+        _warned.add(text)
+    print(f"hil: warning: {text}", file=sys.stderr, flush=True)
+
+
+def _lock_memory(role: str) -> None:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+    except (OSError, AttributeError) as err:
+        warn(f"{role}: memory not locked ({err}); page faults may delay it")
