@@ -126,12 +126,13 @@ _POLICY = _rule(_is_policy, "normal, fifo:N (1-99) or nice:N (-20..19)")
 @dataclass(frozen=True)
 class RealtimeConfig:
     path: str = field(metadata=_POLICY)
+    path_process: str = field(metadata=_POLICY)
     link: str = field(metadata=_POLICY)
     emulators: str = field(metadata=_POLICY)
     lock_memory: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
 
     def policy(self, role: str) -> "ThreadPolicy":
-        """The `hil.realtime.ThreadPolicy` of `role` ("path", "link" or "emulators")."""
+        """The `hil.realtime.ThreadPolicy` of `role` ("path", "path_process", "link" or "emulators")."""
         from hil.realtime import ThreadPolicy
         return ThreadPolicy.parse(getattr(self, role), self.lock_memory and role == "path")
 

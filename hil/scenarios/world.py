@@ -15,8 +15,9 @@
 8. the interpreter tuned for the path (`SWITCH_INTERVAL_S`; the automatic garbage collection off, the path runs the
    young generations itself; put back by `close()`).
 
-Scheduling follows the safety config's `[realtime]` plan (`hil.realtime`): the path's thread and the link's child
-first, the two emulator processes next, the rest of this process at normal priority; `realtime` says what each got.
+Scheduling follows the safety config's `[realtime]` plan (`hil.realtime`): the path's thread real-time, the rest of
+this process (every thread started by the world inherits the caller's policy), the link's child and the two
+emulator processes raised among the normal tasks; `realtime()` says what each got.
 The link asks for `STATE_HZ` robot states a second, not the controller's 500.
 
 `World.play(scenario)` resets the world (faults lifted, the idle scene, the path back in NORMAL: after a stop that
@@ -28,6 +29,7 @@ where every log is, the faults as injected. The world knows how to run things, n
 from __future__ import annotations
 
 import gc
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -134,6 +136,7 @@ class World:
         self.motion: ArmMotion | None = None
         self.started_at: float | None = None
         self._switch_interval: float | None = None
+        self._nice: int | None = None
         self._gc_enabled: bool | None = None
 
     # -- bring-up ------------------------------------------------------------------------------------------------
@@ -144,6 +147,8 @@ class World:
         for log in (self.ur_log, self.frame_log):
             log.unlink(missing_ok=True)
         self.started_at = time.monotonic()
+        self._nice = os.getpriority(os.PRIO_PROCESS, 0)
+        self.config.realtime.policy("path_process").apply("the path's process")   # threads started now inherit it
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
@@ -228,6 +233,7 @@ class World:
     def realtime(self) -> dict[str, str]:
         """What each role runs with ("SCHED_FIFO 80", "SCHED_OTHER (... not permitted)"), read back from the OS."""
         return {"path": (self.path.realtime_applied if self.path is not None else None) or "not running",
+                "path_process": process_policy(os.getpid()),
                 "link_child": process_policy(self.link.child_pid if self.link is not None else None),
                 "ur_emulator": process_policy(self.emulator.pid if self.emulator is not None else None),
                 "radar_emulator": process_policy(self.modules.pid if self.modules is not None else None)}
@@ -348,6 +354,12 @@ class World:
             self.emulator.stop()
         self.motion = self.path = self.rig = self.modules = self.link = self.emulator = None
         self.data_ports, self.decoders, self.clis = {}, {}, {}
+        if self._nice is not None:
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, self._nice)
+            except OSError:
+                pass
+            self._nice = None
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
