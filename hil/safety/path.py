@@ -219,6 +219,7 @@ class SafetyPath:
         for p in self._ports.values():
             by_fd[p.port.fileno()] = p
             poller.register(p.port.fileno(), select.POLLIN)
+        ticked: float | None = None
         while True:
             now = time.monotonic()
             deadline = sup.next_deadline(now)
@@ -226,7 +227,9 @@ class SafetyPath:
             held = [p.last_data + LINE_IDLE_S for p in by_fd.values() if p.decoder.holding]
             if held:
                 wait = min(wait, min(held) - now)
-            ready = poller.poll(None if wait == math.inf else max(0, math.ceil(wait * 1000.0)))
+            # a real-time thread must never spin: a deadline that did not move on after its tick waits a millisecond
+            floor_ms = 1 if deadline is not None and ticked is not None and deadline <= ticked else 0
+            ready = poller.poll(None if wait == math.inf else max(floor_ms, math.ceil(wait * 1000.0)))
             now = time.monotonic()
             self._take_robot_state(now)
             for fd, flags in ready:
@@ -246,6 +249,7 @@ class SafetyPath:
             self._poll_rejections(now)
             if deadline is not None and deadline <= now:
                 self._dispatch(sup.on_tick(now, deadline), None)
+                ticked = deadline
             if self.collect_garbage and gc.get_count()[0] >= GC_PENDING_OBJECTS:
                 started = time.perf_counter()
                 gc.collect(1)

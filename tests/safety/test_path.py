@@ -10,13 +10,18 @@ hold those rules to their defaults; this test is about the wiring.
 
 from __future__ import annotations
 
+import os
 import time
+import tty
 
 import numpy as np
 import pytest
 
 from fixtures.robot import emulator_events, wait_for
+from hil.errors import DeviceDisconnected
 from hil.radar.cli import RadarCli
+from hil.radar.frames import Frame, encode_frame
+from hil.radar.port import DATA_BAUD, open_serial
 from hil.radar.reader import FrameReader
 from hil.radar.scene import BackAndForth, Person, Scene, StaticPose, room
 from hil.robot.kinematics import arm_for_series, forward
@@ -26,6 +31,7 @@ from hil.safety.config import safety_config_from_text
 from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
+from tests.safety.ring import make_supervisor, robot_state
 
 WALK_SPEED_MPS = 1.5
 FAR_M, NEAR_M = 9.0, 1.0
@@ -129,3 +135,103 @@ def test_a_dead_host_stops_the_arm_through_the_watchdog(ring):
     assert "watchdog" in str(stopped[-1])
     kick_times = np.array([e["t"] for e in emulator_events(emulator, "command", name="clear")])
     assert stopped[-1]["t"] - kick_times.max() >= 1.0 / path.supervisor.config.robot.watchdog_hz - 0.01
+
+
+# The reactor on its own: real ptys read with pyserial on the path's thread, a link that records what it is handed.
+
+class RecordingLink:
+    """The `Link` the path drives: a fresh robot state on every call, and the commands in order."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[float, str, object]] = []
+
+    def state(self):
+        return robot_state(time.monotonic())
+
+    def __getattr__(self, name: str):
+        if name not in ("set_speed_fraction", "protective_stop", "unlock_protective_stop", "set_watchdog",
+                        "kick_watchdog"):
+            raise AttributeError(name)
+        return lambda *args: self.commands.append((time.monotonic(), name, args[0] if args else None))
+
+
+@pytest.fixture
+def ptys():
+    """Six raw pty pairs: (the writer's fd, the data port as the path opens it) per slot."""
+    pairs = []
+    for slot in range(6):
+        master, slave = os.openpty()
+        tty.setraw(master)
+        port = open_serial(os.ttyname(slave), DATA_BAUD, timeout_s=0, name=f"slot {slot} data")
+        os.close(slave)
+        pairs.append((master, port))
+    yield pairs
+    for master, port in pairs:
+        port.close()
+        try:
+            os.close(master)
+        except OSError:
+            pass
+
+
+def running_path(ptys, tmp_path, config=None) -> tuple[SafetyPath, RecordingLink]:
+    link = RecordingLink()
+    sup = make_supervisor(config)
+    path = SafetyPath(sup, link, log=DecisionLog(tmp_path / "decisions.jsonl", log_header(sup)))
+    for slot, (_, port) in enumerate(ptys):
+        path.attach_port(slot, port)
+    return path.start(), link
+
+
+def send_frames(ptys, number: int) -> None:
+    for master, _ in ptys:
+        os.write(master, encode_frame(Frame(number, points=np.zeros((0, 4), np.float32))))
+
+
+def test_the_path_reads_its_ports_and_decides_each_frame_as_it_completes(ptys, tmp_path):
+    path, link = running_path(ptys, tmp_path)
+    try:
+        for number in range(1, 4):
+            send_frames(ptys, number)
+            time.sleep(0.05)
+        wait_for(lambda: path.counters(5).frames == 3, 5.0, "three frames on every port")
+    finally:
+        path.stop()
+    assert [path.counters(s).frames for s in range(6)] == [3] * 6
+    assert len(path.latencies_s()) == 18 and not path.errors
+    frames = [r for r in read_log(tmp_path / "decisions.jsonl").records if r.event == "frame"]
+    assert len(frames) == 18
+    assert all(r.t <= r.extra["decided_at"] <= r.extra["handed_at"] for r in frames)
+    assert any(name == "kick_watchdog" for _, name, _ in link.commands)
+
+
+def test_a_stalled_path_finds_its_frames_late_and_stops_for_the_overrun(ptys, tmp_path):
+    path, link = running_path(ptys, tmp_path)
+    try:
+        send_frames(ptys, 1)
+        wait_for(lambda: path.counters(5).frames == 1, 5.0, "the first frames")
+        path.stall(2 * path.supervisor.deadline_s)
+        time.sleep(0.01)
+        send_frames(ptys, 2)                                # they wait on the ports while the thread sleeps
+        wait_for(lambda: path.supervisor.overruns, 5.0, "the overrun")
+    finally:
+        path.stop()
+    overrun = [r for r in read_log(tmp_path / "decisions.jsonl").records if "overran its" in r.reason]
+    assert overrun and all(r.mode is Mode.STOP for r in overrun)
+    stalled_kicks = [t for t, name, _ in link.commands if name == "kick_watchdog"]
+    assert np.diff(stalled_kicks).max() >= 2 * path.supervisor.deadline_s - 0.005   # no kick while it slept
+
+
+def test_a_vanished_port_is_an_error_the_path_survives(ptys, tmp_path):
+    path, _ = running_path(ptys, tmp_path)
+    try:
+        send_frames(ptys, 1)
+        wait_for(lambda: path.counters(5).frames == 1, 5.0, "the first frames")
+        os.close(ptys[2][0])                                # the module's end goes away, as on an unplug
+        wait_for(lambda: path.errors, 5.0, "the lost port reported")
+        send_frames(ptys[:2], 2)
+        wait_for(lambda: path.counters(1).frames == 2, 5.0, "the other ports still read")
+        assert path.running
+    finally:
+        path.stop()
+    assert isinstance(path.errors[0], DeviceDisconnected) and "slot 2 data" in str(path.errors[0])
