@@ -10,9 +10,11 @@ with the unmodified `FrameReader`, as the host does. From the emulator's frame l
 - host arrival: the reader's arrival time of a frame's last byte minus the time the emulator wrote it (pty + reader),
 - the child process's CPU use (share of one core) while six modules stream.
 
+The child runs with the scheduling the scenario world gives the emulators (the safety config's `[realtime]
+emulators`, `--realtime POLICY` for another); `--hogs N` starts N CPU-bound processes beside it.
 Target: jitter p99 <= 2 ms.
 
-    .venv/bin/python bench/bench_emulator_jitter.py [--seconds S] [--rates 10,30] [--local]
+    .venv/bin/python bench/bench_emulator_jitter.py [--seconds S] [--rates 10,30] [--local] [--hogs N] [--realtime P]
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from __future__ import annotations
 import argparse
 import os
 import queue
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -28,6 +32,7 @@ from hil.radar.cli import RadarCli
 from hil.radar.emulator.host import LocalModules, ModuleProcess
 from hil.radar.reader import FrameReader
 from hil.radar.scene import make_scene
+from hil.safety.config import load_safety_config
 from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
@@ -54,9 +59,9 @@ def stats_ms(values: np.ndarray) -> str:
     return f"p50 {p50:6.3f} ms  p99 {p99:6.3f} ms  max {a.max():6.3f} ms  (n = {len(a)})"
 
 
-def run_rate(rate_hz: float, seconds: float, local: bool) -> None:
+def run_rate(rate_hz: float, seconds: float, local: bool, realtime: str) -> None:
     scene = make_scene("default")
-    host = LocalModules(SLOTS, scene=scene) if local else ModuleProcess(SLOTS, scene=scene)
+    host = LocalModules(SLOTS, scene=scene) if local else ModuleProcess(SLOTS, scene=scene, realtime=realtime)
     clis, readers, arrivals = [], [], {s: queue.Queue() for s in SLOTS}
     try:
         for slot in SLOTS:
@@ -94,8 +99,9 @@ def run_rate(rate_hz: float, seconds: float, local: bool) -> None:
             late += int(np.sum(last - due > 0.002))
         jitter_all = np.concatenate(jitter)
         load = os.getloadavg()[0]
-        print(f"-- six modules at {rate_hz:g} frames/s, {seconds:g} s, {'threads here' if local else 'child process'}:"
-              f" {frames} frames (machine load average {load:.2f})")
+        where = "threads here" if local else f"child process, {realtime}"
+        print(f"-- six modules at {rate_hz:g} frames/s, {seconds:g} s, {where}: {frames} frames (machine load "
+              f"average {load:.2f})")
         print(f"   jitter |last byte - due|       {stats_ms(jitter_all)}")
         print(f"   period deviation               {stats_ms(np.concatenate(period_dev))}")
         print(f"   ... net of frame sizes         {stats_ms(np.concatenate(period_net))}")
@@ -117,9 +123,17 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="measured time per rate (default 20 s)")
     parser.add_argument("--rates", default="10,30", help="frame rates to measure, frames/s (default 10,30)")
     parser.add_argument("--local", action="store_true", help="run the modules as threads in this process")
+    parser.add_argument("--hogs", type=int, default=0, help="CPU-bound processes beside the emulator (default 0)")
+    parser.add_argument("--realtime", default=load_safety_config().realtime.emulators,
+                        help="the child's scheduling (default: the safety config's, %(default)s)")
     args = parser.parse_args()
-    for rate in (float(r) for r in args.rates.split(",")):
-        run_rate(rate, args.seconds, args.local)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.hogs)]
+    try:
+        for rate in (float(r) for r in args.rates.split(",")):
+            run_rate(rate, args.seconds, args.local, args.realtime)
+    finally:
+        for hog in hogs:
+            hog.kill()
     return 0
 
 
