@@ -4,7 +4,7 @@ A rig file (`rigs/emulated.toml` is the default, `rigs/bench.toml` a template) s
 description it carries, the USB location of the hub, each slot's serial ports and CP2105 serial, the sequencer, and
 the robot's address. Drivers say *how* to talk to them. Tests and the `hil` command ask for a device by what it is.
 An optional `[timing]` table overrides the board's bring-up timing for this rig (a slow host, or emulators that need
-no settle time); the bring-up itself (`Rig`) lives in `hil.bringup`.
+no settle time); an optional `[can]` table names the safety channel's bus (`hil.can.resource`); the bring-up itself (`Rig`) lives in `hil.bringup`.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import ipaddress
 from dataclasses import dataclass
 from pathlib import Path
 
+from hil.can.resource import CanResource, parse_can
 from hil.errors import InputError
 from hil.tomlfile import TomlTable, load_toml
 from pcb_tools.board import POWER_SWITCHING, Board, Timing, load_board
@@ -72,6 +73,7 @@ class RigDescription:
     robot: RobotResource
     emulation: Emulation
     timing: Timing | None = None     # the board's timing with this rig's overrides (None: the board's)
+    can: CanResource | None = None   # the safety channel on CAN (`[can]`); None: the rig has none
 
     def __post_init__(self) -> None:
         if self.timing is None:
@@ -159,9 +161,10 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
         t.get("dwell_s", float, bt.dwell_s, *non_negative),
     )
     t.finish()
+    can = parse_can(top.table("can"), kind == "emulated") if top.has("can") else None
     top.finish()
     return RigDescription(path, name, kind, board, hub_location, firmware, tuple(ports), sequencer, robot, emulation,
-                          timing)
+                          timing, can)
 
 
 def _is_location(v: str) -> bool:

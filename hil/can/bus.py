@@ -105,6 +105,7 @@ class BusPort(can.BusABC):
         self._rx: queue.Queue[can.Message] = queue.Queue()
         self._tx: deque[can.Message] = deque()
         self.counters = PortCounters()
+        self.error_frames = False          # a recorder's port: error frames arrive as python-can error messages
         self._closed = False
         super().__init__(channel=f"{bus.name}:{name}")
 
@@ -261,6 +262,9 @@ class EmulatedBus:
         for other in self._ports:
             if other is not port:
                 other.counters.rec = min(255, other.counters.rec + 1)
+                if other.error_frames:
+                    other._rx.put(can.Message(timestamp=time.monotonic(), is_error_frame=True, arbitration_id=0,
+                                              is_extended_id=False, channel=self.name, data=bytes(8)))
         if port.counters.tec >= BUS_OFF_TEC:
             port.counters.bus_off = True
             for m in port._tx:

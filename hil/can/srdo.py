@@ -258,6 +258,8 @@ class DemandChecker:
             return Fault.SRVT
         if now_s - self.last_valid_s > self.params.sct_ms / 1000.0:
             self.valid_since_s = None
+            self.last_valid_s = now_s          # one fault per SCT without a valid pair; the counter resyncs
+            self.last_counter = None
             return Fault.SCT
         return None
 

@@ -1,0 +1,274 @@
+"""The host's side of the safety channel, on any python-can bus: bring-up over SDO/NMT, then the demand SRDO.
+
+`open_bus(resource)` opens the bus the rig's `[can]` section names (`socketcan` on can0, `slcan` on an adapter's
+port, ...) and, for slcan, asks the adapter its version so an adapter that answers BEL or nothing fails at once.
+`SafetyChannel(bus, resource).bring_up()` reads the module's identity (0x1018), configuration valid flag (0x13FE),
+signatures (0x13FF) and SRDO timing (0x1301/0x1302) over SDO with canopen, raises `BringUpError` naming the first
+mismatch, starts the module (NMT), and starts its sender thread: the demand SRDO every refresh time and at once on
+every change, with the reset request until the module reports its latch cleared.
+
+`demand(state)` only stores the state and wakes the sender: the supervisor's thread never waits on the bus. The
+module's status SRDO (checked as a pair: inversion, SRVT) and heartbeat are tracked in `module` (a `ModuleView`).
+A bus that fails under the sender (a port that vanished) is reported once in `error` and retried every refresh.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import can
+import canopen
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from hil.can.params import ChannelParams
+from hil.can.resource import CanResource
+from hil.can.signature import expected_signatures
+from hil.can.srdo import STATUS_LENGTH, Demand, Fault, PairChecker, State, Status, StatusFlags, pair
+from hil.errors import BringUpError, DeviceDisconnected, DeviceError
+
+SDO_TIMEOUT_S = 0.5
+NMT_STATES = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
+
+
+def open_bus(resource: CanResource, channel: str | None = None) -> can.BusABC:
+    """The python-can bus the resource names (`channel` overrides it: the emulated adapter's pty)."""
+    chan = channel or resource.channel
+    where = f"CAN {resource.interface}:{chan}"
+    kwargs: dict = {"interface": resource.interface, "channel": chan, "bitrate": resource.params.bitrate}
+    if resource.interface == "slcan":
+        kwargs["sleep_after_open"] = resource.sleep_after_open_s
+    try:
+        bus = can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError) as err:
+        raise BringUpError(f"cannot open the CAN interface: {err}", where=where) from None
+    if resource.interface == "slcan":
+        try:
+            version = bus.get_version(1.0)
+        except can.CanError as err:
+            bus.shutdown()
+            raise BringUpError(f"the slcan adapter failed: {err}", where=where) from None
+        if version == (None, None):
+            bus.shutdown()
+            raise BringUpError("the slcan adapter did not answer 'V' with its version within 1 s (it answered BEL "
+                               "or nothing: not an slcan adapter, or it refuses commands)", where=where)
+    return bus
+
+
+@dataclass
+class ModuleView:
+    """What the host last heard from the module."""
+
+    status: Status | None = None
+    status_at: float | None = None
+    nmt_state: int | None = None
+    heartbeat_at: float | None = None
+    pair_faults: dict[str, int] = field(default_factory=dict)     # the module's SRDO pairs that failed the check
+    boot_ups: int = 0
+
+
+class SafetyChannel:
+    """The demand SRDO producer and the module's consumer, on one python-can bus."""
+
+    def __init__(self, bus: can.BusABC, resource: CanResource) -> None:
+        self.bus = bus
+        self.resource = resource
+        self.params: ChannelParams = resource.params
+        self.where = f"{resource.describe()} node {self.params.module_node_id}"
+        self.network = canopen.Network(bus)
+        self.node = self.network.add_node(self.params.module_node_id)
+        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+        self.node.sdo.MAX_RETRIES = 1
+        self.module = ModuleView()
+        self.error: DeviceError | None = None
+        self.sent_pairs = 0
+        self.changes: list[tuple[float, State]] = []       # when each new state's first pair was written
+        self._state = State.STOP
+        self._reset = False
+        self._counter = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._status_pairs = PairChecker(self.params.status_cob_ids, STATUS_LENGTH, self.params.srvt_ms / 1000.0)
+        self._thread: threading.Thread | None = None
+        for cob in self.params.status_cob_ids:
+            self.network.subscribe(cob, self._on_status)
+        self.network.subscribe(0x700 + self.params.module_node_id, self._on_heartbeat)
+        self.network.connect()
+        assert self.network.notifier is not None
+        self.network.notifier.add_listener(_BusErrors(self))
+
+    # ---- bring-up ------------------------------------------------------------------------------------------------
+
+    def _upload(self, index: int, sub: int, what: str) -> int:
+        try:
+            raw = self.node.sdo.upload(index, sub)
+        except SdoCommunicationError:
+            raise BringUpError(f"no SDO answer for 0x{index:04X}sub{sub} ({what}) within {SDO_TIMEOUT_S} s, tried "
+                               "twice: is the module powered, on this bus, at this bit rate and node id?",
+                               where=self.where) from None
+        except SdoAbortedError as err:
+            raise BringUpError(f"SDO upload of 0x{index:04X}sub{sub} ({what}) aborted: {err}", where=self.where) \
+                from None
+        except can.CanError as err:
+            raise BringUpError(f"the bus failed during SDO ({what}): {err}", where=self.where) from None
+        return int.from_bytes(raw, "little")
+
+    def check_module(self) -> dict[str, int]:
+        """Read the module's identity and safety configuration; BringUpError naming the first mismatch."""
+        r = self.resource
+        found = {name: self._upload(0x1018, sub, name) for sub, name in
+                 ((1, "vendor id"), (2, "product code"), (3, "revision"), (4, "serial number"))}
+        expected = {"vendor id": r.vendor_id, "product code": r.product_code, "revision": r.revision,
+                    "serial number": r.serial}
+        for name, want in expected.items():
+            if want is not None and found[name] != want:
+                raise BringUpError(f"identity mismatch: {name} is 0x{found[name]:08X}, the rig expects 0x{want:08X}",
+                                   where=self.where)
+        valid = self._upload(0x13FE, 0, "configuration valid")
+        if valid != 0xA5:
+            raise BringUpError(f"safety configuration not valid: 0x13FE is 0x{valid:02X}, expected 0xA5",
+                               where=self.where)
+        signatures = r.signatures or expected_signatures(self.params)
+        for n in (1, 2):
+            got = self._upload(0x13FF, n, f"signature of SRDO {n}")
+            if got != signatures[n - 1]:
+                raise BringUpError(f"safety configuration signature mismatch: SRDO {n} is 0x{got:04X}, the rig "
+                                   f"expects 0x{signatures[n - 1]:04X}", where=self.where)
+        p = self.params
+        checks = ((0x1301, 2, "SCT of the demand SRDO", p.sct_ms), (0x1301, 3, "SRVT of the demand SRDO", p.srvt_ms),
+                  (0x1301, 5, "COB-ID 1 of the demand SRDO", p.demand_cob_ids[0]),
+                  (0x1301, 6, "COB-ID 2 of the demand SRDO", p.demand_cob_ids[1]),
+                  (0x1302, 5, "COB-ID 1 of the status SRDO", p.status_cob_ids[0]),
+                  (0x1302, 6, "COB-ID 2 of the status SRDO", p.status_cob_ids[1]))
+        for index, sub, what, want in checks:
+            got = self._upload(index, sub, what)
+            if got != want:
+                raise BringUpError(f"{what} is {got}, the rig expects {want}", where=self.where)
+        found["signature 1"], found["signature 2"] = signatures
+        return found
+
+    def bring_up(self, timeout_s: float = 2.0) -> dict[str, int]:
+        """Check the module, start it (NMT), start sending STOP with the reset request, and wait for its latch to
+        clear (the module takes a reset after one SCT of valid stream). Returns what the module reported."""
+        found = self.check_module()
+        self.node.nmt.send_command(0x01)                     # NMT start the module
+        self.start()
+        self.request_reset()
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            s = self.module.status
+            if s is not None and not (s.flags & StatusFlags.LATCHED) and self.status_fresh():
+                return found
+            time.sleep(0.01)
+        s = self.module.status
+        state = NMT_STATES.get(self.module.nmt_state or -1, self.module.nmt_state)
+        detail = (f"its status: fault {_fault_name(s.fault)}, flags {int(s.flags):#x}" if s else
+                  f"no status SRDO (NMT state {state})")
+        raise BringUpError(f"the module did not clear its safe-state latch within {timeout_s} s after NMT start and "
+                           f"the reset request; {detail}", where=self.where)
+
+    # ---- the demand stream ---------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="can-safety-sender", daemon=True)
+            self._thread.start()
+
+    def demand(self, state: State) -> None:
+        """Ask for `state`: never blocks; a change goes out at once on the sender thread."""
+        with self._lock:
+            changed = state != self._state
+            self._state = State(state)
+        if changed:
+            self._wake.set()
+
+    def request_reset(self) -> None:
+        """Carry the reset request in the demands until the module reports its latch cleared."""
+        self._reset = True
+        self._wake.set()
+
+    @property
+    def demanded(self) -> State:
+        return self._state
+
+    def _run(self) -> None:
+        refresh = self.params.refresh_ms / 1000.0
+        last_sent: State | None = None
+        while not self._stop.is_set():
+            with self._lock:
+                state = self._state
+            s = self.module.status
+            if self._reset and s is not None and not (s.flags & StatusFlags.LATCHED) and self.status_fresh():
+                self._reset = False
+            self._counter = (self._counter + 1) & 0xFF
+            demand = Demand(state, self._counter, self.params.module_node_id, self.params.host_address, self._reset)
+            try:
+                for cob_id, data in pair(self.params.demand_cob_ids, demand.payload()):
+                    self.network.send_message(cob_id, data)
+                self.sent_pairs += 1
+                if state != last_sent:
+                    self.changes.append((time.monotonic(), state))
+                    last_sent = state
+            except (can.CanError, OSError, ValueError) as err:
+                if self.error is None:
+                    self.error = DeviceDisconnected(f"sending the demand SRDO failed: {err}", where=self.where)
+            self._wake.wait(refresh)
+            self._wake.clear()
+
+    def gfc(self) -> None:
+        """The global fail-safe command: every safety node takes its safe state (and latches it) at once."""
+        self.network.send_message(0x001, b"")
+
+    # ---- what comes back -----------------------------------------------------------------------------------------
+
+    def _on_status(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        result = self._status_pairs.feed(can_id, bytes(data), time.monotonic())
+        if isinstance(result, Fault):
+            self.module.pair_faults[result.name] = self.module.pair_faults.get(result.name, 0) + 1
+        elif result is not None:
+            status = Status.from_payload(result)
+            if status is not None and status.source == self.params.module_node_id:
+                self.module.status, self.module.status_at = status, time.monotonic()
+
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) >= 1:
+            self.module.nmt_state = data[0] & 0x7F
+            self.module.heartbeat_at = time.monotonic()
+            if data[0] == 0:
+                self.module.boot_ups += 1
+
+    def status_fresh(self, now: float | None = None) -> bool:
+        at = self.module.status_at
+        now = time.monotonic() if now is None else now
+        return at is not None and now - at <= self.params.status_sct_ms / 1000.0
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        try:
+            self.network.disconnect()
+        except (can.CanError, OSError):
+            pass
+
+
+class _BusErrors(can.Listener):
+    """Takes the receive thread's bus errors (a vanished port) so they are reported once, not as a traceback."""
+
+    def __init__(self, channel: SafetyChannel) -> None:
+        self.channel = channel
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        if self.channel.error is None:
+            self.channel.error = DeviceDisconnected(f"receiving failed: {exc}", where=self.channel.where)
+        time.sleep(0.1)                 # the notifier retries: keep a dead port from spinning
+
+
+def _fault_name(fault: Fault | int) -> str:
+    return fault.name if isinstance(fault, Fault) else f"0x{fault:02X}"

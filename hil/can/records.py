@@ -1,0 +1,270 @@
+"""CAN traffic records: a python-can log writer for a bus, and a decoder that reads such a file back as the channel.
+
+`CanRecorder(port, path)` writes every frame (and error frame) a port receives with python-can's `can.Logger`
+(candump `.log`, `.asc`, `.blf`, `.csv` by the suffix). `decode_log(path, params)` reads a file back
+(candump `.log` line by line, so a damaged line is reported and the next one read; other formats through
+`can.LogReader`) and names each frame: NMT, GFC, the demand and status SRDOs (each pair checked: inversion,
+SRVT, counter, addresses), heartbeat, SDO, EMCY, error frames; `faults` lists what broke a rule, with its time.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from hil.can.params import GFC_COB_ID, ChannelParams
+from hil.can.srdo import (
+    DEMAND_LENGTH, STATUS_LENGTH, Fault, PairChecker, Status, decode_demand, state_code,
+)
+from hil.errors import InputError
+
+NMT_COMMANDS = {0x01: "start", 0x02: "stop", 0x80: "pre-operational", 0x81: "reset node", 0x82: "reset communication"}
+HEARTBEAT_STATES = {0x00: "boot-up", 0x04: "stopped", 0x05: "operational", 0x7F: "pre-operational"}
+SDO_CLIENT = {0x40: "upload request", 0x20: "download request", 0x60: "segment upload request"}
+_CANDUMP = re.compile(r"^\((\d+(?:\.\d+)?)\)\s+(\S+)\s+([0-9A-Fa-f]{1,8})#(R\d?|[0-9A-Fa-f]*)(?:\s+[RT])?\s*$")
+
+
+class CanRecorder:
+    """Writes what one bus port receives to a python-can log file until `close()`."""
+
+    def __init__(self, port: can.BusABC, path: str | Path) -> None:
+        self.path = Path(path)
+        self.port = port
+        if hasattr(port, "error_frames"):
+            port.error_frames = True
+        self.writer = can.Logger(str(self.path))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="can-recorder", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.port.recv(timeout=0.05)
+            except can.CanError:
+                return
+            if msg is not None:
+                self.writer.on_message_received(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.writer.stop()
+        self.port.shutdown()
+
+
+@dataclass
+class Record:
+    t: float
+    can_id: int
+    kind: str              # nmt, gfc, demand, demand-inverted, status, status-inverted, heartbeat, sdo, emcy, error, other
+    text: str
+    data: str = ""
+
+
+@dataclass
+class Decoded:
+    path: str
+    records: list[Record] = field(default_factory=list)
+    faults: list[dict[str, Any]] = field(default_factory=list)
+    unreadable: list[str] = field(default_factory=list)
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in self.records:
+            out[r.kind] = out.get(r.kind, 0) + 1
+        return out
+
+    def as_json(self) -> dict[str, Any]:
+        return {"file": self.path, "counts": self.counts(), "faults": self.faults, "unreadable": self.unreadable,
+                "records": [asdict(r) for r in self.records]}
+
+
+def read_messages(path: str | Path) -> tuple[list[can.Message], list[str]]:
+    """The messages in a log file and the lines that could not be read; InputError if the file cannot be read."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such CAN log file", path=str(path))
+    messages: list[can.Message] = []
+    bad: list[str] = []
+    if path.suffix.lower() == ".log":
+        try:
+            text = path.read_bytes().decode("utf-8", errors="replace")
+        except OSError as err:
+            raise InputError(f"cannot read: {err.strerror}", path=str(path)) from None
+        for number, line in enumerate(text.splitlines(), 1):
+            if not line.strip():
+                continue
+            msg = _candump_line(line)
+            if msg is None:
+                bad.append(f"{path}:{number}: not a candump line: {line[:80]!r}")
+            else:
+                messages.append(msg)
+        return messages, bad
+    try:
+        for msg in can.LogReader(str(path)):
+            messages.append(msg)
+    except (ValueError, KeyError, IndexError, OSError, EOFError, TypeError) as err:
+        if not messages:
+            raise InputError(f"not a readable CAN log ({type(err).__name__}: {err})", path=str(path)) from None
+        bad.append(f"{path}: stopped after {len(messages)} frames: {type(err).__name__}: {err}")
+    except Exception as err:  # the readers of binary formats raise their own errors on damaged files
+        if not messages:
+            raise InputError(f"not a readable CAN log ({type(err).__name__}: {err})", path=str(path)) from None
+        bad.append(f"{path}: stopped after {len(messages)} frames: {type(err).__name__}: {err}")
+    return messages, bad
+
+
+def _candump_line(line: str) -> can.Message | None:
+    m = _CANDUMP.match(line.strip())
+    if not m:
+        return None
+    stamp, channel, ident, body = m.groups()
+    can_id = int(ident, 16)
+    extended = len(ident) > 3
+    if extended and can_id & 0x20000000:
+        return can.Message(timestamp=float(stamp), is_error_frame=True, arbitration_id=can_id & 0x1FFFFFFF,
+                           channel=channel)
+    if can_id > (0x1FFFFFFF if extended else 0x7FF):
+        return None
+    if body.startswith("R"):
+        dlc = int(body[1:]) if len(body) > 1 else 0
+        return can.Message(timestamp=float(stamp), arbitration_id=can_id, is_extended_id=extended,
+                           is_remote_frame=True, dlc=min(dlc, 8), channel=channel)
+    if len(body) % 2 or len(body) > 16:
+        return None
+    return can.Message(timestamp=float(stamp), arbitration_id=can_id, is_extended_id=extended,
+                       data=bytes.fromhex(body), channel=channel)
+
+
+def decode_log(path: str | Path, params: ChannelParams | None = None) -> Decoded:
+    p = params or ChannelParams()
+    messages, bad = read_messages(path)
+    out = Decoded(str(path), unreadable=bad)
+    demand_pairs = PairChecker(p.demand_cob_ids, DEMAND_LENGTH, p.srvt_ms / 1000.0)
+    status_pairs = PairChecker(p.status_cob_ids, STATUS_LENGTH, p.srvt_ms / 1000.0)
+    last_counter: int | None = None
+    last_valid: float | None = None
+    last_status_fault = Fault.NONE
+
+    def fault(t: float, what: str, detail: str) -> None:
+        out.faults.append({"t": t, "fault": what, "detail": detail})
+
+    node = p.module_node_id
+    for msg in messages:
+        t = float(msg.timestamp)
+        data = bytes(msg.data)
+        cid = msg.arbitration_id
+        if msg.is_error_frame:
+            out.records.append(Record(t, cid, "error", "error frame"))
+            fault(t, "error_frame", "a bit error on the bus (the frame is resent)")
+            continue
+        if msg.is_extended_id or msg.is_remote_frame:
+            out.records.append(Record(t, cid, "other", "remote frame" if msg.is_remote_frame else "extended frame",
+                                      data.hex()))
+            continue
+        if cid == 0x000:
+            text = (f"NMT {NMT_COMMANDS.get(data[0], f'command 0x{data[0]:02X}')} node {data[1]}" if len(data) == 2
+                    else "NMT (malformed)")
+            out.records.append(Record(t, cid, "nmt", text, data.hex()))
+        elif cid == GFC_COB_ID:
+            out.records.append(Record(t, cid, "gfc", "global fail-safe command", data.hex()))
+            fault(t, "GFC", "global fail-safe command")
+        elif cid in p.demand_cob_ids:
+            if last_valid is not None and t - last_valid > p.sct_ms / 1000.0:
+                fault(t, "SCT", f"{(t - last_valid) * 1000:.1f} ms without a valid demand (SCT {p.sct_ms} ms)")
+                last_counter = None
+            checked = demand_pairs.feed(cid, data, t)
+            inverted = cid == p.demand_cob_ids[1]
+            text = "demand (inverted)" if inverted else "demand"
+            if isinstance(checked, Fault):
+                fault(t, checked.name, f"demand pair at 0x{cid:03X}")
+            elif checked is not None:
+                demand = decode_demand(checked)
+                if isinstance(demand, Fault):
+                    fault(t, demand.name, "demand fields")
+                else:
+                    text = (f"demand {demand.state.name} counter {demand.counter} to node {demand.destination} "
+                            f"from {demand.source}{' reset' if demand.reset else ''}")
+                    if demand.destination != node:
+                        fault(t, "ADDRESS", f"demand for node {demand.destination}")
+                    elif demand.source != p.host_address:
+                        fault(t, "SOURCE", f"demand from address {demand.source}")
+                    elif last_counter is not None and demand.counter == last_counter:
+                        fault(t, "REPETITION", f"counter {demand.counter} again")
+                    elif last_counter is not None and demand.counter != (last_counter + 1) & 0xFF:
+                        fault(t, "SEQUENCE", f"counter {last_counter} -> {demand.counter}")
+                    last_counter = demand.counter
+                    last_valid = t
+            elif not inverted:
+                state = state_code(data[0]) if data else None
+                text = f"demand {state.name if state else '?'} (normal frame)"
+            out.records.append(Record(t, cid, "demand-inverted" if inverted else "demand", text, data.hex()))
+        elif cid in p.status_cob_ids:
+            checked = status_pairs.feed(cid, data, t)
+            inverted = cid == p.status_cob_ids[1]
+            text = "status (inverted)" if inverted else "status"
+            if isinstance(checked, Fault):
+                fault(t, checked.name, f"status pair at 0x{cid:03X}")
+            elif checked is not None:
+                s = Status.from_payload(checked)
+                if s is not None:
+                    f = s.fault if isinstance(s.fault, Fault) else Fault.NONE
+                    text = (f"status outputs 0x{int(s.outputs):X} applied {s.applied.name} fault "
+                            f"{f.name} last counter {s.last_counter}")
+                    if f != last_status_fault and f not in (Fault.NONE,):
+                        fault(t, f"module:{f.name}", "the module reports its safe state")
+                    last_status_fault = f
+            out.records.append(Record(t, cid, "status-inverted" if inverted else "status", text, data.hex()))
+        elif 0x701 <= cid <= 0x77F:
+            state = HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}") if data else "?"
+            out.records.append(Record(t, cid, "heartbeat", f"heartbeat node {cid - 0x700}: {state}", data.hex()))
+            if data and data[0] == 0:
+                fault(t, "boot-up", f"node {cid - 0x700} booted (reset)")
+        elif 0x581 <= cid <= 0x5FF or 0x601 <= cid <= 0x67F:
+            out.records.append(Record(t, cid, "sdo", _sdo_text(cid, data), data.hex()))
+        elif 0x081 <= cid <= 0x0FF:
+            out.records.append(Record(t, cid, "emcy", f"EMCY node {cid - 0x80}", data.hex()))
+        else:
+            out.records.append(Record(t, cid, "other", f"0x{cid:03X}", data.hex()))
+    return out
+
+
+def _sdo_text(cid: int, data: bytes) -> str:
+    client = cid >= 0x600
+    node = cid - (0x600 if client else 0x580)
+    if len(data) < 4:
+        return f"SDO {'request' if client else 'response'} node {node} (short)"
+    cs = data[0] & 0xE0
+    index = int.from_bytes(data[1:3], "little")
+    sub = data[3]
+    if client:
+        what = SDO_CLIENT.get(cs, f"command 0x{data[0]:02X}")
+    elif data[0] == 0x80:
+        code = int.from_bytes(data[4:8], "little") if len(data) >= 8 else 0
+        what = f"abort 0x{code:08X}"
+    else:
+        what = "upload response" if cs == 0x40 else "download response" if cs == 0x60 else f"command 0x{data[0]:02X}"
+        if cs == 0x40 and data[0] & 0x02 and len(data) == 8:
+            size = 4 - ((data[0] >> 2) & 3) if data[0] & 0x01 else 4
+            what += f" = 0x{int.from_bytes(data[4:4 + size], 'little'):X}"
+    return f"SDO {what} 0x{index:04X}sub{sub} node {node}"
+
+
+def format_table(decoded: Decoded) -> str:
+    lines = [f"{decoded.path}: {len(decoded.records)} frames " +
+             " ".join(f"{k}={v}" for k, v in sorted(decoded.counts().items()))]
+    t0 = decoded.records[0].t if decoded.records else 0.0
+    for r in decoded.records:
+        lines.append(f"{r.t - t0:10.4f}  0x{r.can_id:03X}  {r.kind:<16} {r.text}")
+    lines.append(f"faults: {len(decoded.faults)}")
+    for f in decoded.faults:
+        lines.append(f"{f['t'] - t0:10.4f}  {f['fault']:<16} {f['detail']}")
+    for u in decoded.unreadable:
+        lines.append(f"unreadable: {u}")
+    return "\n".join(lines)

@@ -1,0 +1,61 @@
+"""The emulated CAN side of a cell: bus, USB-CAN adapter on a pty, safety I/O module, a rogue node and a recorder.
+
+`CanWorld(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
+python-can `slcan` bus; `on_outputs(outputs, t)` is the module's wiring (the robot's safety inputs);
+`inject(name)` starts a fault (`hil.can.faults`); the recorder writes every frame (and error frame) on the bus in
+a python-can log format (candump `.log`, `.asc`, `.blf` by the file's suffix).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hil.can import faults
+from hil.can.bus import EmulatedBus
+from hil.can.module import RESET_BY_SRDO, SafetyModule
+from hil.can.params import ChannelParams
+from hil.can.records import CanRecorder
+from hil.can.slcan import SlcanAdapter
+from hil.can.srdo import Outputs
+
+
+class CanWorld:
+    def __init__(self, params: ChannelParams | None = None, *,
+                 on_outputs: Callable[[Outputs, float], None] | None = None, log_path: str | Path | None = None,
+                 eds: str | Path | None = None, reset_source: int = RESET_BY_SRDO) -> None:
+        self.params = params or ChannelParams()
+        self.bus = EmulatedBus(self.params.bitrate)
+        self.recorder_tap = faults.DemandRecorder(self.params.demand_cob_ids)
+        self.bus.add_tap(self.recorder_tap)
+        self.recorder = CanRecorder(self.bus.attach("recorder"), log_path) if log_path else None
+        self.module = SafetyModule(self.bus.attach("module"), self.params, eds=eds, on_outputs=on_outputs,
+                                   reset_source=reset_source)
+        self.adapter = SlcanAdapter(self.bus, "slcan")
+        self.rogue = self.bus.attach("rogue")
+        self.injected: list[str] = []
+
+    @property
+    def channel(self) -> str:
+        return self.adapter.path
+
+    def inject(self, name: str, **args: Any) -> dict[str, Any]:
+        result = faults.inject(self, name, **args)
+        self.injected.append(name)
+        return result
+
+    def state(self) -> dict[str, Any]:
+        m = self.module
+        return {"outputs": int(m.outputs), "fault": m.fault.name, "latched": m.latched, "applied": m.applied.name,
+                "operational": m.operational, "bus_load": round(self.bus.load(), 4),
+                "error_frames": self.bus.error_frames, "adapter_plugged": self.adapter.plugged,
+                "faults": [f"{e.detail}" for e in m.faults()[-5:]], "injected": list(self.injected)}
+
+    def close(self) -> None:
+        self.adapter.close()
+        self.module.close()
+        self.rogue.shutdown()
+        if self.recorder is not None:
+            self.recorder.close()
+        self.bus.close()
