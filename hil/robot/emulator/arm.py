@@ -87,6 +87,7 @@ class Arm:
         self.motion = Motion("idle", done=True)
         self.braking: Braking | None = None
         self.protective_stop_at: float | None = None
+        self.reduced_tcp_speed_mps: float | None = None   # Reduced Mode's TCP limit while that input is low
         self._effective_fraction = 1.0
         self._qd_max = np.array(model.joint_max_speed_rad_s)
         self._q_min = np.array(model.joint_min_rad)
@@ -178,6 +179,12 @@ class Arm:
         self.safety_mode = SafetyMode.PROTECTIVE_STOP
         self.protective_stop_at = self.time_s
         self._brake("protective_stop")
+
+    def safeguard_stop(self) -> None:
+        """A category-2 safeguard stop (the Safeguard Stop input went low): brake along the path, power stays on."""
+        if self.safety_mode in (SafetyMode.NORMAL, SafetyMode.REDUCED):
+            self.safety_mode = SafetyMode.SAFEGUARD_STOP
+            self._brake("safeguard_stop")
 
     def emergency_stop(self, system: bool = False) -> None:
         """A category-1 emergency stop: brake, then power off at standstill; released only from outside."""
@@ -372,8 +379,11 @@ class Arm:
             if speed > limit:
                 scale = min(scale, limit / speed)
         tcp = float(np.linalg.norm(self._tcp_twist(self.q, qd)[:3]))
-        if tcp > self.model.max_tcp_speed_mps:
-            scale = min(scale, self.model.max_tcp_speed_mps / tcp)
+        tcp_limit = self.model.max_tcp_speed_mps
+        if self.reduced_tcp_speed_mps is not None:
+            tcp_limit = min(tcp_limit, self.reduced_tcp_speed_mps)
+        if tcp > tcp_limit:
+            scale = min(scale, tcp_limit / tcp)
         return scale
 
     def _joint_velocity(self, twist: np.ndarray) -> np.ndarray:

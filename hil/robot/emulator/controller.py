@@ -31,6 +31,7 @@ from hil.robot.emulator.arm import HOME_Q, UNLOCK_AFTER_S, Arm
 from hil.robot.emulator.dashboard import DashboardService
 from hil.robot.emulator.log import EventLog
 from hil.robot.emulator.rtde_server import RtdeService
+from hil.robot.emulator.safety_io import SafetyInputConfig, SafetyInputs
 from hil.robot.emulator.script import (
     COMMANDS, RegisterProtocol, Registers, ScriptAssembler, StatementProgram, command_args, is_register_protocol,
     register_offset,
@@ -73,6 +74,7 @@ class EmulatorConfig:
     serial_number: str = "20195500001"
     q: tuple[float, ...] = HOME_Q
     unlock_after_s: float = UNLOCK_AFTER_S  # UR's rule is 5 s; shorter only to keep tests of other things quick
+    safety_inputs: SafetyInputConfig = SafetyInputConfig()   # Safeguard Stop / Reset / Reduced Mode inputs
 
 
 @dataclass
@@ -109,6 +111,7 @@ class Controller:
         self.log = EventLog(config.log_path)
         self.arm = Arm(self.series.arm, self.period_s, config.q, config.unlock_after_s)
         self.registers = Registers()
+        self.safety_inputs = SafetyInputs(self, config.safety_inputs)
         self.digital_outputs = 0              # standard 0-7, configurable 8-15, tool 16-17
         self.analog_outputs = [0.0, 0.0]
         self.input_bits = 0                   # input_bit_registers 0..63
@@ -198,12 +201,14 @@ class Controller:
     def _step(self) -> None:
         self.tick += 1
         now = time.monotonic()
+        self.safety_inputs.step(now)
         program = self.program
         if program is not None and program.running and not self.paused:
             program.tick(now)
         self.arm.step()
         arm = self.arm
-        if program is not None and program.running and not self._arm_ready():
+        if (program is not None and program.running and not self._arm_ready()
+                and not (arm.safety_mode == SafetyMode.SAFEGUARD_STOP and self.paused)):
             program.stop(f"{SafetyMode(arm.safety_mode).name.lower()} / {RobotMode(arm.robot_mode).name.lower()}")
         modes = (arm.safety_mode, arm.robot_mode)
         if modes != self._modes:

@@ -54,8 +54,13 @@ class EmulatorProcess:
 
     def __init__(self, host: str | None = None, *, series: str = "e", log_path: str | Path | None = None,
                  log_decimation: int = 1, local_control: bool = False, unlock_after_s: float | None = None,
-                 config: EmulatorConfig | None = None) -> None:
+                 config: EmulatorConfig | None = None, can: bool = False, can_log: str | Path | None = None,
+                 safeguard_reset: str | None = None) -> None:
         base = config or EmulatorConfig()
+        self.can = can
+        self.can_log = can_log
+        self.can_channel: str | None = None         # the emulated slcan adapter's pty (with can=True)
+        self.safeguard_reset = safeguard_reset or base.safety_inputs.reset
         self._fixed_host = host
         self.host = host or base.host
         self.series = series
@@ -94,6 +99,11 @@ class EmulatorProcess:
             cmd += ["--log", str(self.log_path)]
         if self.local_control:
             cmd.append("--local-control")
+        cmd += ["--safeguard-reset", self.safeguard_reset]
+        if self.can:
+            cmd.append("--can")
+            if self.can_log is not None:
+                cmd += ["--can-log", str(self.can_log)]
         self._stderr_tail = []
         self._listening = queue.Queue()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -102,7 +112,9 @@ class EmulatorProcess:
         stderr = threading.Thread(target=self._read_stderr, args=(self._proc,), daemon=True)
         stderr.start()
         try:
-            if self._listening.get(timeout=START_TIMEOUT_S):
+            listening = self._listening.get(timeout=START_TIMEOUT_S)
+            if listening:
+                self.can_channel = listening.get("can_channel")
                 return True
         except queue.Empty:
             pass
@@ -218,3 +230,17 @@ class EmulatorProcess:
 
     def state(self) -> dict[str, Any]:
         return self.request("state")
+
+    def safety_inputs(self, **levels: bool) -> dict[str, Any]:
+        """Drive the safety input lines by hand (safeguard_a/b, reduced_a/b, reset); returns their state."""
+        return self.request("safety_inputs", **levels)
+
+    def safety_state(self) -> dict[str, Any]:
+        return self.request("safety_state")
+
+    def can_fault(self, name: str, **args: Any) -> dict[str, Any]:
+        """Inject a fault in the emulated CAN world (`hil.can.faults.FAULTS`); needs can=True."""
+        return self.request("can_fault", name=name, **args)
+
+    def can_state(self) -> dict[str, Any]:
+        return self.request("can_state")

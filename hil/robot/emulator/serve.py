@@ -20,6 +20,7 @@ from typing import Any
 
 from hil.errors import HilError, InputError
 from hil.robot.emulator.controller import SERIES, Controller, EmulatorConfig
+from hil.robot.emulator.safety_io import SafetyInputConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="refuse `unlock protective stop` for S seconds after the stop (UR: %(default)s)")
     parser.add_argument("--local-control", action="store_true",
                         help="answer the dashboard as a robot in local control (e-Series)")
+    parser.add_argument("--safeguard-reset", choices=("automatic", "input"), default=d.safety_inputs.reset,
+                        help="how the arm leaves Safeguard Stop: at once, or on the Safeguard Reset input")
+    parser.add_argument("--can", action="store_true",
+                        help="emulate the safety I/O module on CAN behind an slcan adapter on a pty, its outputs "
+                             "wired to the Safeguard Stop / Reduced Mode inputs (the pty is in the listening line)")
+    parser.add_argument("--can-log", metavar="FILE", help="with --can: record the bus (candump .log, .asc, .blf)")
     parser.add_argument("--control", action="store_true",
                         help="read fault-injection commands (JSON lines) on stdin; exit when stdin closes")
 
@@ -61,7 +68,8 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     return EmulatorConfig(host=args.host, series=args.series, rtde_port=args.rtde_port,
                           dashboard_port=args.dashboard_port, script_port=args.script_port,
                           secondary_port=args.secondary_port, log_path=args.log, log_decimation=args.log_decimation,
-                          remote_control=not args.local_control, unlock_after_s=args.unlock_after_s)
+                          remote_control=not args.local_control, unlock_after_s=args.unlock_after_s,
+                          safety_inputs=SafetyInputConfig(reset=args.safeguard_reset))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,20 +88,42 @@ def run(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
+    can_world = None
+    if getattr(args, "can", False):
+        from hil.can.world import CanWorld    # only an emulator with a CAN module pays for canopen
+        can_world = CanWorld(on_outputs=controller.safety_inputs.from_module, log_path=args.can_log)
     emit({"event": "listening", "host": config.host, "series": config.series, "pid": os.getpid(),
           "frequency_hz": controller.frequency_hz,
           "ports": {"rtde": config.rtde_port, "dashboard": config.dashboard_port, "script": config.script_port,
-                    "secondary": config.secondary_port}})
+                    "secondary": config.secondary_port},
+          **({"can_channel": can_world.channel} if can_world else {})})
     if args.control:
-        threading.Thread(target=_control, args=(controller, emit, done), name="control", daemon=True).start()
+        threading.Thread(target=_control, args=(controller, emit, done, can_world), name="control",
+                         daemon=True).start()
     try:
         done.wait()
     finally:
+        if can_world is not None:
+            can_world.close()
         controller.close()
     return 0
 
 
-def _control(controller: Controller, emit, done: threading.Event) -> None:
+def _extra_op(controller: Controller, can_world, op: str, request: dict[str, Any]) -> tuple[bool, Any]:
+    """The safety-input and CAN operations of the control channel: (handled, result)."""
+    if op == "safety_inputs":
+        controller.safety_inputs.set_lines(**request)
+        return True, controller.safety_inputs.snapshot()
+    if op == "safety_state":
+        return True, controller.safety_inputs.snapshot()
+    if op in ("can_fault", "can_state"):
+        if can_world is None:
+            raise ValueError("the emulator runs without --can")
+        return True, can_world.inject(request.pop("name"), **request) if op == "can_fault" else can_world.state()
+    return False, None
+
+
+def _control(controller: Controller, emit, done: threading.Event, can_world=None) -> None:
     for line in sys.stdin:
         if not line.strip():
             continue
@@ -108,7 +138,9 @@ def _control(controller: Controller, emit, done: threading.Event) -> None:
             emit({"id": ident, "ok": True, "result": {}})
             break
         try:
-            result = controller.fault(op, **request)
+            handled, result = _extra_op(controller, can_world, op, request)
+            if not handled:
+                result = controller.fault(op, **request)
             emit({"id": ident, "ok": True, "result": result})
         except Exception as err:  # a bad request must not end the channel
             emit({"id": ident, "ok": False, "error": f"{op}: {err}"})
