@@ -24,6 +24,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "hil.commands.safety",
     "hil.commands.robot",
     "hil.commands.demo",
+    "hil.commands.can",
 )
 
 
