@@ -77,6 +77,7 @@ class SafetyChannel:
         self.params: ChannelParams = resource.params
         self.where = f"{resource.describe()} node {self.params.module_node_id}"
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.05          # the receive thread's poll: a quick, clean stop
         self.node = self.network.add_node(self.params.module_node_id)
         self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
         self.node.sdo.MAX_RETRIES = 1

@@ -60,6 +60,7 @@ class SafetyModule:
         self.od = load_module_od(eds, node_id)
         self.node = canopen.LocalNode(node_id, self.od)
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.05          # the receive thread's poll: a quick, clean stop
         self.network.add_node(self.node)
         self.on_outputs = on_outputs
         self.serial_number = serial_number

@@ -1,0 +1,66 @@
+"""An emulated CAN world (bus, slcan adapter on a pty, safety I/O module) and a host channel brought up on it."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from hil.can.host import SafetyChannel, open_bus
+from hil.can.resource import CanResource
+from hil.can.world import CanWorld
+
+
+class Outputs:
+    """The module's output lines as the cabinet sees them, with the time of every change."""
+
+    def __init__(self) -> None:
+        self.changes: list[tuple[float, int]] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, outputs, t: float) -> None:
+        with self.lock:
+            self.changes.append((t, int(outputs)))
+
+    def low_after(self, t0: float) -> float | None:
+        """Seconds from t0 to the first moment every line was low (None: never)."""
+        with self.lock:
+            for t, o in self.changes:
+                if t >= t0 and o == 0:
+                    return t - t0
+        return None
+
+    def rose_after(self, t0: float) -> bool:
+        with self.lock:
+            return any(t > t0 and o != 0 for t, o in self.changes)
+
+
+@pytest.fixture
+def resource() -> CanResource:
+    return CanResource("slcan", "emulated", sleep_after_open_s=0.0)
+
+
+@pytest.fixture
+def cell(tmp_path, resource):
+    """(world, channel, outputs): the channel brought up and demanding RUN."""
+    outputs = Outputs()
+    world = CanWorld(resource.params, on_outputs=outputs, log_path=tmp_path / "can.log")
+    channel = SafetyChannel(open_bus(resource, world.channel), resource)
+    try:
+        channel.bring_up(timeout_s=5.0)
+        channel.demand(channel.demanded.RUN)
+        wait_for(lambda: world.module.outputs == 0xF, 2.0, "the module's outputs high after RUN")
+        yield world, channel, outputs
+    finally:
+        channel.close()
+        world.close()
+
+
+def wait_for(predicate, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"waited {timeout_s} s for {what}")

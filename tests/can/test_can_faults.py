@@ -1,0 +1,68 @@
+"""Every injected fault takes the module to its safe state within SCT + response time, and the latch holds.
+
+Deadlines come from the channel's configuration (`ChannelParams.stop_deadline_s`) plus a margin for a loaded
+machine; the measured figure is printed on failure. Judged from the module's output lines (the cabinet's wiring).
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from hil.can.faults import FAULTS
+from hil.can.records import decode_log
+from hil.can.srdo import Fault, State
+
+MARGIN_S = 0.25          # scheduling noise on a shared 2-core machine; the protocol's own deadline is in params
+
+EXPECTED = {"corruption": {Fault.INVERSION}, "repetition": {Fault.REPETITION}, "sequence": {Fault.SEQUENCE, Fault.SRVT},
+            "loss": {Fault.SCT}, "delay": {Fault.SCT, Fault.SRVT}, "insertion": {Fault.REPETITION, Fault.SEQUENCE},
+            "masquerade": {Fault.SOURCE}, "addressing": {Fault.ADDRESS}, "bus_off": {Fault.SCT},
+            "adapter_unplugged": {Fault.SCT}, "module_reset": {Fault.BOOT}}
+
+
+@pytest.mark.parametrize("name", FAULTS)
+def test_each_fault_ends_in_the_safe_state_within_sct_plus_response(cell, name, tmp_path):
+    world, channel, outputs = cell
+    deadline = world.params.stop_deadline_s
+    t0 = time.monotonic()
+    world.inject(name)
+    while outputs.low_after(t0) is None and time.monotonic() - t0 < deadline + MARGIN_S:
+        time.sleep(0.005)
+    took = outputs.low_after(t0)
+    assert took is not None, f"{name}: outputs never went low; module events {world.module.events[-5:]}"
+    assert took <= deadline + MARGIN_S, f"{name}: outputs low after {took * 1000:.1f} ms (deadline {deadline * 1000:.0f} ms)"
+    assert world.module.latched
+    assert world.module.fault in EXPECTED[name], f"{name}: fault {world.module.fault.name}"
+    # the latch holds: nothing rises again while the fault lasts and no reset is given
+    time.sleep(3 * world.params.sct_ms / 1000)
+    assert not outputs.rose_after(t0), f"{name}: an output rose again without a reset"
+
+
+def test_the_latch_clears_only_on_a_reset_after_a_healthy_stream(cell):
+    world, channel, outputs = cell
+    world.inject("masquerade")
+    time.sleep(0.1)
+    assert world.module.latched
+    t1 = time.monotonic()
+    time.sleep(0.2)
+    assert not outputs.rose_after(t1), "the stream came back healthy but the module released without a reset"
+    channel.request_reset()
+    end = time.monotonic() + 2.0
+    while world.module.latched and time.monotonic() < end:
+        time.sleep(0.01)
+    assert not world.module.latched and world.module.applied == State.RUN
+
+
+def test_the_log_shows_the_fault_and_error_frames(cell, tmp_path):
+    world, channel, outputs = cell
+    world.inject("corruption")
+    time.sleep(0.2)
+    world.recorder.close()
+    decoded = decode_log(world.recorder.path)
+    kinds = {f["fault"] for f in decoded.faults}
+    assert "INVERSION" in kinds and "error_frame" in kinds and "module:INVERSION" in kinds
+    counts = decoded.counts()
+    assert counts["demand"] > 5 and counts["status"] > 5 and counts["sdo"] >= 20 and counts["nmt"] == 1
+    world.recorder = None
