@@ -1,0 +1,100 @@
+"""The UR emulator's safety inputs driven by the emulated safety I/O module, as a cabinet wires them.
+
+The module runs in the emulator's process (`--can`) and drives the Safeguard Stop and Reduced Mode lines; the host
+channel runs here on python-can's slcan backend. Ground truth is the controller's own state (safety mode, runtime
+state) and its dashboard's answer.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from hil.can.host import SafetyChannel, open_bus
+from hil.can.params import ChannelParams
+from hil.can.resource import CanResource
+from hil.can.srdo import State
+from hil.robot.emulator.process import EmulatorProcess
+from hil.robot.modes import RuntimeState, SafetyMode, SafetyStatusBits, safety_status_bits
+
+pytestmark = pytest.mark.xdist_group("ur_can")
+MARGIN_S = 0.5
+
+
+def _dashboard(host: str, port: int, command: str) -> str:
+    with socket.create_connection((host, port), timeout=5.0) as s:
+        f = s.makefile("rwb")
+        f.readline()
+        f.write(command.encode() + b"\n")
+        f.flush()
+        return f.readline().decode().strip()
+
+
+def _wait_mode(emu: EmulatorProcess, mode: SafetyMode, timeout_s: float) -> float | None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if emu.state()["safety_mode"] == mode:
+            return time.monotonic() - t0
+        time.sleep(0.01)
+    return None
+
+
+@pytest.mark.parametrize("reset", ["automatic", "input"])
+def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_the_reset_follows_the_configuration(reset):
+    resource = CanResource("slcan", "emulated", sleep_after_open_s=0.0)
+    with EmulatorProcess(can=True, safeguard_reset=reset) as emu:
+        channel = SafetyChannel(open_bus(resource, emu.can_channel), resource)
+        try:
+            channel.bring_up(timeout_s=5.0)
+            channel.demand(State.RUN)
+            assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+            channel.demand(State.REDUCED)
+            assert _wait_mode(emu, SafetyMode.REDUCED, 2.0) is not None, emu.safety_state()
+            channel.demand(State.RUN)
+            assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+            emu.can_fault("loss")
+            deadline = ChannelParams().stop_deadline_s
+            took = _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, deadline + MARGIN_S + 1.0)
+            assert took is not None and took <= deadline + MARGIN_S + 1.0, emu.safety_state()
+            assert _dashboard(emu.host, emu.ports["dashboard"], "safetymode") == "Safetymode: SAFEGUARD_STOP"
+            assert _dashboard(emu.host, emu.ports["dashboard"], "safetystatus") == "Safetystatus: SAFEGUARD_STOP"
+            assert safety_status_bits(SafetyMode.SAFEGUARD_STOP) & SafetyStatusBits.SAFEGUARD_STOPPED
+            state = emu.can_state()
+            assert state["fault"] == "SCT" and state["outputs"] == 0
+            # lines high again by hand (as after a module reset and a healthy stream)
+            emu.safety_inputs(safeguard_a=True, safeguard_b=True, reduced_a=True, reduced_b=True)
+            time.sleep(0.3)
+            if reset == "automatic":
+                assert emu.state()["safety_mode"] == SafetyMode.NORMAL
+            else:
+                assert emu.state()["safety_mode"] == SafetyMode.SAFEGUARD_STOP, "left without the reset input"
+                emu.safety_inputs(reset=True)
+                assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+        finally:
+            channel.close()
+
+
+def test_a_channel_discrepancy_is_a_fault_and_a_program_pauses_and_resumes():
+    with EmulatorProcess() as emu:
+        with socket.create_connection((emu.host, emu.ports["script"]), timeout=5.0) as s:
+            s.sendall(b"def prog():\n  speedj([0.1,0,0,0,0,0], 1.0, 30)\nend\n")
+        end = time.monotonic() + 3.0
+        while emu.state()["runtime_state"] != RuntimeState.PLAYING and time.monotonic() < end:
+            time.sleep(0.02)
+        assert emu.state()["runtime_state"] == RuntimeState.PLAYING
+        emu.safety_inputs(safeguard_a=False, safeguard_b=False)
+        assert _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, 2.0) is not None
+        time.sleep(0.7)                                   # Cat 2: braked to standstill, power on, paused
+        s = emu.state()
+        assert s["runtime_state"] == RuntimeState.PAUSED and max(abs(v) for v in s["qd"]) == 0.0
+        assert s["robot_mode"] == 7
+        emu.safety_inputs(safeguard_a=True, safeguard_b=True)
+        end = time.monotonic() + 2.0
+        while emu.state()["runtime_state"] != RuntimeState.PLAYING and time.monotonic() < end:
+            time.sleep(0.02)
+        assert emu.state()["runtime_state"] == RuntimeState.PLAYING and emu.state()["safety_mode"] == 1
+        emu.safety_inputs(safeguard_b=False)             # one channel only: a stop at once, a fault after 1 s
+        assert _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, 2.0) is not None
+        assert _wait_mode(emu, SafetyMode.FAULT, 3.0) is not None
