@@ -22,7 +22,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import can
 
@@ -157,6 +157,7 @@ class EmulatedBus:
         self.started_s = time.monotonic()
         self.frames = 0
         self.error_frames = 0
+        self.on_wire: can.Message | None = None   # the frame being sent right now (None: the bus is idle)
         self._thread = threading.Thread(target=self._run, name=f"can-bus-{name}", daemon=True)
         self._thread.start()
 
@@ -224,6 +225,7 @@ class EmulatedBus:
                 port = min(ready, key=lambda p: (_priority(p._tx[0]), self._arrival.get(id(p._tx[0]), 0)))
                 msg = port._tx[0]
                 taps = list(self._taps)
+                self.on_wire = msg
             bits = frame_bits(msg)
             wire_time = max(wire_time, time.monotonic()) + bits / self.bitrate
             self._sleep_until(wire_time)
@@ -233,6 +235,7 @@ class EmulatedBus:
                 if verdict is not None:
                     break
             with self._cond:
+                self.on_wire = None
                 self.busy_s += bits / self.bitrate
                 if verdict is not None and verdict.error:
                     self._error_frame(port)
@@ -290,16 +293,3 @@ def _priority(msg: can.Message) -> tuple[int, int]:
     if msg.is_extended_id:
         return (msg.arbitration_id >> 18, 1 + (msg.arbitration_id & 0x3FFFF))
     return (msg.arbitration_id, 0)
-
-
-@dataclass
-class Match:
-    """Which frames a fault applies to: by id, by source port, or both (None: any)."""
-
-    ids: frozenset[int] | None = None
-    source: str | None = None
-    extra: dict = field(default_factory=dict)
-
-    def __call__(self, msg: can.Message, source: str) -> bool:
-        return ((self.ids is None or msg.arbitration_id in self.ids)
-                and (self.source is None or source == self.source))

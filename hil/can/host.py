@@ -71,7 +71,7 @@ class ModuleView:
 class SafetyChannel:
     """The demand SRDO producer and the module's consumer, on one python-can bus."""
 
-    def __init__(self, bus: can.BusABC, resource: CanResource) -> None:
+    def __init__(self, bus: can.BusABC, resource: CanResource, *, sdo_timeout_s: float = SDO_TIMEOUT_S) -> None:
         self.bus = bus
         self.resource = resource
         self.params: ChannelParams = resource.params
@@ -79,7 +79,8 @@ class SafetyChannel:
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.05          # the receive thread's poll: a quick, clean stop
         self.node = self.network.add_node(self.params.module_node_id)
-        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+        self.sdo_timeout_s = sdo_timeout_s
+        self.node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
         self.node.sdo.MAX_RETRIES = 1
         self.module = ModuleView()
         self.error: DeviceError | None = None
@@ -106,7 +107,7 @@ class SafetyChannel:
         try:
             raw = self.node.sdo.upload(index, sub)
         except SdoCommunicationError:
-            raise BringUpError(f"no SDO answer for 0x{index:04X}sub{sub} ({what}) within {SDO_TIMEOUT_S} s, tried "
+            raise BringUpError(f"no SDO answer for 0x{index:04X}sub{sub} ({what}) within {self.sdo_timeout_s} s, tried "
                                "twice: is the module powered, on this bus, at this bit rate and node id?",
                                where=self.where) from None
         except SdoAbortedError as err:
@@ -198,6 +199,7 @@ class SafetyChannel:
         refresh = self.params.refresh_ms / 1000.0
         last_sent: State | None = None
         while not self._stop.is_set():
+            self._wake.clear()              # before reading the state: a change after this wakes the next round
             with self._lock:
                 state = self._state
             s = self.module.status
@@ -216,7 +218,6 @@ class SafetyChannel:
                 if self.error is None:
                     self.error = DeviceDisconnected(f"sending the demand SRDO failed: {err}", where=self.where)
             self._wake.wait(refresh)
-            self._wake.clear()
 
     def gfc(self) -> None:
         """The global fail-safe command: every safety node takes its safe state (and latches it) at once."""

@@ -178,7 +178,7 @@ def decode_log(path: str | Path, params: ChannelParams | None = None) -> Decoded
         elif cid in p.demand_cob_ids:
             if last_valid is not None and t - last_valid > p.sct_ms / 1000.0:
                 fault(t, "SCT", f"{(t - last_valid) * 1000:.1f} ms without a valid demand (SCT {p.sct_ms} ms)")
-                last_counter = None
+                last_counter, last_valid = None, t
             checked = demand_pairs.feed(cid, data, t)
             inverted = cid == p.demand_cob_ids[1]
             text = "demand (inverted)" if inverted else "demand"

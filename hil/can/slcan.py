@@ -219,9 +219,11 @@ class SlcanAdapter:
 
 def parse_frame(text: str) -> can.Message | None:
     """An slcan frame command (`t1230`, `T123456788...`, `r1238`, `R...`), or None if it is malformed."""
-    c = text[0]
+    c = text[:1]
+    if not c or c not in "tTrR":
+        return None
     width = 3 if c in "tr" else 8
-    if len(text) < 1 + width + 1 or not _is_hex(text[1:1 + width]) or not text[1 + width].isdigit():
+    if len(text) < 1 + width + 1 or not _is_hex(text[1:1 + width]) or text[1 + width] not in "0123456789":
         return None
     ident = int(text[1:1 + width], 16)
     if ident > (0x7FF if width == 3 else 0x1FFFFFFF):

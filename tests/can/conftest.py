@@ -9,7 +9,10 @@ import pytest
 
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
+
 from hil.can.world import CanWorld
+
+from can_cell import SDO_TIMEOUT_S, TEST_PARAMS, wait_for
 
 
 class Outputs:
@@ -38,7 +41,7 @@ class Outputs:
 
 @pytest.fixture
 def resource() -> CanResource:
-    return CanResource("slcan", "emulated", sleep_after_open_s=0.0)
+    return CanResource("slcan", "emulated", TEST_PARAMS, sleep_after_open_s=0.0)
 
 
 @pytest.fixture
@@ -46,21 +49,12 @@ def cell(tmp_path, resource):
     """(world, channel, outputs): the channel brought up and demanding RUN."""
     outputs = Outputs()
     world = CanWorld(resource.params, on_outputs=outputs, log_path=tmp_path / "can.log")
-    channel = SafetyChannel(open_bus(resource, world.channel), resource)
+    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:
-        channel.bring_up(timeout_s=5.0)
+        channel.bring_up(timeout_s=10.0)
         channel.demand(channel.demanded.RUN)
-        wait_for(lambda: world.module.outputs == 0xF, 2.0, "the module's outputs high after RUN")
+        wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after RUN")
         yield world, channel, outputs
     finally:
         channel.close()
         world.close()
-
-
-def wait_for(predicate, timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.005)
-    raise AssertionError(f"waited {timeout_s} s for {what}")

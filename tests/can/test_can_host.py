@@ -22,6 +22,8 @@ from hil.rig import parse_rig
 from hil.tomlfile import parse_toml
 from hil.rig import DEFAULT_RIG
 
+from can_cell import SDO_TIMEOUT_S, wait_for
+
 
 @pytest.fixture
 def adapter():
@@ -106,7 +108,7 @@ def test_a_node_that_never_answers_sdo_gives_one_clear_error(adapter):
 def test_a_module_that_is_not_what_the_rig_expects_is_refused(adapter, change, message):
     module = SafetyModule(adapter.bus.attach("module"))
     resource = dataclasses.replace(CanResource("slcan", "emulated", sleep_after_open_s=0.0), **change)
-    channel = SafetyChannel(open_bus(resource, adapter.path), resource)
+    channel = SafetyChannel(open_bus(resource, adapter.path), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:
         with pytest.raises(BringUpError, match=message.replace("(", r"\(").replace(")", r"\)")):
             channel.bring_up()
@@ -120,12 +122,12 @@ def test_an_invalid_configuration_is_refused_and_the_module_stays_safe(adapter):
     module = SafetyModule(adapter.bus.attach("module"))
     module._write(0x13FE, None, 0x00)
     resource = CanResource("slcan", "emulated", sleep_after_open_s=0.0)
-    channel = SafetyChannel(open_bus(resource, adapter.path), resource)
+    channel = SafetyChannel(open_bus(resource, adapter.path), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:
         with pytest.raises(BringUpError, match="0x13FE is 0x00, expected 0xA5"):
             channel.bring_up()
         channel.node.nmt.send_command(0x01)     # a host that starts it anyway: the module refuses OPERATIONAL
-        time.sleep(0.1)
+        wait_for(lambda: module.fault.name == "CONFIG", 5.0, "the module's CONFIG fault")
         assert not module.operational and module.fault.name == "CONFIG" and module.outputs == 0
     finally:
         channel.close()
@@ -139,8 +141,8 @@ def test_demand_never_blocks_even_on_a_dead_port(cell):
     for k in range(1000):
         channel.demand(State.STOP if k % 2 else State.RUN)
     assert time.monotonic() - t < 5.0          # generous: 1000 calls that only store a value
-    time.sleep(0.2)
-    assert channel.error is not None and "CAN slcan:emulated node 16" in str(channel.error)
+    wait_for(lambda: channel.error is not None, 5.0, "the channel's error")
+    assert "CAN slcan:emulated node 16" in str(channel.error)
 
 
 def test_a_bad_eds_names_the_file_and_the_object(tmp_path):

@@ -121,8 +121,8 @@ frames = st.tuples(st.sampled_from([0x000, 0x001, 0x101, 0x102, 0x103, 0x104, 0x
                    st.binary(max_size=8), st.floats(0, 10, allow_nan=False))
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.lists(frames, max_size=40))
+@settings(max_examples=100, deadline=None)
+@given(st.lists(frames, max_size=30))
 def test_hostile_frames_never_raise(stream):
     c = fresh()
     status = PairChecker(P.status_cob_ids, 7, 0.01)

@@ -13,11 +13,12 @@ import time
 import pytest
 
 from hil.can.host import SafetyChannel, open_bus
-from hil.can.params import ChannelParams
 from hil.can.resource import CanResource
 from hil.can.srdo import State
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.modes import RuntimeState, SafetyMode, SafetyStatusBits, safety_status_bits
+
+from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
 
 pytestmark = pytest.mark.xdist_group("ur_can")
 MARGIN_S = 0.5
@@ -41,21 +42,21 @@ def _wait_mode(emu: EmulatorProcess, mode: SafetyMode, timeout_s: float) -> floa
     return None
 
 
-@pytest.mark.parametrize("reset", ["automatic", "input"])
-def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_the_reset_follows_the_configuration(reset):
-    resource = CanResource("slcan", "emulated", sleep_after_open_s=0.0)
-    with EmulatorProcess(can=True, safeguard_reset=reset) as emu:
-        channel = SafetyChannel(open_bus(resource, emu.can_channel), resource)
+def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_waits_for_the_reset_input():
+    reset = "input"                    # the automatic reset is tested with the lines driven by hand below
+    resource = CanResource("slcan", "emulated", TEST_PARAMS, sleep_after_open_s=0.0)
+    with EmulatorProcess(can=True, safeguard_reset=reset, can_timing=(TEST_PARAMS.sct_ms, TEST_PARAMS.srvt_ms)) as emu:
+        channel = SafetyChannel(open_bus(resource, emu.can_channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
         try:
-            channel.bring_up(timeout_s=5.0)
+            channel.bring_up(timeout_s=10.0)
             channel.demand(State.RUN)
-            assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+            assert _wait_mode(emu, SafetyMode.NORMAL, 10.0) is not None
             channel.demand(State.REDUCED)
-            assert _wait_mode(emu, SafetyMode.REDUCED, 2.0) is not None, emu.safety_state()
+            assert _wait_mode(emu, SafetyMode.REDUCED, 10.0) is not None, emu.safety_state()
             channel.demand(State.RUN)
-            assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+            assert _wait_mode(emu, SafetyMode.NORMAL, 10.0) is not None
             emu.can_fault("loss")
-            deadline = ChannelParams().stop_deadline_s
+            deadline = TEST_PARAMS.stop_deadline_s
             took = _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, deadline + MARGIN_S + 1.0)
             assert took is not None and took <= deadline + MARGIN_S + 1.0, emu.safety_state()
             assert _dashboard(emu.host, emu.ports["dashboard"], "safetymode") == "Safetymode: SAFEGUARD_STOP"
@@ -66,17 +67,14 @@ def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_the_reset_follows_the_co
             # lines high again by hand (as after a module reset and a healthy stream)
             emu.safety_inputs(safeguard_a=True, safeguard_b=True, reduced_a=True, reduced_b=True)
             time.sleep(0.3)
-            if reset == "automatic":
-                assert emu.state()["safety_mode"] == SafetyMode.NORMAL
-            else:
-                assert emu.state()["safety_mode"] == SafetyMode.SAFEGUARD_STOP, "left without the reset input"
-                emu.safety_inputs(reset=True)
-                assert _wait_mode(emu, SafetyMode.NORMAL, 2.0) is not None
+            assert emu.state()["safety_mode"] == SafetyMode.SAFEGUARD_STOP, "left without the reset input"
+            emu.safety_inputs(reset=True)
+            assert _wait_mode(emu, SafetyMode.NORMAL, 10.0) is not None
         finally:
             channel.close()
 
 
-def test_a_channel_discrepancy_is_a_fault_and_a_program_pauses_and_resumes():
+def test_a_safeguard_stop_pauses_the_program_resumes_it_automatically_and_a_discrepancy_is_a_fault():
     with EmulatorProcess() as emu:
         with socket.create_connection((emu.host, emu.ports["script"]), timeout=5.0) as s:
             s.sendall(b"def prog():\n  speedj([0.1,0,0,0,0,0], 1.0, 30)\nend\n")

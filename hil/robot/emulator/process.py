@@ -55,11 +55,12 @@ class EmulatorProcess:
     def __init__(self, host: str | None = None, *, series: str = "e", log_path: str | Path | None = None,
                  log_decimation: int = 1, local_control: bool = False, unlock_after_s: float | None = None,
                  config: EmulatorConfig | None = None, can: bool = False, can_log: str | Path | None = None,
-                 safeguard_reset: str | None = None) -> None:
+                 safeguard_reset: str | None = None, can_timing: tuple[int, int] | None = None) -> None:
         base = config or EmulatorConfig()
         self.can = can
         self.can_log = can_log
         self.can_channel: str | None = None         # the emulated slcan adapter's pty (with can=True)
+        self.can_timing = can_timing                 # (SCT ms, SRVT ms) of the emulated module; None: the defaults
         self.safeguard_reset = safeguard_reset or base.safety_inputs.reset
         self._fixed_host = host
         self.host = host or base.host
@@ -104,6 +105,8 @@ class EmulatorProcess:
             cmd.append("--can")
             if self.can_log is not None:
                 cmd += ["--can-log", str(self.can_log)]
+            if self.can_timing is not None:
+                cmd += ["--can-sct-ms", str(self.can_timing[0]), "--can-srvt-ms", str(self.can_timing[1])]
         self._stderr_tail = []
         self._listening = queue.Queue()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -8,7 +8,8 @@ lock (`step`):
   PAUSED); `safety_mode` / `safety_status` 5 SAFEGUARD_STOP and bit 4 of `safety_status_bits`, which the dashboard's
   `safetymode` / `safetystatus` report too. Both channels high again: the arm leaves Safeguard Stop at once
   (`reset = "automatic"`) or on a rising edge of the Safeguard Reset input (`reset = "input"`, UR's default on
-  CI0/CI1), once the arm is at standstill; the program resumes where it paused.
+  CI0/CI1; it counts only with both channels high), once the arm is at standstill; the program resumes where it
+  paused, its interrupted motion continued from standstill.
 - **Channel discrepancy**: the two channels disagreeing for longer than `discrepancy_s` is a fault (safety mode 9
   FAULT, the program stopped); only the dashboard's `restart safety` clears it. ⚠ 1 s here: take UR's figure from
   its manual on the bench.
@@ -20,6 +21,7 @@ lock (`step`):
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -64,15 +66,16 @@ class SafetyInputs:
         self.config = config or SafetyInputConfig()
         self.lines = SafetyInputLines()
         self.paused_program = False
+        self.resume_motion = None          # the paused program's motion, continued after the reset
         self.reset_edge = False
         self.discrepancy_since: float | None = None
         self.events: list[tuple[float, str]] = []
         self.safeguard_low_at: float | None = None     # host time the first channel went low (latency records)
 
     def set_lines(self, t: float | None = None, **levels: bool) -> None:
-        """Drive input lines (`safeguard_a`, `safeguard_b`, `reduced_a`, `reduced_b`, `reset`)."""
-        import time
+        """Drive input lines (`safeguard_a`, `safeguard_b`, `reduced_a`, `reduced_b`, `reset`) at host time `t`."""
         now = time.monotonic() if t is None else t
+        rising = False
         with self.controller.lock:
             for name, level in levels.items():
                 if not hasattr(self.lines, name) or name == "changed_at":
@@ -84,11 +87,13 @@ class SafetyInputs:
                     self.lines.changed_at[name] = now
                     self.events.append((now, f"{name}={'high' if level else 'low'}"))
                     if name == "reset" and level:
-                        self.reset_edge = True
+                        rising = True
                     if name.startswith("safeguard") and not level and self.safeguard_low_at is None:
                         self.safeguard_low_at = now
             if self.lines.safeguard_a and self.lines.safeguard_b:
                 self.safeguard_low_at = None
+                if rising:                   # a reset counts only with both safeguard channels high
+                    self.reset_edge = True
             del self.events[:-1000]
 
     def from_module(self, outputs: int, t: float) -> None:
@@ -123,10 +128,12 @@ class SafetyInputs:
         if self.safeguard_low:
             self.reset_edge = False
             if arm.safety_mode in (SafetyMode.NORMAL, SafetyMode.REDUCED):
+                motion = arm.motion
                 arm.safeguard_stop()
                 if c.program_running and not c.paused:
                     c.paused = True
                     self.paused_program = True
+                    self.resume_motion = None if motion.done or motion.kind == "idle" else motion
                 self.events.append((now, "safeguard stop"))
         elif arm.safety_mode == SafetyMode.SAFEGUARD_STOP:
             allowed = self.config.reset == "automatic" or self.reset_edge
@@ -136,6 +143,10 @@ class SafetyInputs:
                 if self.paused_program:
                     c.paused = False
                     self.paused_program = False
+                    if self.resume_motion is not None and c.program_running:
+                        self.resume_motion.leading_speed = 0.0     # it starts again from standstill
+                        arm.motion = self.resume_motion
+                    self.resume_motion = None
                 self.events.append((now, "safeguard reset"))
         if arm.safety_mode == SafetyMode.NORMAL and self.reduced_low:
             arm.safety_mode = SafetyMode.REDUCED
@@ -148,4 +159,5 @@ class SafetyInputs:
         return {"safeguard_a": lines.safeguard_a, "safeguard_b": lines.safeguard_b, "reduced_a": lines.reduced_a,
                 "reduced_b": lines.reduced_b, "reset": lines.reset, "reset_mode": self.config.reset,
                 "safety_mode": int(self.controller.arm.safety_mode), "paused": self.controller.paused,
+                "safeguard_low_at": self.safeguard_low_at,
                 "events": [f"{t:.4f} {e}" for t, e in self.events[-10:]]}

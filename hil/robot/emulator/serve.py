@@ -48,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="emulate the safety I/O module on CAN behind an slcan adapter on a pty, its outputs "
                              "wired to the Safeguard Stop / Reduced Mode inputs (the pty is in the listening line)")
     parser.add_argument("--can-log", metavar="FILE", help="with --can: record the bus (candump .log, .asc, .blf)")
+    parser.add_argument("--can-sct-ms", type=int, default=None, metavar="MS",
+                        help="with --can: the module's SCT (default: hil.can.params)")
+    parser.add_argument("--can-srvt-ms", type=int, default=None, metavar="MS",
+                        help="with --can: the module's SRVT (default: hil.can.params)")
     parser.add_argument("--control", action="store_true",
                         help="read fault-injection commands (JSON lines) on stdin; exit when stdin closes")
 
@@ -90,8 +94,14 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: done.set())
     can_world = None
     if getattr(args, "can", False):
+        from hil.can.params import ChannelParams
         from hil.can.world import CanWorld    # only an emulator with a CAN module pays for canopen
-        can_world = CanWorld(on_outputs=controller.safety_inputs.from_module, log_path=args.can_log)
+        timing = {k: v for k, v in (("sct_ms", args.can_sct_ms), ("srvt_ms", args.can_srvt_ms)) if v is not None}
+        try:
+            params = ChannelParams(**timing)
+        except HilError as err:
+            raise InputError(f"--can-sct-ms/--can-srvt-ms: {err}") from None
+        can_world = CanWorld(params, on_outputs=controller.safety_inputs.from_module, log_path=args.can_log)
     emit({"event": "listening", "host": config.host, "series": config.series, "pid": os.getpid(),
           "frequency_hz": controller.frequency_hz,
           "ports": {"rtde": config.rtde_port, "dashboard": config.dashboard_port, "script": config.script_port,

@@ -1,0 +1,22 @@
+"""Helpers the CAN tests share (the fixtures are in conftest.py)."""
+
+from __future__ import annotations
+
+import time
+
+from hil.can.params import ChannelParams
+
+#: The channel's timing in tests: the defaults' refresh, but an SCT and SRVT a loaded shared machine can keep
+#: (a host starved past the SCT trips the module, as it should; the tests would then test the machine). Every
+#: deadline is computed from these values.
+TEST_PARAMS = ChannelParams(sct_ms=300, srvt_ms=100, status_sct_ms=300)
+SDO_TIMEOUT_S = 3.0
+
+
+def wait_for(predicate, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"waited {timeout_s} s for {what}")
