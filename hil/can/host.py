@@ -88,6 +88,7 @@ class SafetyChannel:
         self.changes: list[tuple[float, State]] = []       # when each new state's first pair was written
         self._state = State.STOP
         self._reset = False
+        self._reset_at = 0.0
         self._counter = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -160,8 +161,7 @@ class SafetyChannel:
         self.request_reset()
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            s = self.module.status
-            if s is not None and not (s.flags & StatusFlags.LATCHED) and self.status_fresh():
+            if self.reset_done():
                 return found
             time.sleep(0.01)
         s = self.module.status
@@ -186,8 +186,16 @@ class SafetyChannel:
         if changed:
             self._wake.set()
 
+    def recover(self) -> None:
+        """After a module reset or an NMT fault: start the module again (NMT) and ask for the reset. One frame on
+        the bus: call it from a thread that may wait on the bus, not the supervisor's."""
+        if self.module.nmt_state != 0x05:
+            self.node.nmt.send_command(0x01)
+        self.request_reset()
+
     def request_reset(self) -> None:
         """Carry the reset request in the demands until the module reports its latch cleared."""
+        self._reset_at = time.monotonic()
         self._reset = True
         self._wake.set()
 
@@ -202,8 +210,7 @@ class SafetyChannel:
             self._wake.clear()              # before reading the state: a change after this wakes the next round
             with self._lock:
                 state = self._state
-            s = self.module.status
-            if self._reset and s is not None and not (s.flags & StatusFlags.LATCHED) and self.status_fresh():
+            if self._reset and self.reset_done():
                 self._reset = False
             self._counter = (self._counter + 1) & 0xFF
             demand = Demand(state, self._counter, self.params.module_node_id, self.params.host_address, self._reset)
@@ -240,6 +247,11 @@ class SafetyChannel:
             self.module.heartbeat_at = time.monotonic()
             if data[0] == 0:
                 self.module.boot_ups += 1
+
+    def reset_done(self) -> bool:
+        """The module has reported its latch clear in a status SRDO sent since the last reset request."""
+        s, at = self.module.status, self.module.status_at
+        return s is not None and at is not None and at > self._reset_at and not (s.flags & StatusFlags.LATCHED)
 
     def status_fresh(self, now: float | None = None) -> bool:
         at = self.module.status_at

@@ -9,6 +9,8 @@ from hypothesis import given, settings, strategies as st
 
 from hil.can.records import decode_log, format_table
 from hil.can.srdo import Demand, State, pair
+
+from can_cell import wait_for
 from hil.cli import CommandTree
 from hil.commands import can as can_command
 
@@ -104,3 +106,5 @@ def test_the_host_sees_a_module_reset(cell):
         time.sleep(0.01)
     assert channel.module.boot_ups > boots and channel.module.nmt_state in (0x00, 0x7F)
     assert world.module.outputs == 0 and world.module.latched and not world.module.operational
+    channel.recover()                                  # NMT start and the reset request: RUN again
+    wait_for(lambda: world.module.outputs == 0xF and not world.module.latched, 10.0, "the module back in RUN")
