@@ -53,21 +53,25 @@ def demand_latency(n: int = 60) -> list[float]:
     return out, load
 
 
-def loss_to_safeguard(n: int = 8) -> list[float]:
-    out = []
+def loss_to_safeguard(n: int = 10) -> tuple[list[float], list[float]]:
+    """(injection -> input lines low, injection -> SAFEGUARD_STOP), from the emulator's own clock stamps."""
+    lines, stops = [], []
     for _ in range(n):
         with EmulatorProcess(can=True) as emu:
             ch = SafetyChannel(open_bus(RES, emu.can_channel), RES)
             ch.bring_up(5.0)
             ch.demand(State.RUN)
-            time.sleep(0.2)
-            t0 = time.monotonic()
-            emu.can_fault("loss")
-            while emu.state()["safety_mode"] != SafetyMode.SAFEGUARD_STOP and time.monotonic() - t0 < 2.0:
-                time.sleep(0.002)
-            out.append((time.monotonic() - t0) * 1000)
+            time.sleep(0.3)
+            t0 = emu.can_fault("loss")["t"]
+            end = time.monotonic() + 2.0
+            while emu.state()["safety_mode"] != SafetyMode.SAFEGUARD_STOP and time.monotonic() < end:
+                time.sleep(0.005)
+            s = emu.safety_state()
+            if s["safeguard_low_at"] is not None and s["safeguard_stopped_at"] is not None:
+                lines.append((s["safeguard_low_at"] - t0) * 1000)
+                stops.append((s["safeguard_stopped_at"] - t0) * 1000)
             ch.close()
-    return out
+    return lines, stops
 
 
 def main() -> None:
@@ -77,9 +81,10 @@ def main() -> None:
     lat, load = demand_latency()
     print(f"demand(STOP) -> module outputs low: {pct(lat)}  (includes the {p.response_ms} ms response time)")
     print(f"bus load at the defaults (host + module SRDOs, heartbeat): {load * 100:.2f} %")
-    loss = loss_to_safeguard()
-    print(f"lost SRDO stream -> SAFEGUARD_STOP at the UR emulator: {pct(loss)}  "
-          f"(deadline SCT + response = {p.stop_deadline_s * 1000:.0f} ms; includes the control channel's polling)")
+    lines, stops = loss_to_safeguard()
+    print(f"lost SRDO stream -> safeguard input lines low: {pct(lines)}  "
+          f"(SCT + response = {p.stop_deadline_s * 1000:.0f} ms after the last valid pair, <= one refresh before the loss)")
+    print(f"lost SRDO stream -> SAFEGUARD_STOP in the UR emulator: {pct(stops)}  (+ up to one controller period)")
 
 
 if __name__ == "__main__":

@@ -233,7 +233,9 @@ class SafetyChannel:
     # ---- what comes back -----------------------------------------------------------------------------------------
 
     def _on_status(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        result = self._status_pairs.feed(can_id, bytes(data), time.monotonic())
+        now = time.monotonic()
+        stamp = timestamp if 0.0 < now - timestamp < 1.0 else now     # the bus's stamp where it is on this clock
+        result = self._status_pairs.feed(can_id, bytes(data), stamp)
         if isinstance(result, Fault):
             self.module.pair_faults[result.name] = self.module.pair_faults.get(result.name, 0) + 1
         elif result is not None:

@@ -39,7 +39,6 @@ from hil.errors import ConfigurationError
 CONFIG_VALID = 0xA5
 RESET_BY_SRDO = 0
 RESET_BY_INPUT = 1
-NMT_OPERATIONAL = 5
 
 
 @dataclass
@@ -47,6 +46,14 @@ class ModuleEvent:
     t: float
     kind: str             # "fault", "outputs", "reset", "nmt", "config"
     detail: str
+
+
+def _reception_time(timestamp: float) -> float:
+    """When a frame arrived: the bus's own stamp where it is on this clock (the emulated bus stamps the end of the
+    frame on the wire with time.monotonic(), as a CAN controller stamps in hardware), else now. The pair and SRVT
+    checks then measure the wire, not the scheduling of the thread that hands the frame over."""
+    now = time.monotonic()
+    return timestamp if 0.0 < now - timestamp < 1.0 else now
 
 
 class SafetyModule:
@@ -156,7 +163,7 @@ class SafetyModule:
 
     @property
     def operational(self) -> bool:
-        return self.node.nmt._state == NMT_OPERATIONAL
+        return self.node.nmt.state == "OPERATIONAL"
 
     def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if len(data) < 2 or data[1] not in (0, self.params.module_node_id):
@@ -167,8 +174,7 @@ class SafetyModule:
             reason = self._check_configuration()
             with self._lock:
                 if reason is not None:
-                    self.node.nmt._state = 127
-                    self.node.nmt.update_heartbeat()
+                    self.node.nmt.send_command(0x80)     # refuse OPERATIONAL: back to PRE-OPERATIONAL
                     self._latch(Fault.CONFIG, now, reason)
                     self._event(now, "config", reason)
                 else:
@@ -223,7 +229,7 @@ class SafetyModule:
     # ---- the demand stream ---------------------------------------------------------------------------------------
 
     def _on_frame(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        now = time.monotonic()
+        now = _reception_time(timestamp)
         with self._lock:
             if not self.operational:
                 return

@@ -2,12 +2,14 @@
 
 `CanWorld(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
 python-can `slcan` bus; `on_outputs(outputs, t)` is the module's wiring (the robot's safety inputs);
-`inject(name)` starts a fault (`hil.can.faults`); the recorder writes every frame (and error frame) on the bus in
+`inject(name)` starts a fault (`hil.can.faults`) and returns when (`t`, time.monotonic(), comparable across
+processes on one host); the recorder writes every frame (and error frame) on the bus in
 a python-can log format (candump `.log`, `.asc`, `.blf` by the file's suffix).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -41,9 +43,10 @@ class CanWorld:
         return self.adapter.path
 
     def inject(self, name: str, **args: Any) -> dict[str, Any]:
+        t = time.monotonic()
         result = faults.inject(self, name, **args)
         self.injected.append(name)
-        return result
+        return {**result, "t": t}
 
     def state(self) -> dict[str, Any]:
         m = self.module

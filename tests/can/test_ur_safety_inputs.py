@@ -55,10 +55,11 @@ def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_waits_for_the_reset_inpu
             assert _wait_mode(emu, SafetyMode.REDUCED, 10.0) is not None, emu.safety_state()
             channel.demand(State.RUN)
             assert _wait_mode(emu, SafetyMode.NORMAL, 10.0) is not None
-            emu.can_fault("loss")
+            t0 = emu.can_fault("loss")["t"]
             deadline = TEST_PARAMS.stop_deadline_s
-            took = _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, deadline + MARGIN_S + 1.0)
-            assert took is not None and took <= deadline + MARGIN_S + 1.0, emu.safety_state()
+            assert _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, deadline + MARGIN_S + 5.0) is not None
+            stopped = emu.safety_state()["safeguard_stopped_at"] - t0      # the emulator's own clock stamps
+            assert stopped <= deadline + MARGIN_S, f"SAFEGUARD_STOP {stopped * 1000:.1f} ms after the loss"
             assert _dashboard(emu.host, emu.ports["dashboard"], "safetymode") == "Safetymode: SAFEGUARD_STOP"
             assert _dashboard(emu.host, emu.ports["dashboard"], "safetystatus") == "Safetystatus: SAFEGUARD_STOP"
             assert safety_status_bits(SafetyMode.SAFEGUARD_STOP) & SafetyStatusBits.SAFEGUARD_STOPPED

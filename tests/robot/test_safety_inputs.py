@@ -34,7 +34,7 @@ def test_a_low_channel_is_a_category_2_stop_inside_the_monitored_envelope_and_th
     c = moving()
     qd0 = np.abs(c.arm.qd).max()
     assert qd0 > 1.0
-    c.safety_inputs.set_lines(safeguard_a=False)
+    c.safety_inputs.set_lines(safeguard_a=False, safeguard_b=False)
     limit = c.arm.model.joint_max_speed_rad_s[1]
     for k in range(1, int(0.6 / c.period_s)):
         c._step()

@@ -71,6 +71,7 @@ class SafetyInputs:
         self.discrepancy_since: float | None = None
         self.events: list[tuple[float, str]] = []
         self.safeguard_low_at: float | None = None     # host time the first channel went low (latency records)
+        self.safeguard_stopped_at: float | None = None  # host time the controller entered SAFEGUARD_STOP
 
     def set_lines(self, t: float | None = None, **levels: bool) -> None:
         """Drive input lines (`safeguard_a`, `safeguard_b`, `reduced_a`, `reduced_b`, `reset`) at host time `t`."""
@@ -114,10 +115,11 @@ class SafetyInputs:
         c = self.controller
         arm = c.arm
         lines = self.lines
+        clock = arm.time_s                   # the safety system's own time: the discrepancy timer runs on it
         if lines.safeguard_a != lines.safeguard_b or lines.reduced_a != lines.reduced_b:
             if self.discrepancy_since is None:
-                self.discrepancy_since = now
-            elif now - self.discrepancy_since > self.config.discrepancy_s and arm.safety_mode != SafetyMode.FAULT:
+                self.discrepancy_since = clock
+            elif clock - self.discrepancy_since > self.config.discrepancy_s and arm.safety_mode != SafetyMode.FAULT:
                 arm.safety_mode = SafetyMode.FAULT
                 arm.halt("safety_fault")
                 self.paused_program = False
@@ -130,6 +132,7 @@ class SafetyInputs:
             if arm.safety_mode in (SafetyMode.NORMAL, SafetyMode.REDUCED):
                 motion = arm.motion
                 arm.safeguard_stop()
+                self.safeguard_stopped_at = now
                 if c.program_running and not c.paused:
                     c.paused = True
                     self.paused_program = True
@@ -159,5 +162,5 @@ class SafetyInputs:
         return {"safeguard_a": lines.safeguard_a, "safeguard_b": lines.safeguard_b, "reduced_a": lines.reduced_a,
                 "reduced_b": lines.reduced_b, "reset": lines.reset, "reset_mode": self.config.reset,
                 "safety_mode": int(self.controller.arm.safety_mode), "paused": self.controller.paused,
-                "safeguard_low_at": self.safeguard_low_at,
+                "safeguard_low_at": self.safeguard_low_at, "safeguard_stopped_at": self.safeguard_stopped_at,
                 "events": [f"{t:.4f} {e}" for t, e in self.events[-10:]]}
