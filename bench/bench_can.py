@@ -36,8 +36,15 @@ def demand_latency(n: int = 60) -> list[float]:
     ch.bring_up(5.0)
     out = []
     for _ in range(n):
+        if world.module.latched:                  # a trip (the machine starved a thread): reset and go on
+            ch.request_reset()
+            end = time.monotonic() + 2.0
+            while not ch.reset_done() and time.monotonic() < end:
+                time.sleep(0.005)
         ch.demand(State.RUN)
         time.sleep(0.06)
+        if world.module.outputs != 0xF:
+            continue
         lows.clear()
         t0 = time.monotonic()
         ch.demand(State.STOP)
@@ -48,9 +55,10 @@ def demand_latency(n: int = 60) -> list[float]:
         time.sleep(0.03)
     time.sleep(1.0)
     load = world.bus.load()
+    trips = [e.detail for e in world.module.faults() if not e.detail.startswith("BOOT")]
     ch.close()
     world.close()
-    return out, load
+    return out, load, trips
 
 
 def loss_to_safeguard(n: int = 10) -> tuple[list[float], list[float]]:
@@ -78,8 +86,10 @@ def main() -> None:
     p = ChannelParams()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; refresh {p.refresh_ms} ms, "
           f"SCT {p.sct_ms} ms, SRVT {p.srvt_ms} ms, response {p.response_ms} ms, {p.bitrate // 1000} kbit/s")
-    lat, load = demand_latency()
+    lat, load, trips = demand_latency()
     print(f"demand(STOP) -> module outputs low: {pct(lat)}  (includes the {p.response_ms} ms response time)")
+    print(f"module trips with the host healthy (the machine starved a thread past SRVT/SCT): {len(trips)}"
+          + (f", first: {trips[0]}" if trips else ""))
     print(f"bus load at the defaults (host + module SRDOs, heartbeat): {load * 100:.2f} %")
     lines, stops = loss_to_safeguard()
     print(f"lost SRDO stream -> safeguard input lines low: {pct(lines)}  "

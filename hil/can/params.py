@@ -10,8 +10,10 @@ stop at the robot; a radar frame every 66.7 ms):
   takes its safe state at most SCT after the last valid SRDO. SCT 50 ms is less than one radar frame period, so a
   dead channel costs the cell less than one frame of reaction time; a refresh of 20 ms leaves two lost cycles (and
   10 ms of host jitter) inside the SCT before the module trips (refresh < SCT, as the reference advises).
-- SRVT 10 ms: the host writes the two frames of a pair back to back (~0.5 ms on the wire); 10 ms leaves room for a
-  loaded host's scheduling between the two writes, and is below the SCT as the reference asks.
+- SRVT 20 ms: the host writes the two frames of a pair back to back (~0.5 ms on the wire), but python-can's slcan
+  backend writes them in two calls, and a Python host hands the GIL around between them (5 ms switch interval); at
+  10 ms a host under load split pairs past the SRVT (bench/bench_can.py counts such trips). 20 ms is the vendor's
+  figure, equal to the refresh and below the SCT as the reference asks.
 - Bus load at the defaults: two pairs every 20 ms (host and module SRDO) plus a heartbeat every 100 ms is about
   210 frames/s, ~5 % of a 500 kbit/s bus (bench/bench_can.py prints the measured figure).
 
@@ -57,7 +59,7 @@ class ChannelParams:
     status_cob_ids: tuple[int, int] = srdo_cob_ids(2)    # module -> host: 0x103 / 0x104
     refresh_ms: int = 20                # the host's SRDO refresh time
     sct_ms: int = 50                    # the module's safeguard cycle time for the demand SRDO
-    srvt_ms: int = 10                   # most time between the two frames of one SRDO
+    srvt_ms: int = 20                   # most time between the two frames of one SRDO
     status_refresh_ms: int = 20         # the module's own SRDO refresh time
     status_sct_ms: int = 50             # how long the host waits for the module's SRDO before it calls it lost
     heartbeat_ms: int = 100             # the module's producer heartbeat (0x1017)

@@ -8,7 +8,7 @@ bitrate = 500000
 node_id = 16                   # the safety I/O module
 vendor_id = 0x00000E55         # expected identity (0x1018); revision and serial are optional
 product_code = 0x00005102
-# signatures = [0x4BE7, 0xA6FD]   # 0x13FF sub 1/2 the module must hold (default: computed from the timing below)
+# signatures = [0xC682, 0x15AC]   # 0x13FF sub 1/2 the module must hold (default: computed from the timing below)
 # refresh_ms = 20  sct_ms = 50  srvt_ms = 10  response_ms = 5.0  heartbeat_ms = 100
 # sleep_after_open_s = 2.0     # slcan: python-can's wait after opening the port
 ```

@@ -103,7 +103,7 @@ def test_a_node_that_never_answers_sdo_gives_one_clear_error(adapter):
 
 @pytest.mark.parametrize("change, message", [
     ({"vendor_id": 0x1234}, "identity mismatch: vendor id is 0x00000E55, the rig expects 0x00001234"),
-    ({"signatures": (0x1111, 0x2222)}, "signature mismatch: SRDO 1 is 0x4BE7, the rig expects 0x1111"),
+    ({"signatures": (0x1111, 0x2222)}, "signature mismatch: SRDO 1 is 0xC682, the rig expects 0x1111"),
 ])
 def test_a_module_that_is_not_what_the_rig_expects_is_refused(adapter, change, message):
     module = SafetyModule(adapter.bus.attach("module"))
