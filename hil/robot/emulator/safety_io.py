@@ -115,6 +115,10 @@ class SafetyInputs:
         c = self.controller
         arm = c.arm
         lines = self.lines
+        if (lines.safeguard_a and lines.safeguard_b and lines.reduced_a and lines.reduced_b
+                and self.discrepancy_since is None and arm.reduced_tcp_speed_mps is None
+                and arm.safety_mode is not SafetyMode.SAFEGUARD_STOP and arm.safety_mode is not SafetyMode.REDUCED):
+            return                           # every line high and nothing to undo: the common period costs nothing
         clock = arm.time_s                   # the safety system's own time: the discrepancy timer runs on it
         if lines.safeguard_a != lines.safeguard_b or lines.reduced_a != lines.reduced_b:
             if self.discrepancy_since is None:
