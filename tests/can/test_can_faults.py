@@ -68,3 +68,27 @@ def test_the_log_shows_the_fault_and_error_frames(cell, tmp_path):
     counts = decoded.counts()
     assert counts["demand"] > 5 and counts["status"] > 5 and counts["sdo"] >= 20 and counts["nmt"] == 1
     world.recorder = None
+
+
+def test_a_module_configured_for_its_reset_input_ignores_the_reset_request(resource, tmp_path):
+    from hil.can.host import SafetyChannel, open_bus
+    from hil.can.module import RESET_BY_INPUT
+    from hil.can.world import CanWorld
+
+    from can_cell import SDO_TIMEOUT_S
+    world = CanWorld(resource.params, reset_source=RESET_BY_INPUT)
+    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
+    try:
+        channel.check_module()
+        channel.node.nmt.send_command(0x01)
+        channel.start()
+        channel.request_reset()
+        channel.demand(State.RUN)
+        wait_for(lambda: world.module.operational and world.module.checker.healthy_for_s(time.monotonic())
+                 > 2 * world.params.sct_ms / 1000, 10.0, "a healthy stream")
+        assert world.module.latched and world.module.outputs == 0, "the SRDO reset request was taken"
+        assert world.module.press_reset()
+        wait_for(lambda: world.module.outputs == 0xF, 5.0, "RUN after the reset input")
+    finally:
+        channel.close()
+        world.close()
