@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "safety log": ("hil.commands.safety", "summarise a decision log; --replay re-runs it through the supervisor"),
     "emulate ur": ("hil.commands.robot", "run the UR controller emulator (RTDE, dashboard, script ports)"),
     "demo": ("hil.commands.demo", "the main job: the emulated ring, a person and the arm, judged from ground truth"),
+    "can log": ("hil.commands.can", "decode a CAN log into SRDOs, NMT, heartbeats, SDOs and the faults it shows"),
 }
 
 

@@ -1,0 +1,94 @@
+"""Every injected fault takes the module to its safe state within SCT + response time, and the latch holds.
+
+Deadlines come from the channel's configuration (`ChannelParams.stop_deadline_s`) plus a margin for a loaded
+machine; the measured figure is printed on failure. Judged from the module's output lines (the cabinet's wiring).
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from hil.can.faults import FAULTS
+from hil.can.records import decode_log
+from hil.can.srdo import Fault, State
+
+from can_cell import wait_for
+
+MARGIN_S = 0.5           # scheduling noise on a shared 2-core machine; the protocol's own deadline is in params
+
+EXPECTED = {"corruption": {Fault.INVERSION}, "repetition": {Fault.REPETITION}, "sequence": {Fault.SEQUENCE, Fault.SRVT},
+            "loss": {Fault.SCT}, "delay": {Fault.SCT, Fault.SRVT}, "insertion": {Fault.REPETITION, Fault.SEQUENCE, Fault.PAIR},
+            "masquerade": {Fault.SOURCE, Fault.PAIR}, "addressing": {Fault.ADDRESS, Fault.PAIR}, "bus_off": {Fault.SCT},
+            "adapter_unplugged": {Fault.SCT}, "module_reset": {Fault.BOOT}}
+
+
+@pytest.mark.parametrize("name", FAULTS)
+def test_each_fault_ends_in_the_safe_state_within_sct_plus_response(cell, name, tmp_path):
+    world, channel, outputs = cell
+    deadline = world.params.stop_deadline_s
+    t0 = time.monotonic()
+    world.inject(name)
+    while outputs.low_after(t0) is None and time.monotonic() - t0 < deadline + MARGIN_S:
+        time.sleep(0.005)
+    took = outputs.low_after(t0)
+    assert took is not None, f"{name}: outputs never went low; module events {world.module.events[-5:]}"
+    assert took <= deadline + MARGIN_S, f"{name}: outputs low after {took * 1000:.1f} ms (deadline {deadline * 1000:.0f} ms)"
+    assert world.module.latched
+    assert world.module.fault in EXPECTED[name], f"{name}: fault {world.module.fault.name}"
+    # the latch holds: nothing rises again while the fault lasts and no reset is given
+    time.sleep(0.5 * world.params.sct_ms / 1000)
+    assert not outputs.rose_after(t0), f"{name}: an output rose again without a reset"
+
+
+def test_the_latch_clears_only_on_a_reset_after_a_healthy_stream(cell):
+    world, channel, outputs = cell
+    world.inject("masquerade")
+    wait_for(lambda: world.module.latched, 5.0, "the latch")
+    t1 = time.monotonic()
+    time.sleep(world.params.sct_ms / 1000)
+    assert not outputs.rose_after(t1), "the stream came back healthy but the module released without a reset"
+    channel.request_reset()
+    end = time.monotonic() + 10.0
+    while world.module.latched and time.monotonic() < end:
+        time.sleep(0.01)
+    assert not world.module.latched and world.module.applied == State.RUN
+
+
+def test_the_log_shows_the_fault_and_error_frames(cell, tmp_path):
+    world, channel, outputs = cell
+    world.inject("corruption")
+    wait_for(lambda: world.module.latched and world.module.outputs == 0, 5.0, "the safe state")
+    time.sleep(0.1)
+    world.recorder.close()
+    decoded = decode_log(world.recorder.path)
+    kinds = {f["fault"] for f in decoded.faults}
+    assert "INVERSION" in kinds and "error_frame" in kinds and "module:INVERSION" in kinds
+    counts = decoded.counts()
+    assert counts["demand"] > 5 and counts["status"] > 5 and counts["sdo"] >= 20 and counts["nmt"] == 1
+    world.recorder = None
+
+
+def test_a_module_configured_for_its_reset_input_ignores_the_reset_request(resource, tmp_path):
+    from hil.can.host import SafetyChannel, open_bus
+    from hil.can.module import RESET_BY_INPUT
+    from hil.can.world import CanWorld
+
+    from can_cell import SDO_TIMEOUT_S
+    world = CanWorld(resource.params, reset_source=RESET_BY_INPUT)
+    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
+    try:
+        channel.check_module()
+        channel.node.nmt.send_command(0x01)
+        channel.start()
+        channel.request_reset()
+        channel.demand(State.RUN)
+        wait_for(lambda: world.module.operational and world.module.checker.healthy_for_s(time.monotonic())
+                 > 2 * world.params.sct_ms / 1000, 10.0, "a healthy stream")
+        assert world.module.latched and world.module.outputs == 0, "the SRDO reset request was taken"
+        assert world.module.press_reset()
+        wait_for(lambda: world.module.outputs == 0xF, 5.0, "RUN after the reset input")
+    finally:
+        channel.close()
+        world.close()
