@@ -45,6 +45,7 @@ from hil.safety.config import SafetyConfig
 from hil.safety.distance import RadarFigures, ReactionTime, human_speed_mps, position_uncertainty_m
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
+from hil.scenarios.baseline import Baseline, Productivity
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
 
@@ -119,6 +120,7 @@ class Verdict:
     faults: list[FaultOutcome] = field(default_factory=list)
     timeline: Timeline | None = None
     stop_issued: bool = False                  # the path commanded a protective stop in the window
+    productivity: Productivity | None = None   # the path's work and the two-field baseline's (`baseline.py`)
 
     @property
     def fail_safe(self) -> bool:
@@ -162,6 +164,7 @@ class Judge:
         to_flange = board.ring.ring_to_flange()
         self.mounts = np.stack([to_flange @ s.extrinsic() for s in board.slots])
         self.slot_figures = [figures[s.index] for s in board.slots]
+        self.baseline = Baseline(arm, config, self.capsules)
 
     # -- the verdict -----------------------------------------------------------------------------------------------
 
@@ -191,8 +194,16 @@ class Judge:
         else:
             min_sep, sp_at_min = math.inf, math.nan
         faults = [self._fault_outcome(f, rec, stops, timeline, states) for f in rec.faults]
+        productivity = self.baseline.measure(states, rec.scene, rec.t0, self.typical_reaction_s(records, rec.t0),
+                                             self.arm_speeds)
         return Verdict(states=len(states), violations=violations, min_separation_m=min_sep, s_p_at_min_m=sp_at_min,
-                       stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline, **common)
+                       stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline,
+                       productivity=productivity, **common)
+
+    def arm_speeds(self, q: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
+        """(N,) the fastest capsule point's speed along the joint trajectory `q` (N, 6)."""
+        poses = [self.capsules.pose(x) for x in q]
+        return arm_point_speeds(np.stack([p.start for p in poses]), np.stack([p.end for p in poses]), timestamps)
 
     def reaction_budget_s(self, records: list[dict[str, Any]]) -> float:
         """The path's stated T_r: the largest its decisions gave, or (none logged) the configured chain."""
@@ -202,6 +213,14 @@ class Judge:
         period = max(f.frame_period_s for f in self.figures.values())
         c = self.config.reaction
         return ReactionTime(period, 0.0, c.processing_ms / 1000.0, c.command_ms / 1000.0).total_s
+
+    def typical_reaction_s(self, records: list[dict[str, Any]], t0: float) -> float:
+        """The ring's T_r as it typically ran (the median its decisions stated in the window), for sizing the
+        baseline's fields: a scanner's response time is a datasheet constant, so one slow decision on a busy host
+        must not inflate its fields."""
+        stated = [r["inputs"]["t_r"]["total_s"] for r in records
+                  if r["t"] >= t0 and isinstance(r.get("inputs", {}).get("t_r"), dict)]
+        return float(np.median(stated)) if stated else self.reaction_budget_s([])
 
     def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float,
                   arrivals: list[float]) -> tuple[Timeline, list[Violation]]:

@@ -52,6 +52,7 @@ class ArmStates:
     q: np.ndarray             # (N, 6)
     safety_mode: np.ndarray   # (N,) int
     speed_fraction: np.ndarray
+    qd: np.ndarray | None = None   # (N, 6) when the log has it
 
     def __len__(self) -> int:
         return len(self.t)
@@ -60,10 +61,11 @@ class ArmStates:
 def arm_states(ur_log: str | Path, t0: float, t1: float) -> ArmStates:
     rows = [e for e in read_window(ur_log, "t", t0, t1) if e.get("event") == "state"]
     if not rows:
-        return ArmStates(np.empty(0), np.empty(0), np.empty((0, 6)), np.empty(0, int), np.empty(0))
+        return ArmStates(np.empty(0), np.empty(0), np.empty((0, 6)), np.empty(0, int), np.empty(0), np.empty((0, 6)))
+    qd = np.array([r.get("qd", [0.0] * 6) for r in rows], float)
     return ArmStates(np.array([r["t"] for r in rows]), np.array([r["timestamp"] for r in rows]),
                      np.array([r["q"] for r in rows], float), np.array([r["safety_mode"] for r in rows], int),
-                     np.array([r["speed_fraction"] for r in rows], float))
+                     np.array([r["speed_fraction"] for r in rows], float), qd)
 
 
 def ur_events(ur_log: str | Path, t0: float, t1: float, event: str | None = None,

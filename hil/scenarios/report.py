@@ -2,10 +2,11 @@
 
 `Outcome` gathers it all: the recording, the judge's verdict, the stop latencies and the ring's boot report. The
 summary has the boot per slot, the frames per radar, the mode changes with their times and reasons, the closest
-approach against that instant's S_p, the faults and their deadlines, the stop latency percentiles and the verdict.
-The picture (PNG, matplotlib's Agg backend) shows the true separation and the S_p owed over time on the modes'
-coloured bands, the slider the controller had, the stops' arrivals; and a top view of the six modules' fields of
-view with the person's path and the ring's own path on the arm.
+approach against that instant's S_p, the productivity of the path and of the two-field baseline, the faults and
+their deadlines, the stop latency percentiles and the verdict. The picture (PNG, matplotlib's Agg backend) shows the
+true separation and the S_p owed over time on the modes' coloured bands, the slider the controller had and the arm's
+speed beside the two-field scanner baseline's (`hil.scenarios.baseline`), the stops' arrivals; and a top view of the
+six modules' fields of view with the person's path and the ring's own path on the arm.
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ class Outcome:
 
 def as_json(outcome: Outcome) -> dict[str, Any]:
     """The issue's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
-    stop_latency_ms {p50, p99, max}, modes [{t, mode, reason}] (scene seconds) and the picture's path."""
+    stop_latency_ms {p50, p99, max}, modes [{t, mode, reason}] (scene seconds), productivity {path,
+    two_field_baseline} (work done over the same window with nobody in the cell) and the picture's path."""
     v, rec = outcome.verdict, outcome.recording
     latency = outcome.latency_ms()
     return {
@@ -63,6 +65,8 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
         "min_separation_m": _finite(v.min_separation_m),
         "stop_latency_ms": {k: latency[k] for k in ("p50", "p99", "max")},
         "modes": [{"t": m["t"], "mode": m["mode"], "reason": m["reason"]} for m in v.modes],
+        "productivity": (v.productivity.as_dict() if v.productivity is not None
+                         else {"path": None, "two_field_baseline": None}),
         "report": None if outcome.picture is None else str(outcome.picture),
     }
 
@@ -94,6 +98,13 @@ def summary(outcome: Outcome) -> str:
                    f"(T_r {v.t_r_s * 1000:.0f} ms)")
     else:
         out.append("closest approach: nobody in the cell")
+    p = v.productivity
+    if p is not None:
+        out.append(f"productivity (work done over the same window with nobody in the cell): path {p.path:.2f}, "
+                   f"two-field scanner {p.two_field_baseline:.2f}")
+        out.append(f"  scanner fields from the working area: warning {p.fields.warning_m:.2f} m (slider "
+                   f"{p.fields.reduced_fraction:g}), protective {p.fields.protective_m:.2f} m; time stopped: path "
+                   f"{p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
     for f in v.faults:
         reached = "never" if f.latency_s is None else f"{f.latency_s * 1000:.0f} ms"
         still = "" if f.still_t is None else f", arm still {(f.still_t - f.injected_t) * 1000:.0f} ms after it"
@@ -141,6 +152,14 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
             ax.plot(viol.t, viol.separation_m, "x", color="black", ms=6)
         ax_speed.plot(tl.t, tl.speed_fraction, color="#333333", lw=1.2, label="slider")
         ax_speed.plot(tl.t, tl.arm_speed_mps, color="#2f8f2f", lw=1.0, label="arm speed [m/s]")
+        p = v.productivity
+        if p is not None and len(p.baseline_fraction) == len(tl.t):
+            ax_speed.plot(tl.t, p.baseline_fraction, color="#d07000", lw=1.0, ls="--",
+                          label="two-field scanner: slider")
+            ax_speed.plot(tl.t, p.baseline_speed_mps, color="#d07000", lw=0.8, alpha=0.7,
+                          label="two-field scanner: arm speed")
+            ax_speed.set_title(f"productivity: path {p.path:.2f}, two-field scanner {p.two_field_baseline:.2f}",
+                               fontsize=9)
     ax.set_ylabel("m")
     ax.set_title(f"{rec.scenario.name}: {rec.scenario.title} - "
                  f"{'PASS' if v.passed else 'FAIL'}, {len(v.violations)} violation(s)")

@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from hil.radar.scene import make_scene
+from hil.radar.scene import Person, Route, Scene, make_scene
 from hil.robot.kinematics import UR10E
 from hil.robot.stopping import stopping_time_s
 from hil.safety.config import load_safety_config
 from hil.safety.distance import DistanceModel, radar_figures
+from hil.scenarios.baseline import simulate, size_fields, work_done_rad
 from hil.scenarios.catalog import SCENARIOS, Fault
 from hil.scenarios.judge import Judge, arm_point_speeds, is_subsequence, mode_changes, segment_pair_distances
-from hil.scenarios.motion import home
+from hil.scenarios.motion import home, waypoints
 from hil.scenarios.world import InjectedFault, Recording
 from pcb_tools.board import load_board
 
@@ -193,3 +194,94 @@ def test_mode_changes_start_from_the_mode_in_force_and_expectations_are_ordered(
     assert is_subsequence(("NORMAL", "STOP"), ["NORMAL", "REDUCED", "STOP"])
     assert not is_subsequence(("NORMAL", "STOP", "NORMAL"), ["NORMAL", "REDUCED", "STOP"])
     assert not is_subsequence(("STOP", "NORMAL"), ["NORMAL", "STOP"])
+
+
+# -- productivity and the two-field baseline -------------------------------------------------------------------------
+
+def worked_log(path, duration_s: float, *, freeze_at: float | None = None, slider: float = 1.0) -> np.ndarray:
+    """The UR emulator's log of the arm doing its work as the motion model does it with nobody in the cell (the
+    baseline module's own simulation, from home, heading for the far end), at `slider`, frozen still from
+    `freeze_at` on. Returns the logged q."""
+    stamps = np.arange(int(duration_s / PERIOD_S)) * PERIOD_S
+    set_slider = (lambda k, arm: setattr(arm, "speed_fraction", slider)) if slider != 1.0 else None
+    q, fractions = simulate(UR10E, waypoints(UR10E), np.array(home(UR10E)), np.zeros(6), stamps, set_slider)
+    if freeze_at is not None:
+        q[stamps >= freeze_at] = q[np.searchsorted(stamps, freeze_at) - 1]
+    qd = np.vstack([np.zeros((1, 6)), np.diff(q, axis=0) / PERIOD_S])      # it starts at rest
+    write_lines(path, [{"t": T0 + tau, "event": "state", "timestamp": tau, "q": q[k].tolist(), "qd": qd[k].tolist(),
+                        "safety_mode": 1, "speed_fraction": 0.0 if freeze_at is not None and tau >= freeze_at
+                        else float(fractions[k])} for k, tau in enumerate(stamps)])
+    return q
+
+
+def standing_at(tmp_path, distance_m: float | None, duration_s: float = 4.0, *, walk_off_at: float | None = None):
+    """A recording of one person standing `distance_m` ahead of the working area's footprint in front of slot 0
+    (nobody when None), walking off out of reach at `walk_off_at`."""
+    people = []
+    if distance_m is not None:
+        edge = float(np.max(np.hypot(*JUDGE.baseline.area[0][:, :2].T)))          # the footprint's far end on +x
+        start = (edge + distance_m + 0.12, 0.0)                                  # the shanks' radius and spread
+        legs = [(start, 0.0, walk_off_at)] if walk_off_at is not None else [(start, 0.0, duration_s + 1.0)]
+        if walk_off_at is not None:
+            legs.append(((12.0, 0.0), 9.0, 0.0))
+        people.append(Person(Route(start, legs), id=0))
+    s = SCENARIOS["approach_leave"]
+    return Recording(s, Scene(people, [], name="test", t0=T0), T0, T0 + duration_s, tmp_path / "decisions.jsonl",
+                     tmp_path / "ur.jsonl", tmp_path / "frames.jsonl")
+
+
+def test_the_scanner_fields_are_s_p_at_full_and_at_reduced_speed_by_hand():
+    f = size_fields(CONFIG, 0.1)
+    # B(1 m/s) = 1 x (0.524 - 0.5) + 0.5 x 1 x 0.5 = 0.274 m; B(0.25 m/s) = 0.25 x 0.399 + 0.5 x 0.25 x 0.125
+    assert f.warning_m == pytest.approx(1.6 * 0.624 + 1.0 * 0.1 + 0.274 + 0.85 + 0.1 + 0.05)
+    assert f.protective_m == pytest.approx(1.6 * 0.624 + 0.25 * 0.1 + 0.115375 + 0.85 + 0.1 + 0.05)
+    assert f.reduced_fraction == pytest.approx(0.25)
+
+
+def test_an_arm_working_as_with_nobody_in_the_cell_is_fully_productive(tmp_path):
+    worked_log(tmp_path / "ur.jsonl", 4.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    p = JUDGE.judge(standing_at(tmp_path, None)).productivity
+    assert p.path == pytest.approx(1.0, abs=1e-9) and p.two_field_baseline == pytest.approx(1.0, abs=1e-9)
+    assert p.nominal_rad > 4.0 * 0.3 and p.path_stopped_s == 0.0 and p.baseline_stopped_s == 0.0
+
+
+def test_work_stops_counting_when_the_arm_stands_still(tmp_path):
+    q = worked_log(tmp_path / "ur.jsonl", 4.0, freeze_at=1.5)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    p = JUDGE.judge(standing_at(tmp_path, None)).productivity
+    full = worked_log(tmp_path / "full.jsonl", 4.0)
+    assert p.path == pytest.approx(work_done_rad(q) / work_done_rad(full), rel=1e-9)
+    assert p.path == pytest.approx(work_done_rad(full[:int(np.ceil(1.5 / PERIOD_S))]) / work_done_rad(full), rel=1e-9)
+    assert p.path_stopped_s == pytest.approx(4.0 - 1.5, abs=2 * PERIOD_S)
+
+
+def test_half_the_slider_does_about_half_the_work(tmp_path):
+    worked_log(tmp_path / "ur.jsonl", 6.0, slider=0.5)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    p = JUDGE.judge(standing_at(tmp_path, None, 6.0)).productivity
+    assert 0.5 < p.path < 0.56            # the slider ramps down from 1.0 over its first 0.25 s
+
+
+def test_the_baseline_slows_in_its_warning_field_and_stops_in_its_protective_field(tmp_path):
+    worked_log(tmp_path / "ur.jsonl", 6.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    f = size_fields(CONFIG, JUDGE.reaction_budget_s([]))
+    far = JUDGE.judge(standing_at(tmp_path, f.warning_m + 0.3, 6.0)).productivity
+    assert far.two_field_baseline == pytest.approx(1.0, abs=1e-9)
+    warned = JUDGE.judge(standing_at(tmp_path, (f.warning_m + f.protective_m) / 2, 6.0)).productivity
+    assert 0.25 < warned.two_field_baseline < 0.32 and warned.baseline_stopped_s == 0.0
+    assert np.all(warned.baseline_fraction[1:] == pytest.approx(0.25))
+    stopped = JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 6.0)).productivity
+    assert stopped.two_field_baseline < 0.05 and stopped.baseline_stopped_s > 5.9
+    assert stopped.path == pytest.approx(1.0, abs=1e-9)        # the arm in the log kept working
+
+
+def test_the_baselines_protective_stop_costs_the_unlock_delay(tmp_path):
+    worked_log(tmp_path / "ur.jsonl", 8.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    f = size_fields(CONFIG, JUDGE.reaction_budget_s([]))
+    p = JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity
+    # stopped at once, the person gone by 1 s, the unlock only 5 s after the stop: then back to work
+    assert 5.0 - 0.1 < p.baseline_stopped_s < 5.0 + 0.3
+    assert 0.3 < p.two_field_baseline < 0.45

@@ -58,7 +58,7 @@ def test_approach_and_leave(world, judge):
     # `hil demo --json`'s document, exactly the issue's shape
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
-                         "min_separation_m", "stop_latency_ms", "modes", "report"]
+                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report"]
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
     assert doc["stop_issued"] is True and doc["fail_safe"] is True

@@ -1,0 +1,251 @@
+"""Productivity from ground truth, and the industrial baseline it is measured against: a two-field safety scanner.
+
+Work done is progress along the arm's programmed path: the joint-space path length the arm covered in the window
+(the sum of |dq| between consecutive logged states; the motion runs back and forth on a straight joint-space line,
+so this is distance along the program). Productivity is that work over the work of the same window with nobody in
+the cell: the arm's own model (the UR emulator's `Arm`, the motion's speedJ commands, the slider's ramp, the
+protective stop's braking and its 5 s unlock) run from the logged state at the window's start with the slider at
+1.0 throughout.
+
+The baseline (`TwoFieldScanner`) is what an integrator fits today (`shared/reference/ssm-baseline.md`): a safety
+laser scanner whose fields are fixed shapes around the arm's working area (the floor footprint of every capsule
+of the arm over its whole programmed path), measuring the person's legs in its scan plane, with
+
+- a warning field at S_p(full speed): inside it the arm runs at a fixed reduced speed;
+- a protective field at S_p(reduced speed): inside it a protective stop, held until the field is clear and the UR
+  allows the unlock (5 s after the stop), then the arm restarts at the speed the warning field allows.
+
+Both distances use ISO/TS 15066's S_p with the same terms the judge uses (`hil.safety.distance`): v_h = ISO 13855's
+K = 1.6 m/s, T_r = this ring's reaction time as it typically ran (the median its decisions stated; a scanner's
+response time, 60-120 ms for current models, is in the same range), T_s and B from `hil.robot.stopping` at the field's speed, C as the
+path's, Z = the scanner's 0.1 m measurement tolerance plus Z_r. The speeds are the same robot model's: the full
+speed is `robot.max_speed_mps` at slider 1.0, the reduced speed ISO 10218-1's 250 mm/s, a slider of 0.25. The
+baseline is simulated on the same recorded truth (the scene's people at every logged instant), with its own arm
+running the same model as the nominal one; its scanner sees each state with the ring's T_r of delay.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.radar.scene import Scene
+from hil.robot.emulator.arm import Arm
+from hil.robot.kinematics import ArmModel
+from hil.robot.modes import SafetyMode
+from hil.robot.stopping import stopping_distance_m, stopping_time_s
+from hil.safety.config import SafetyConfig
+from hil.safety.separation import ArmCapsules
+from hil.scenarios import logs
+from hil.scenarios.motion import ACCELERATION_RAD_S2, ArmMotion, waypoints
+
+#: The body parts a scanner's plane (a few decimetres above the floor) sees: thighs and shanks (`PART_NAMES`).
+LEG_PARTS = (4, 5, 6, 7)
+#: Poses sampled along the programmed path for the working area's footprint.
+FOOTPRINT_POSES = 15
+#: The simulated controller's step: the UR emulator's logged state period (125 Hz on both series).
+SIM_PERIOD_S = 0.008
+
+
+@dataclass(frozen=True)
+class TwoFieldScanner:
+    """The baseline's parameters, each from the integrator's rules (module docstring)."""
+
+    reduced_speed_mps: float = 0.25      # ISO 10218-1 reduced speed; UR's Reduced mode TCP limit set to it
+    tolerance_m: float = 0.10            # Z: a safety scanner's measurement tolerance (vendor manual, 100 mm)
+    approach_mps: float = 1.6            # ISO 13855's K for a parallel approach
+    unlock_delay_s: float = 5.0          # UR: a protective stop is unlocked 5 s after it occurred, not earlier
+
+
+@dataclass(frozen=True)
+class Fields:
+    """The baseline's two fields as distances from the working area's footprint (m), and what sized them."""
+
+    warning_m: float
+    protective_m: float
+    reduced_fraction: float
+    t_r_s: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: round(v, 4) for k, v in self.__dict__.items()}
+
+
+def size_fields(config: SafetyConfig, t_r_s: float, scanner: TwoFieldScanner = TwoFieldScanner()) -> Fields:
+    """S = K (T_r + T_s) + v T_r + B + C + Z + Z_r at full speed (warning) and at the reduced speed (protective)."""
+    full = config.robot.max_speed_mps
+    reduced = min(scanner.reduced_speed_mps, full)
+    category = config.distance.stop_category
+
+    def s(v: float) -> float:
+        return (scanner.approach_mps * (t_r_s + stopping_time_s(v, category=category)) + v * t_r_s
+                + stopping_distance_m(v, category=category, speed_limit_mps=full) + config.distance.intrusion_m
+                + scanner.tolerance_m + config.distance.robot_uncertainty_m)
+
+    return Fields(s(full), s(reduced), reduced / full, t_r_s)
+
+
+@dataclass
+class Productivity:
+    """Work done in one window, the path's and the baseline's, over the nominal (nobody in the cell)."""
+
+    path: float
+    two_field_baseline: float
+    nominal_rad: float                    # joint-space path length with nobody in the cell
+    path_rad: float
+    baseline_rad: float
+    path_stopped_s: float                 # slider at 0 or a protective stop in force
+    baseline_stopped_s: float
+    fields: Fields
+    baseline_fraction: np.ndarray         # (N,) the baseline's slider at each logged state (0 while stopped)
+    baseline_speed_mps: np.ndarray        # (N,) the baseline arm's fastest point
+    baseline_distance_m: np.ndarray       # (N,) the nearest leg to the working area's footprint
+
+    def as_dict(self) -> dict[str, float]:
+        return {"path": round(self.path, 4), "two_field_baseline": round(self.two_field_baseline, 4)}
+
+
+def work_done_rad(q: np.ndarray) -> float:
+    """Joint-space path length covered by the states `q` (N, 6)."""
+    return float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum()) if len(q) > 1 else 0.0
+
+
+def stopped_s(states: logs.ArmStates) -> float:
+    """Time (s) with the slider at 0 or a protective stop in force, over the logged states."""
+    if len(states) < 2:
+        return 0.0
+    dt = np.diff(states.timestamp)
+    stopped = (states.speed_fraction[:-1] <= 1e-9) | (states.safety_mode[:-1] == SafetyMode.PROTECTIVE_STOP)
+    return float(dt[stopped].sum())
+
+
+Controller = Callable[[int, Arm], None]
+
+
+def simulate(model: ArmModel, ends: tuple[np.ndarray, np.ndarray], q0: np.ndarray, qd0: np.ndarray,
+             timestamps: np.ndarray, controller: Controller | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's work from (q0, qd0) at `timestamps[0]`: the emulator's `Arm` stepped through every logged
+    timestamp, the motion's speedJ command each step; `controller(k, arm)` may set the slider or stop the arm
+    before step k. Returns (q (N, 6), slider (N,)) at the timestamps."""
+    arm = Arm(model, SIM_PERIOD_S, q=q0)
+    arm.qd = np.array(qd0, float)
+    arm._update_outputs()
+    motion = ArmMotion(None, ends)
+    direction = ends[1] - ends[0]
+    heading = float(np.dot(qd0, direction))
+    if abs(heading) > 1e-9:
+        motion.target = 1 if heading > 0 else 0
+    else:
+        motion.target = int(np.abs(ends[1] - q0).max() > np.abs(ends[0] - q0).max())
+    n = len(timestamps)
+    qs, slider = np.empty((n, 6)), np.empty(n)
+    qs[0], slider[0] = arm.q, arm.speed_fraction
+    for k in range(1, n):
+        if controller is not None:
+            controller(k, arm)
+        gap = float(timestamps[k] - timestamps[k - 1])
+        steps = max(1, int(round(gap / SIM_PERIOD_S)))
+        arm.period_s = gap / steps if gap > 0 else SIM_PERIOD_S
+        for _ in range(steps):
+            if arm.can_move:
+                arm.speed_j(motion.command(arm.q), ACCELERATION_RAD_S2)
+            arm.step()
+        qs[k] = arm.q
+        slider[k] = 0.0 if arm.safety_mode == SafetyMode.PROTECTIVE_STOP else arm.speed_fraction
+    return qs, slider
+
+
+def footprint(capsules: ArmCapsules, ends: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray,
+                                                                                     np.ndarray]:
+    """The working area's floor footprint: every capsule at `FOOTPRINT_POSES` poses along the path, on the floor
+    plane (z = 0): (start (K, 3), end (K, 3), radius (K,))."""
+    starts, ends_, radii = [], [], []
+    for s in np.linspace(0.0, 1.0, FOOTPRINT_POSES):
+        pose = capsules.pose(ends[0] + s * (ends[1] - ends[0]))
+        starts.append(pose.start)
+        ends_.append(pose.end)
+        radii.append(capsules.radius)
+    a, b = np.concatenate(starts), np.concatenate(ends_)
+    a[:, 2] = b[:, 2] = 0.0
+    return a, b, np.concatenate(radii)
+
+
+def leg_distances(scene: Scene, tau: np.ndarray, area: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N,) the nearest leg of anyone in `scene` to the footprint `area`, on the floor plane (inf: nobody)."""
+    from hil.scenarios.judge import segment_pair_distances
+
+    fa, fb, fr = area
+    out = np.full(len(tau), np.inf)
+    for person in scene.people:
+        a, b, r, _ = person.skeletons(tau)
+        a, b, r = a[:, LEG_PARTS].copy(), b[:, LEG_PARTS].copy(), r[:, LEG_PARTS]
+        a[..., 2] = b[..., 2] = 0.0
+        d, _, _ = segment_pair_distances(a[:, :, None], b[:, :, None], fa[None, None], fb[None, None])
+        gap = d - r[:, :, None] - fr[None, None, :]
+        out = np.minimum(out, np.maximum(gap.reshape(len(tau), -1).min(axis=1), 0.0))
+    return out
+
+
+class Baseline:
+    """Productivity of the path and of the two-field baseline for one arm, motion and safety configuration."""
+
+    def __init__(self, arm: ArmModel, config: SafetyConfig, capsules: ArmCapsules,
+                 scanner: TwoFieldScanner = TwoFieldScanner()) -> None:
+        self.arm = arm
+        self.config = config
+        self.capsules = capsules
+        self.scanner = scanner
+        self.ends = waypoints(arm)
+        self.area = footprint(capsules, self.ends)
+
+    def measure(self, states: logs.ArmStates, scene: Scene, t0: float, t_r_s: float,
+                speeds: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Productivity:
+        """Productivity over the logged `states` (window starting at monotonic `t0`); `speeds(q, timestamps)` gives
+        the fastest capsule point's speed of a joint trajectory (the judge's)."""
+        fields = size_fields(self.config, t_r_s, self.scanner)
+        q0 = states.q[0]
+        qd0 = states.qd[0] if states.qd is not None else np.zeros(6)
+        nominal_q, _ = simulate(self.arm, self.ends, q0, qd0, states.timestamp)
+        distance = leg_distances(scene, states.t - t0, self.area)
+        seen = leg_distances(scene, states.t - t0 - t_r_s, self.area)      # what the scanner has acted on by then
+        controller = _ScannerControl(fields, seen, states.t, self.scanner.unlock_delay_s)
+        base_q, base_slider = simulate(self.arm, self.ends, q0, qd0, states.timestamp, controller)
+        nominal = work_done_rad(nominal_q)
+        done, base = work_done_rad(states.q), work_done_rad(base_q)
+        dt = np.diff(states.timestamp)
+        base_stopped = float(dt[base_slider[:-1] <= 1e-9].sum()) if len(dt) else 0.0
+        return Productivity(
+            path=done / nominal if nominal > 0 else math.nan,
+            two_field_baseline=base / nominal if nominal > 0 else math.nan,
+            nominal_rad=nominal, path_rad=done, baseline_rad=base, path_stopped_s=stopped_s(states),
+            baseline_stopped_s=base_stopped, fields=fields, baseline_fraction=base_slider,
+            baseline_speed_mps=speeds(base_q, states.timestamp), baseline_distance_m=distance)
+
+
+class _ScannerControl:
+    """The scanner and the robot's safety inputs, stepped with the simulated arm: `seen` is the person's
+    distance T_r earlier at each state (the sensing and reaction delay)."""
+
+    def __init__(self, fields: Fields, seen: np.ndarray, t: np.ndarray, unlock_delay_s: float) -> None:
+        self.fields = fields
+        self.seen = seen
+        self.t = t
+        self.unlock_delay_s = unlock_delay_s
+        self.stopped_at: float | None = None
+
+    def __call__(self, k: int, arm: Arm) -> None:
+        d = float(self.seen[k])
+        now = float(self.t[k])
+        if d <= self.fields.protective_m:
+            if self.stopped_at is None:
+                arm.unlock_after_s = self.unlock_delay_s
+                arm.protective_stop()
+                self.stopped_at = now
+            return
+        if self.stopped_at is not None:
+            if now - self.stopped_at < self.unlock_delay_s or not arm.unlock_protective_stop():
+                return
+            self.stopped_at = None
+        arm.speed_fraction = self.fields.reduced_fraction if d <= self.fields.warning_m else 1.0
