@@ -41,7 +41,7 @@ def run_config(args: argparse.Namespace) -> int:
     t_r = figures.frame_period_s + (config.reaction.processing_ms + config.reaction.command_ms) / 1000.0
     rows = []
     for r in REFERENCE_RANGES_M:
-        z_d = position_uncertainty_m(r, figures, config.distance.sensor_cells)
+        z_d = position_uncertainty_m(r, figures, config.distance.sensor_cells, config.distance.angle_cells)
         grid = model.over_grid(approach_mps=0.0, separation_m=r, t_r_s=t_r, z_d_m=z_d)
         rows.append({"range_m": r, "z_d_m": round(z_d, 3), "s_p_slowest_m": round(float(grid[0]), 3),
                      "s_p_full_speed_m": round(float(grid[-1]), 3)})

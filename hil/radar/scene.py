@@ -1027,6 +1027,40 @@ def _cell_intrusions(t0: float | None) -> Scene:
     return Scene([person], cell(), name="cell_intrusions", t0=t0)
 
 
+#: The working cell: a bench 1.9 m ahead of slot 0 (its worker stands about 1.7 m from the arm's path) and a door
+#: 4 m to the arm's right (slot 1.5's side, -y).
+BENCH_M = 1.9
+DOOR_XY = (0.5, -4.0)
+
+
+def _cell_bench_worker(t0: float | None) -> Scene:
+    """A worker walking in from 5.5 m at 1.3 m/s to the bench 1.9 m ahead of slot 0, working there 2 s (standing,
+    swaying), and walking back out."""
+    far, bench = _ahead(0, CELL_ENTRY_M), _ahead(0, BENCH_M)
+    worker = Person(Route(far, [(bench, 1.3, 2.0), (far, 1.3, 0.0)]), id=0)
+    return Scene([worker], cell(), name="cell_bench_worker", t0=t0)
+
+
+def _cell_pass_by_2m(t0: float | None) -> Scene:
+    """A person walking past slot 0 at 2 m, from 3.5 m on one side of its boresight to 3.5 m on the other, at
+    1.3 m/s: never closer to the arm than about 1.75 m."""
+    walker = Person(Route(_ahead(0, 2.0, -3.5), [(_ahead(0, 2.0, 3.5), 1.3, 0.0)]), id=0)
+    return Scene([walker], cell(), name="cell_pass_by_2m", t0=t0)
+
+
+def _cell_door_to_bench(t0: float | None) -> Scene:
+    """A worker coming in through the door 4 m to the arm's right (appearing there at time 0: the idle scene has
+    nobody in the cell) and walking at 1.3 m/s to the bench, then working there."""
+    worker = Person(Route(DOOR_XY, [(_ahead(0, BENCH_M), 1.3, 5.0)]), id=0)
+    return Scene([worker], cell(), name="cell_door_to_bench", t0=t0)
+
+
+def _cell_walk_away(t0: float | None) -> Scene:
+    """A person 3.2 m ahead of slot 0 (just outside S_p at full speed) walking straight away at 1.3 m/s to 6.5 m."""
+    walker = Person(Route(_ahead(0, 3.2), [(_ahead(0, 6.5), 1.3, 0.0)]), id=0)
+    return Scene([walker], cell(), name="cell_walk_away", t0=t0)
+
+
 #: Named scenes: name -> builder(t0). Each builder's docstring says what the scene holds.
 SCENES: dict[str, Callable[[float | None], Scene]] = {
     "default": _default,
@@ -1046,6 +1080,10 @@ SCENES: dict[str, Callable[[float | None], Scene]] = {
     "cell_far_walker": _cell_far_walker,
     "cell_sector_walk": _cell_sector_walk,
     "cell_intrusions": _cell_intrusions,
+    "cell_bench_worker": _cell_bench_worker,
+    "cell_pass_by_2m": _cell_pass_by_2m,
+    "cell_door_to_bench": _cell_door_to_bench,
+    "cell_walk_away": _cell_walk_away,
 }
 
 

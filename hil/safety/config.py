@@ -48,9 +48,27 @@ class DistanceConfig:
     intrusion_m: float = field(metadata=_NON_NEGATIVE)
     robot_uncertainty_m: float = field(metadata=_NON_NEGATIVE)
     sensor_cells: float = field(metadata=_between(0.0, 10.0))
+    angle_cells: float = field(metadata=_between(0.0, 10.0))
     stop_category: int = field(metadata=_rule(lambda v: v in (0, 1, 2), "0, 1 or 2"))
     margin_m: float = field(metadata=_NON_NEGATIVE)
     hysteresis_m: float = field(metadata=_NON_NEGATIVE)
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    v_h_mode: str = field(metadata=_rule(lambda v: v in ("iso13855", "directed"), '"iso13855" or "directed"'))
+    directed_floor_mps: float = field(metadata=_between(0.0, 10.0))
+    velocity_sigmas: float = field(metadata=_between(0.0, 10.0))
+    measurement_noise_m: float = field(metadata=_between(0.001, 5.0))
+    acceleration_noise_mps2: float = field(metadata=_between(0.01, 100.0))
+    gate_m: float = field(metadata=_between(0.01, 10.0))
+    min_updates: int = field(metadata=_rule(lambda v: 1 <= v <= 1000, "in 1..1000"))
+    forget_s: float = field(metadata=_between(0.0, 60.0))
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    detection_range_m: float = field(metadata=_POSITIVE)
 
 
 @dataclass(frozen=True)
@@ -117,6 +135,8 @@ class SafetyConfig:
 
     human: HumanConfig
     distance: DistanceConfig
+    tracking: TrackingConfig
+    speed: SpeedConfig
     reaction: ReactionConfig
     radar: RadarConfig
     person: PersonConfig

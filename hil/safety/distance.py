@@ -149,18 +149,28 @@ class ProtectiveDistance:
         return out
 
 
-def human_speed_mps(measured_mps: float, separation_m: float, config: SafetyConfig) -> float:
-    """v_h: the measured approach speed, never below ISO 13855's walking (or, near the arm, hand) speed."""
+def human_speed_mps(measured_mps: float, separation_m: float, config: SafetyConfig, *,
+                    tracked: bool = True) -> float:
+    """v_h: the measured approach speed, never below ISO 13855's walking (or, near the arm, hand) speed; in the
+    directed mode (`[tracking] v_h_mode`) a `tracked` person away from the arm has the directed floor instead."""
     h = config.human
-    floor = h.near_approach_speed_mps if separation_m <= h.near_distance_m else h.approach_speed_mps
+    if separation_m <= h.near_distance_m:
+        floor = h.near_approach_speed_mps
+    elif config.tracking.v_h_mode == "directed" and tracked:
+        floor = config.tracking.directed_floor_mps
+    else:
+        floor = h.approach_speed_mps
     return max(measured_mps, floor)
 
 
-def position_uncertainty_m(range_m: float, figures: RadarFigures, cells: float) -> float:
-    """Z_d: `cells` resolution cells at `range_m`, the range cell and the two cross-range cells combined."""
-    cross_az = range_m * figures.azimuth_resolution_rad
-    cross_el = range_m * figures.elevation_resolution_rad
-    return cells * math.sqrt(figures.range_resolution_m ** 2 + cross_az ** 2 + cross_el ** 2)
+def position_uncertainty_m(range_m: float, figures: RadarFigures, cells: float,
+                           angle_cells: float | None = None) -> float:
+    """Z_d: `cells` range-resolution cells and `angle_cells` (default `cells`) cross-range cells at `range_m`,
+    combined."""
+    angle = cells if angle_cells is None else angle_cells
+    cross_az = angle * range_m * figures.azimuth_resolution_rad
+    cross_el = angle * range_m * figures.elevation_resolution_rad
+    return math.sqrt((cells * figures.range_resolution_m) ** 2 + cross_az ** 2 + cross_el ** 2)
 
 
 class DistanceModel:

@@ -154,6 +154,27 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         shows=("The RTDE connections to the controller drop and nothing comes for half a second: the arm stops by "
                "the controller's own watchdog, the path declares the robot state stale and holds the stop, the "
                "link reconnects and the path resumes after the unlock delay.")),
+    Scenario(
+        "bench_worker", "a worker at the bench", "cell_bench_worker", 7.5,
+        ("NORMAL", "STOP", "NORMAL"),
+        "A worker walks in to the bench 1.9 m ahead of slot 0 (about 1.7 m from the arm's path), works there 2 s and "
+        "walks back out: the arm slows as the worker comes, is held while the worker is within S_p, and speeds up "
+        "again as soon as the separation allows, with no protective stop to unlock."),
+    Scenario(
+        "pass_by_2m", "a person passing at 2 m", "cell_pass_by_2m", 6.5,
+        ("NORMAL", "STOP", "NORMAL"),
+        "A person walks past the ring 2 m in front of slot 0, from 3.5 m to one side to 3.5 m to the other: the "
+        "arm's speed follows the separation down and back up as they pass."),
+    Scenario(
+        "door_to_bench", "a worker through the door to the bench", "cell_door_to_bench", 5.0,
+        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+            "A worker comes in through the door 4 m to the arm's right and walks to the bench: a newcomer at the "
+            "edge of the zone costs a slowdown, and the worker at the bench holds the arm.")),
+    Scenario(
+        "walk_away", "a person walking away from the arm", "cell_walk_away", 3.5,
+        ("NORMAL",), final_mode="NORMAL", shows=(
+            "A person just outside S_p at full speed walks straight away from the arm: the arm keeps working, "
+            "at full speed once they are clear.")),
 )}
 
 #: What `hil demo` plays without --scenario: the whole stop path in one run (slow down, stop, resume).

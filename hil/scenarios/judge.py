@@ -268,7 +268,7 @@ class Judge:
             ranges = np.linalg.norm(modules[k] - nearest[k], axis=1)
             slot = int(np.argmin(ranges))
             z_d = position_uncertainty_m(float(ranges[slot]), self.slot_figures[slot],
-                                         self.config.distance.sensor_cells)
+                                         self.config.distance.sensor_cells, self.config.distance.angle_cells)
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
                                                 speed_at=lambda t: _speed_at(states.t, speed, t))
         names = self.capsules.names

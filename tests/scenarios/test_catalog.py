@@ -33,7 +33,8 @@ SLACK_S = 0.1
 
 def test_the_issue_s_scenarios_are_all_there():
     assert set(SCENARIOS) == {"approach_leave", "pass_by_1m", "figure_eight", "standing", "two_people",
-                              "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss"}
+                              "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss",
+                              "bench_worker", "pass_by_2m", "door_to_bench", "walk_away"}
     assert DEFAULT_SCENARIO in SCENARIOS
     with pytest.raises(InputError, match="unknown scenario 'nope'; known: approach_leave"):
         scenario("nope")
@@ -64,7 +65,8 @@ def test_the_person_enters_outside_s_p_of_the_arm_at_work(name):
         d, _, _ = segment_pair_distances(a[:, None], b[:, None], pose.start[None], pose.end[None])
         separation = float((d - r[:, None] - pose.radius[None]).min())
         range_m = float(np.linalg.norm(modules - np.append(person.path.at(0.0).xy, 1.0), axis=1).min())
-        z_d = position_uncertainty_m(range_m, FIGURES[0], CONFIG.distance.sensor_cells)
+        z_d = position_uncertainty_m(range_m, FIGURES[0], CONFIG.distance.sensor_cells,
+                                     CONFIG.distance.angle_cells)
         owed = judge.protective_distance_m(person.path.at(0.0).speed_mps, separation, 0.5, z_d, 0.15, 0.0, [],
                                            speed_at=lambda t: 0.5)
         assert separation > owed, f"{name}: person {person.id} enters {separation:.2f} m out, S_p {owed:.2f} m"

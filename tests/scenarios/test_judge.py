@@ -90,10 +90,10 @@ def test_a_stop_in_time_leaves_no_violation_and_a_late_one_does(tmp_path):
     assert in_time.stop_issued and in_time.modes_ok is False        # approach_leave also expects the resume
     late = tmp_path / "late"
     late.mkdir()
-    arm_log(late / "ur.jsonl", 4.0, stop_at=1.9)
-    decision_log(late / "decisions.jsonl", [(-0.5, "NORMAL", "clear"), (1.89, "STOP", "person at 2.9 m")])
+    arm_log(late / "ur.jsonl", 4.0, stop_at=2.9)
+    decision_log(late / "decisions.jsonl", [(-0.5, "NORMAL", "clear"), (2.89, "STOP", "person at 1.7 m")])
     v = JUDGE.judge(recording(late))
-    assert v.violations and min(x.t for x in v.violations) < 1.9 < max(x.t for x in v.violations)
+    assert v.violations and min(x.t for x in v.violations) < 2.9 < max(x.t for x in v.violations)
 
 
 def test_braking_is_judged_with_the_stopping_time_still_ahead(tmp_path):
