@@ -89,3 +89,28 @@ def _check(speed: float, category: int) -> float:
     if not math.isfinite(speed) or speed < 0.0:
         raise ValueError(f"TCP speed must be a finite speed >= 0 m/s, got {speed!r}")
     return speed
+
+
+# ---------------------------------------------------------------------------------------------- the slider's ramp
+#: The controller does not apply a new speed fraction at once: it slews the effective fraction (slider times the
+#: trajectory limiter) by at most a full scale per this time, the monitored braking slope, so a slider step never
+#: asks for more deceleration than a stop would (the UR emulator's model, `hil.robot.emulator.arm`). Estimate for a
+#: real controller: measure target_speed_fraction against actual_TCP_speed after a slider step.
+SLIDER_RAMP_S = MONITORED_RAMP_S
+
+
+def slider_fraction_after(from_fraction: float, to_fraction: float, elapsed_s: float, *,
+                          delay_s: float = 0.0) -> float:
+    """The effective speed fraction `elapsed_s` after a slider change from `from_fraction` to `to_fraction` was
+    sent, the command taking `delay_s` to act: unchanged until then, then slewed at full scale per
+    `SLIDER_RAMP_S`."""
+    ramping = max(0.0, elapsed_s - delay_s)
+    step = ramping / SLIDER_RAMP_S
+    if to_fraction < from_fraction:
+        return max(to_fraction, from_fraction - step)
+    return min(to_fraction, from_fraction + step)
+
+
+def slider_ramp_time_s(from_fraction: float, to_fraction: float) -> float:
+    """How long the slider's ramp takes from one effective fraction to another."""
+    return abs(from_fraction - to_fraction) * SLIDER_RAMP_S

@@ -69,6 +69,7 @@ class TrackingConfig:
 @dataclass(frozen=True)
 class SpeedConfig:
     detection_range_m: float = field(metadata=_POSITIVE)
+    keep_slider_stop: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
 
 
 @dataclass(frozen=True)

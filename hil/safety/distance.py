@@ -195,11 +195,12 @@ class DistanceModel:
                                    speed_limit_mps=self.max_speed_mps)
 
     def at_speed(self, *, approach_mps: float, separation_m: float, robot_speed_mps: float, t_r_s: float,
-                 z_d_m: float) -> ProtectiveDistance:
-        """S_p with the arm at `robot_speed_mps` now."""
+                 z_d_m: float, tracked: bool = True) -> ProtectiveDistance:
+        """S_p with the arm at `robot_speed_mps` now (`tracked`: see `human_speed_mps`)."""
         d = self.config.distance
         return ProtectiveDistance(
-            v_h_mps=human_speed_mps(approach_mps, separation_m, self.config), v_r_mps=robot_speed_mps,
+            v_h_mps=human_speed_mps(approach_mps, separation_m, self.config, tracked=tracked),
+            v_r_mps=robot_speed_mps,
             t_r_s=t_r_s, t_s_s=self._t_s(robot_speed_mps), b_m=self._b(robot_speed_mps),
             c_m=d.intrusion_m, z_d_m=z_d_m, z_r_m=d.robot_uncertainty_m)
 

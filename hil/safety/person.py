@@ -37,6 +37,7 @@ class Person:
     centroid: np.ndarray          # (3,)
     xyz: np.ndarray               # (points, 3) the cluster, base frame
     unseen_s: float = 0.0         # > 0: not seen for this long, kept where it was last seen (`PersonMemory`)
+    median_approach_mps: float = 0.0   # the median approach among its points (0 when most recede): the body's
 
     def summary(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -108,6 +109,8 @@ class PersonDetector:
                         axis=1)
         members_xyz = np.split(cloud.xyz[idx[np.argsort(labels, kind="stable")]], np.cumsum(members)[:-1])
         persons = []
+        by_label = np.argsort(labels, kind="stable")
+        closing = np.split(-cloud.radial_mps[idx[by_label]], np.cumsum(members)[:-1])
         for row, c in zip(firsts, clusters):
             point = idx[row]
             persons.append(Person(
@@ -120,6 +123,7 @@ class PersonDetector:
                 points=int(members[c]),
                 centroid=sums[c] / members[c],
                 xyz=members_xyz[c],
+                median_approach_mps=float(max(0.0, np.median(closing[c]))),
             ))
         persons.sort(key=lambda p: p.separation_m)
         return Detection(tuple(persons), **counts)
@@ -170,7 +174,8 @@ class PersonMemory:
         dist, link = pose.distances(person.xyz)
         row = int(np.argmin(dist))
         return replace(person, separation_m=float(max(dist[row], 0.0)), closest_point=person.xyz[row].copy(),
-                       nearest_link=pose.names[link[row]], approach_speed_mps=0.0, unseen_s=unseen_s)
+                       nearest_link=pose.names[link[row]], approach_speed_mps=0.0, median_approach_mps=0.0,
+                       unseen_s=unseen_s)
 
 
 def cluster_labels(xyz: np.ndarray, radius_m: float) -> np.ndarray:

@@ -43,7 +43,9 @@ from hil.safety.distance import (
 )
 from hil.safety.person import Detection, PersonDetector, PersonMemory
 from hil.safety.separation import ArmCapsules, ArmPose
+from hil.safety.speed import SliderRamp, SpeedChooser
 from hil.safety.stitch import PointCloud, Stitcher
+from hil.safety.tracking import Tracker
 from pcb_tools.board import Board
 from pcb_tools.coverage import azimuth_coverage
 
@@ -52,6 +54,9 @@ UNLOCK_RETRY_S = 1.0
 #: Robot states kept to stitch a frame with the arm as it was when the frame's chirps ran (a frame spends up to a
 #: frame period on the wire; states come at the controller rate or at least every watchdog kick).
 STATE_HISTORY = 64
+#: An arm whose fastest point moves slower than this, with the slider at 0, counts as still (it owes nothing to a
+#: person close by as long as it stays so).
+STILL_MPS = 0.005
 
 
 class Mode(str, enum.Enum):
@@ -150,12 +155,19 @@ class Supervisor:
         self.memory = PersonMemory(config.person.vanish_hold_s, config.person.cluster_radius_m,
                                    max(config.human.approach_speed_mps, config.human.near_approach_speed_mps))
         self.distance = DistanceModel(config)
+        self.speeds = SpeedChooser(self.distance, config.reaction.command_ms / 1000.0,
+                                   keep_slider_stop=config.speed.keep_slider_stop)
+        self.tracker = Tracker(config.tracking)
+        self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self.radars = {s.index: _Radar(radars[s.index]) for s in board.slots}
         order = sorted(board.slots, key=lambda s: s.angle_deg % 360)
         self._neighbours = [(a.index, b.index) for a, b in zip(order, order[1:] + order[:1]) if a is not b]
         self._coverage: dict[frozenset[int], bool] = {}
         self._kick_interval_s = 1.0 / (3.0 * config.robot.watchdog_hz)
         self.frame_period_s = max(r.figures.frame_period_s for r in self.radars.values())
+        self.ceiling = self._sensing_ceiling()
+        self._tracked_key: tuple | None = None
+        self.slider_stopped = False      # stopped by the slider alone (no protective stop to unlock)
         # state
         self.robot: RobotStateLike | None = None
         self._history: list[RobotStateLike] = []       # recent states, oldest first (at most STATE_HISTORY)
@@ -373,36 +385,69 @@ class Supervisor:
         )
         robot = self.robot
         assert robot is not None
-        commanded_mps = robot.speed_fraction * robot.speed_scaling * self.distance.max_speed_mps
-        v_now = max(pose.max_speed_mps, commanded_mps)
+        self.ramp.follow(self.speed_fraction, now)
+        vmax = self.distance.max_speed_mps
+        f_now = max(self.ramp.at(now), robot.speed_fraction * robot.speed_scaling, pose.max_speed_mps / vmax)
+        v_now = max(pose.max_speed_mps, f_now * vmax)
+        still = f_now <= 0.0 or (self.speed_fraction == 0.0 and pose.max_speed_mps < STILL_MPS
+                                 and robot.speed_fraction == 0.0)
         lookahead_s = reaction.frame_period_s
-        allowed = allowed_up = 1.0
-        limiting = None
+        allowed = allowed_up = self.ceiling
+        limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
+        slider_stop_ok = True
         persons = []
-        for p in self.memory.update(now, detection.persons, pose):
+        measured = self._cloud_key() != self._tracked_key
+        self._tracked_key = self._cloud_key()
+        present = self.memory.update(now, detection.persons, pose)
+        estimates = self.tracker.update(now, present, pose, measured=measured)
+        for p, est in zip(present, estimates):
             z_d = position_uncertainty_m(p.closest_range_m, self.radars[p.closest_slot].figures,
-                                         cfg.distance.sensor_cells)
-            sp = self.distance.at_speed(approach_mps=p.approach_speed_mps, separation_m=p.separation_m,
-                                        robot_speed_mps=v_now, t_r_s=reaction.total_s, z_d_m=z_d)
+                                         cfg.distance.sensor_cells, cfg.distance.angle_cells)
+            tracked = est is not None and est.updates >= cfg.tracking.min_updates
+            approach = est.approach_mps if est is not None else p.approach_speed_mps
+            sp = self.distance.at_speed(approach_mps=approach, separation_m=p.separation_m,
+                                        robot_speed_mps=v_now, t_r_s=reaction.total_s, z_d_m=z_d, tracked=tracked)
             closing_m = (sp.v_h_mps + v_now) * lookahead_s
-            kw = dict(approach_mps=p.approach_speed_mps, separation_m=p.separation_m, t_r_s=reaction.total_s,
-                      z_d_m=z_d, lookahead_s=lookahead_s)
-            f = self.distance.allowed_fraction(**kw, extra_m=cfg.distance.margin_m)
-            f_up = self.distance.allowed_fraction(**kw, extra_m=cfg.distance.margin_m + cfg.distance.hysteresis_m)
+            kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach, separation_m=p.separation_m,
+                      t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=lookahead_s, still=still, tracked=tracked)
+            choice = self.speeds.choose(**kw, extra_m=cfg.distance.margin_m, keep_slowest=True)
+            f = min(choice.allowed, self.ceiling)
+            f_up = min(self.speeds.choose(**kw, extra_m=cfg.distance.margin_m + cfg.distance.hysteresis_m).allowed,
+                       self.ceiling)
             persons.append({**p.summary(), "s_p": sp.as_dict(), "closing_m": round(closing_m, 5),
-                            "allowed": f, "allowed_up": f_up})
+                            "allowed": f, "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
+                            "track": None if est is None else est.summary(), "tracked": tracked})
             where = f"{p.separation_m:.2f} m from the {p.nearest_link}"
             who = f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s else \
                 f"person at {where}"
-            if stop is None and p.separation_m <= sp.total_m + closing_m:
-                stop = (f"{who}: within S_p {sp.total_m:.2f} m + {closing_m:.2f} m before the next frame "
-                        f"(arm at {v_now:.2f} m/s)")
+            if stop is None and not choice.slider_stop_ok:
+                stop = (f"{who}: the slider's ramp cannot keep S_p {sp.total_m:.2f} m + {closing_m:.2f} m before "
+                        f"the next frame (arm at {v_now:.2f} m/s)")
+            slider_stop_ok = slider_stop_ok and choice.slider_stop_ok
             if f < allowed:
-                allowed, limiting = f, f"{who} (S_p {sp.total_m:.2f} m at {v_now:.2f} m/s)"
+                allowed, limiting = f, f"{who} (S_p {sp.total_m:.2f} m at {v_now:.2f} m/s, v_h {sp.v_h_mps:.2f} m/s)"
             allowed_up = min(allowed_up, f_up)
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
-                      v_r_mps=round(v_now, 5), arm_speed_mps=round(pose.max_speed_mps, 5))
+                      v_r_mps=round(v_now, 5), arm_speed_mps=round(pose.max_speed_mps, 5),
+                      fraction_now=round(f_now, 5), ceiling=self.ceiling)
         return _Assessment(stop, cap, reduce, allowed, allowed_up, limiting, inputs)
+
+    def _sensing_ceiling(self) -> float:
+        """The fastest fraction from which a person appearing at `[speed] detection_range_m` (ISO 13855's walking
+        speed, Z_d at that range from the slowest-resolving slot) costs a slowdown, not a stop."""
+        cfg = self.config
+        r = cfg.speed.detection_range_m
+        reaction = ReactionTime(self.frame_period_s, 0.0, cfg.reaction.processing_ms / 1000.0,
+                                cfg.reaction.command_ms / 1000.0)
+        z_d = max(position_uncertainty_m(r, radar.figures, cfg.distance.sensor_cells, cfg.distance.angle_cells)
+                  for radar in self.radars.values())
+        return self.speeds.ceiling(detection_range_m=r, approach_mps=cfg.human.approach_speed_mps,
+                                   t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=self.frame_period_s,
+                                   extra_m=cfg.distance.margin_m)
+
+    def _cloud_key(self) -> tuple:
+        """Which frames the fused cloud holds: it changes when a frame arrives (the tracker's measurement)."""
+        return tuple((s, r.frame_number, r.arrival) for s, r in sorted(self.radars.items()))
 
     def _unlock_allowed_at(self) -> float:
         seen = self.stop_seen_at if self.stop_seen_at is not None else self.stopped_at
@@ -415,16 +460,18 @@ class Supervisor:
         holding = self.mode is Mode.STOP and not self.protective and self.stopped_at is None
         if a.stop_reason is not None:
             self.clear_since = self.raise_since = None
-            if self.mode is not Mode.STOP:
+            if self.mode is not Mode.STOP or self.slider_stopped:
                 commands += [Command(CommandKind.PROTECTIVE_STOP), Command(CommandKind.SET_SPEED_FRACTION, 0.0)]
                 self.mode, self.speed_fraction, self.protective = Mode.STOP, 0.0, True
                 self.stopped_at, self.stop_seen_at, self.unlock_sent_at = now, None, None
+                self.slider_stopped = False
             self.reason = a.stop_reason
         elif self.mode is Mode.STOP:
             if a.allowed_up >= m.min_speed_fraction:
                 if self.clear_since is None:
                     self.clear_since = now
-                ready = now - self.clear_since >= m.clear_hold_s and (
+                hold_s = m.raise_hold_s if self.slider_stopped else m.clear_hold_s
+                ready = now - self.clear_since >= hold_s and (
                     not self.protective or now >= self._unlock_allowed_at())
                 if ready:
                     fraction = max(min(a.allowed, a.cap), m.min_speed_fraction)
@@ -435,15 +482,21 @@ class Supervisor:
                     self.speed_fraction, self.protective, self.clear_since = fraction, False, None
                     self.mode = Mode.NORMAL if fraction >= 1.0 else Mode.REDUCED
                     self.reason = ("start: every radar and the robot report, zone clear" if holding else
-                                   f"resume: zone clear for {m.clear_hold_s:g} s") + _why(a)
+                                   f"resume: zone clear for {hold_s:g} s") + _why(a)
+                    self.slider_stopped = False
                 else:
-                    waiting = "the zone to stay clear" if now - self.clear_since < m.clear_hold_s else \
+                    waiting = "the zone to stay clear" if now - self.clear_since < hold_s else \
                         "the robot's unlock delay"
                     self.reason = f"{'held' if holding else 'stopped'}; waiting for {waiting}"
             else:
                 self.clear_since = None
                 self.reason = (f"{'held' if holding else 'stopped'}; zone not clear: "
                                + (a.limiting or "the minimum speed is not allowed"))
+        elif a.allowed < m.min_speed_fraction:          # the slider's ramp to 0 keeps S_p: no protective stop
+            self._set_fraction(0.0, commands)
+            self.mode, self.slider_stopped, self.stopped_at = Mode.STOP, True, now
+            self.clear_since = self.raise_since = None
+            self.reason = f"speed scaled to 0: {a.limiting}"
         else:
             target = max(min(a.allowed, a.cap), m.min_speed_fraction)
             target_up = min(a.allowed_up, a.cap)

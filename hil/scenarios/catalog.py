@@ -69,10 +69,10 @@ _ALL = (0, 1, 2, 3, 4, 5)
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "approach_leave", "approach and leave", "cell_approach_leave", 8.5,
-        ("NORMAL", "STOP", "NORMAL"),
+        ("NORMAL", "REDUCED", "STOP", "REDUCED", "NORMAL"),
         "A person walks straight at slot 0 from 5.5 m to 1.2 m at 1.3 m/s, stands 0.5 s and walks back out: the arm "
-        "stops before the separation reaches S_p, and resumes once the zone has been clear for 1 s and 5 s have "
-        "passed since the stop."),
+        "slows as they come, its speed scaled to 0 before the separation reaches S_p (no protective stop), and "
+        "speeds up again as soon as the separation allows on their way out."),
     Scenario(
         "pass_by_1m", "straight pass-by at 1 m", "cell_pass_by_1m", 9.0,
         ("NORMAL", "STOP", "NORMAL"),
@@ -81,10 +81,10 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "after the person has gone by."),
     Scenario(
         "figure_eight", "double figure-eight (10 s laps)", "cell_figure_eight", 12.0,
-        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+        ("NORMAL", "STOP"), shows=(
             "A person walks in and laps the reference rig's double figure-eight 1.4-3.8 m in front of slot 0, toward "
-            "and away from the arm: the stop holds through the whole lap, the far end of the loop never leaving the "
-            "zone long enough to resume.")),
+            "and away from the arm: the arm is held while the loop brings them close and runs slowly while the far "
+            "end of the loop allows it.")),
     Scenario(
         "standing", "a person standing still near the arm", "cell_standing", 6.5,
         ("NORMAL", "STOP"), final_mode="STOP", shows=(

@@ -36,12 +36,12 @@ def standing(x: float):
     return lambda t: (np.array([x, -0.17, FLANGE_HEIGHT]), np.zeros(3))
 
 
-REDUCED_X = -4.75      # a person walking in and standing here leaves the arm at a reduced speed
+REDUCED_X = -3.5       # a person walking in and standing here leaves the arm at a reduced speed
 
 
 def approach_and_stand(driver: RingDriver, x: float = REDUCED_X) -> list:
     driver.person = walking(-6.5, 1.0, driver.t, stop_x=x)
-    return driver.run(2.0 + M.raise_hold_s)
+    return driver.run(abs(x + 6.5) + 0.3 + M.raise_hold_s)
 
 
 def running_driver(**kw) -> RingDriver:
@@ -92,23 +92,31 @@ def test_held_until_every_radar_and_the_robot_report_then_normal_after_the_clear
     assert "waiting" in next(d for d in decisions if d.mode is Mode.STOP and d.t > first_full.t).reason
 
 
-def test_an_approaching_person_slows_then_stops_the_arm_before_the_separation_falls_below_s_p():
+def test_an_approaching_person_slows_then_stops_the_arm_by_the_slider_before_the_separation_falls_below_s_p():
     driver = running_driver()
     driver.person = walking(-6.5, 1.0, driver.t)
     decisions = driver.run(5.0)
-    assert modes(decisions) == ["NORMAL", "REDUCED", "STOP"]
+    assert modes(decisions)[:3] == ["NORMAL", "REDUCED", "STOP"]
     speeds = [v for _, v in commanded(decisions, CommandKind.SET_SPEED_FRACTION)]
     assert speeds[:-1] == sorted(speeds[:-1], reverse=True) and len(speeds) > 3 and speeds[-1] == 0.0
-    assert len(commanded(decisions, CommandKind.PROTECTIVE_STOP)) == 1
-    stop = next(d for d in decisions if d.stops)
-    assert "person at" in stop.reason
-    # while the arm was allowed to move, every person was beyond S_p at its speed plus a frame's closing
+    assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)        # the slider's ramp kept S_p
+    stop = next(d for d in decisions if d.mode is Mode.STOP)
+    assert "speed scaled to 0" in stop.reason and "person at" in stop.reason
+    # while the arm was allowed to move, every person was beyond S_p at its speed
     for d in decisions:
         if d.mode is not Mode.STOP and d.event == "frame":
             for p in d.inputs["persons"]:
-                assert p["separation_m"] > p["s_p"]["s_p_m"] + p["closing_m"]
+                assert p["separation_m"] > p["s_p"]["s_p_m"]
     sp = stop.inputs["persons"][0]
     assert sp["separation_m"] > sp["s_p"]["s_p_m"]                   # stopped before it fell below S_p
+
+
+def test_a_person_walking_faster_than_the_slider_can_follow_gets_a_protective_stop():
+    driver = running_driver()
+    driver.person = walking(-5.0, 3.5, driver.t)
+    decisions = driver.run(1.5)
+    stops = [d for d in decisions if d.stops]
+    assert len(stops) == 1 and "the slider's ramp cannot keep S_p" in stops[0].reason
 
 
 def test_reduced_speed_shrinks_s_p():
@@ -130,8 +138,9 @@ def test_a_fast_person_raises_v_h_to_the_measured_speed():
     decisions = driver.run(1.0)
     seen = [p for d in decisions for p in d.inputs.get("persons", [])]
     assert seen
-    assert max(p["s_p"]["v_h_mps"] for p in seen) == pytest.approx(2.6, abs=0.01)
+    assert max(p["s_p"]["v_h_mps"] for p in seen) >= 2.6 - 0.01          # the track's, with its uncertainty
     assert max(p["approach_mps"] for p in seen) == pytest.approx(2.6, abs=0.01)
+    assert max(p["track"]["directed_mps"] for p in seen) == pytest.approx(2.6, abs=0.3)
 
 
 def test_a_person_appearing_inside_s_p_at_full_speed_stops_the_arm_at_once():
@@ -203,7 +212,7 @@ def test_no_resume_while_the_person_stays():
     decisions = driver.run(7.0)
     assert modes(decisions) == ["STOP"]
     assert not commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
-    assert decisions[-1].reason.startswith("person at")
+    assert "zone not clear: person at" in decisions[-1].reason
 
 
 def test_the_clear_hold_restarts_when_the_person_comes_back():

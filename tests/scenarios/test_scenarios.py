@@ -39,6 +39,11 @@ def played(world, judge, name: str, **options) -> Outcome:
     assert v.fail_safe, "; ".join(v.problems())
     for lat in outcome.latencies:
         assert lat.last_byte_t < lat.decided_t < lat.arrived_t
+    p = v.productivity
+    assert p is not None and 0.0 <= p.path <= 1.0 + 1e-6 and 0.0 <= p.two_field_baseline <= 1.0 + 1e-6
+    if not outcome.recording.scenario.faults:      # a scanner that has no fault injected is no comparison
+        assert p.path >= p.two_field_baseline, (f"productivity: path {p.path:.3f} below the two-field scanner's "
+                                                f"{p.two_field_baseline:.3f}")
     return outcome
 
 
@@ -48,24 +53,31 @@ def window_decisions(outcome: Outcome) -> list[dict]:
 
 
 def first_stop(outcome: Outcome) -> dict:
-    return next(r for r in window_decisions(outcome) if any(c["kind"] == "protective_stop" for c in r["commands"]))
+    """The first decision that stopped the arm: a protective stop or the slider scaled to 0."""
+    return next(r for r in window_decisions(outcome) if r["mode"] == "STOP")
 
 
 def test_approach_and_leave(world, judge):
     outcome = played(world, judge, "approach_leave")      # the picture: tests/scenarios/test_demo.py
-    assert outcome.verdict.stop_issued and "person at" in first_stop(outcome)["reason"]
-    assert outcome.latencies, "the stop was decided on a frame: its latency is measured"
+    stop = first_stop(outcome)
+    assert "person at" in stop["reason"]
+    if not outcome.verdict.stop_issued:                   # the slider's ramp kept S_p: nothing to unlock
+        rec = outcome.recording
+        assert "speed scaled to 0" in stop["reason"]
+        assert not logs.ur_events(rec.ur_log, rec.t0, rec.t_end, "command", name="unlock protective stop")
     # `hil demo --json`'s document, exactly the issue's shape
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
                          "min_separation_m", "stop_latency_ms", "modes", "productivity", "report"]
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
-    assert doc["stop_issued"] is True and doc["fail_safe"] is True
+    assert doc["fail_safe"] is True
     assert 0 < doc["min_separation_m"] < 2.0
-    assert set(doc["stop_latency_ms"]) == {"p50", "p99", "max"} and doc["stop_latency_ms"]["max"] > 0
+    assert set(doc["stop_latency_ms"]) == {"p50", "p99", "max"}
     assert [m["mode"] for m in doc["modes"]][-1] == "NORMAL" and all(set(m) == {"t", "mode", "reason"}
                                                                        for m in doc["modes"])
+    assert set(doc["productivity"]) == {"path", "two_field_baseline"}
+    assert doc["productivity"]["path"] > doc["productivity"]["two_field_baseline"]
     assert doc["report"] is None                           # no picture asked for
 
 
@@ -97,7 +109,8 @@ def test_two_people(world, judge):
     outcome = played(world, judge, "two_people")
     rec, v = outcome.recording, outcome.verdict
     assert max(len(r["inputs"].get("persons", [])) for r in window_decisions(outcome)) >= 2
-    resume = next(m for m in v.modes if m["mode"] != "STOP" and m["t"] > v.stops[0][0])
+    stopped = next(m["t"] for m in v.modes if m["mode"] == "STOP")
+    resume = next(m for m in v.modes if m["mode"] != "STOP" and m["t"] > stopped)
     first, second = rec.scene.people_at(resume["t"])
     assert np.hypot(*second.centre[:2]) > 3.5, "the arm resumed only after the second person had left too"
 
@@ -139,6 +152,14 @@ def test_robot_link_loss(world, judge):
     dropped = rec.faults[0].t
     back = [e for e in world.link.events() if e.t > dropped and e.kind in ("connected", "reconnected")]
     assert back, "the link connected again after the drop"
+
+
+@pytest.mark.parametrize("name", ["bench_worker", "pass_by_2m", "door_to_bench", "walk_away"])
+def test_a_working_cell(world, judge, name):
+    outcome = played(world, judge, name)
+    p = outcome.verdict.productivity
+    print(f"{name}: productivity path {p.path:.3f}, two-field scanner {p.two_field_baseline:.3f}; "
+          f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
 
 
 def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):

@@ -1,0 +1,75 @@
+"""People tracked over frames (`hil.safety.tracking`): velocity and its uncertainty, the directed approach speed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.robot.kinematics import UR10E
+from hil.safety.config import load_safety_config
+from hil.safety.person import Person
+from hil.safety.separation import ArmCapsules
+from hil.safety.tracking import Tracker
+from hil.scenarios.motion import home
+
+CONFIG = load_safety_config()
+POSE = ArmCapsules(UR10E, CONFIG.arm, CONFIG.tool).pose(home(UR10E))
+
+
+def person(x: float, y: float = 0.0, doppler: float = 0.0) -> Person:
+    centre = np.array([x, y, 1.0])
+    return Person(separation_m=x - 0.6, closest_point=centre - [0.2, 0, 0], closest_range_m=x - 0.5, closest_slot=0,
+                  nearest_link=POSE.names[-1], approach_speed_mps=doppler, points=6, centroid=centre,
+                  xyz=np.array([centre]), median_approach_mps=doppler)
+
+
+def walk(tracker: Tracker, v: float, *, seconds: float = 2.0, rate_hz: float = 90.0, noise_m: float = 0.0,
+         start_x: float = 5.0, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    est = None
+    for k in range(int(seconds * rate_hz)):
+        t = k / rate_hz
+        x = start_x + v * t + rng.normal(0, noise_m)
+        est = tracker.update(t, (person(x),), POSE, measured=True)[0]
+    return est
+
+
+def test_a_walk_toward_the_arm_is_tracked_with_its_speed_and_directed_toward_the_robot():
+    est = walk(Tracker(CONFIG.tracking), -1.3, noise_m=0.1)
+    assert est.velocity[0] == pytest.approx(-1.3, abs=0.15) and abs(est.velocity[1]) < 0.15
+    assert est.directed_mps == pytest.approx(1.3, abs=0.15)
+    assert est.approach_mps > est.directed_mps and est.velocity_sigma_mps < 0.5
+    assert est.updates == 180
+
+
+def test_a_walk_away_has_no_approach_but_its_uncertainty():
+    est = walk(Tracker(CONFIG.tracking), +1.3, noise_m=0.05)
+    assert est.directed_mps == pytest.approx(-1.3, abs=0.15)
+    assert est.approach_mps == pytest.approx(max(0.0, est.directed_mps + 2 * est.velocity_sigma_mps), abs=0.3)
+
+
+def test_a_new_track_starts_at_the_walking_speed_and_a_runner_shows_in_the_doppler_at_once():
+    tracker = Tracker(CONFIG.tracking)
+    first = tracker.update(0.0, (person(4.0),), POSE, measured=True)[0]
+    assert first.updates == 1 and first.approach_mps == pytest.approx(1.6, abs=0.05)
+    runner = tracker.update(0.011, (person(4.0, doppler=2.7),), POSE, measured=True)[0]
+    assert runner.approach_mps >= 2.7
+
+
+def test_a_tick_on_the_same_cloud_is_no_measurement_and_an_old_track_is_forgotten():
+    tracker = Tracker(CONFIG.tracking)
+    walk(tracker, -1.0, seconds=1.0)
+    n = tracker.tracks[0].updates
+    tracker.update(1.0, (person(4.0),), POSE, measured=False)
+    assert tracker.tracks[0].updates == n
+    tracker.update(1.0 + CONFIG.tracking.forget_s + 0.1, (), POSE, measured=True)
+    assert tracker.tracks == []
+
+
+def test_two_people_keep_their_own_tracks():
+    tracker = Tracker(CONFIG.tracking)
+    for k in range(90):
+        t = k / 90
+        a, b = tracker.update(t, (person(5.0 - t), person(2.0, y=3.0 + t)), POSE, measured=True)
+    assert a.track != b.track and a.velocity[0] == pytest.approx(-1.0, abs=0.1)
+    assert b.velocity[1] == pytest.approx(1.0, abs=0.1)
