@@ -114,3 +114,28 @@ def slider_fraction_after(from_fraction: float, to_fraction: float, elapsed_s: f
 def slider_ramp_time_s(from_fraction: float, to_fraction: float) -> float:
     """How long the slider's ramp takes from one effective fraction to another."""
     return abs(from_fraction - to_fraction) * SLIDER_RAMP_S
+
+
+def stopping_times_s(tcp_speeds_mps: np.ndarray, *, category: int = 2) -> np.ndarray:
+    """`stopping_time_s` over an array of speeds (>= 0)."""
+    v = np.maximum(np.asarray(tcp_speeds_mps, float), 0.0)
+    _check(0.0, category)
+    if category != 0:
+        return np.full(v.shape, BRAKING_DELAY_S + MONITORED_RAMP_S)
+    limits = np.array([row[0] for row in CATEGORY0_STOPPING_TIME_S])
+    times = np.array([row[1] for row in CATEGORY0_STOPPING_TIME_S])
+    slope = (times[-1] - times[-2]) / (limits[-1] - limits[-2])
+    return np.where(v <= limits[-1], np.interp(v, limits, times), times[-1] + slope * (v - limits[-1]))
+
+
+def stopping_distances_m(tcp_speeds_mps: np.ndarray, *, category: int = 2,
+                         speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS) -> np.ndarray:
+    """`stopping_distance_m` over an array of speeds (>= 0)."""
+    v = np.maximum(np.asarray(tcp_speeds_mps, float), 0.0)
+    if category == 0:
+        return v * stopping_times_s(v, category=0)
+    _check(0.0, category)
+    limit = np.maximum(speed_limit_mps, v)
+    ramp_s = np.where(limit > 0, MONITORED_RAMP_S * v / np.where(limit > 0, limit, 1.0), 0.0)
+    hold_s = BRAKING_DELAY_S + MONITORED_RAMP_S - ramp_s
+    return v * hold_s + 0.5 * v * ramp_s

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.robot.stopping import SLIDER_RAMP_S, slider_fraction_after
-from hil.safety.distance import DistanceModel
+from hil.robot.stopping import SLIDER_RAMP_S, slider_fraction_after, stopping_distances_m, stopping_times_s
+from hil.safety.distance import DistanceModel, human_speed_mps
 
 
 @dataclass
@@ -66,44 +66,63 @@ class SpeedChooser:
         self.fractions = model.fractions
         self.vmax = model.max_speed_mps
 
-    def owed_m(self, *, f_now: float, v_now: float, f_new: float, approach_mps: float, separation_m: float,
-               t_r_s: float, z_d_m: float, lookahead_s: float, tracked: bool = True) -> float:
-        """What the separation must exceed now for `f_new` (the rule's right side plus the closing)."""
-        if f_new >= f_now:
-            t, f_t = lookahead_s, f_new
-        else:
-            still_at = self.command_s + (f_now - f_new) * SLIDER_RAMP_S if f_new == 0.0 else np.inf
-            t = min(lookahead_s, still_at)
-            f_t = slider_fraction_after(f_now, f_new, t, delay_s=self.command_s)
-        common = dict(approach_mps=approach_mps, separation_m=separation_m, t_r_s=t_r_s, z_d_m=z_d_m, tracked=tracked)
-        later = self.model.at_speed(robot_speed_mps=f_t * self.vmax, **common)
-        now = self.model.at_speed(robot_speed_mps=max(v_now, f_new * self.vmax), **common) if v_now > 0 else later
-        closing = (later.v_h_mps + max(v_now, f_new * self.vmax)) * t
-        owed = max(now.total_m, later.total_m + closing)
-        if self.keep_slider_stop and f_new > 0.0:
+    def _s_p(self, v: np.ndarray, v_h: float, t_r_s: float, z_d_m: float) -> np.ndarray:
+        """S_p (m) at the arm speeds `v` (array), the formula of `hil.safety.distance`."""
+        c = self.model.config
+        category = c.distance.stop_category
+        return (v_h * (t_r_s + stopping_times_s(v, category=category)) + v * t_r_s
+                + stopping_distances_m(v, category=category, speed_limit_mps=self.vmax)
+                + c.distance.intrusion_m + z_d_m + c.distance.robot_uncertainty_m)
+
+    def owed_over(self, f_new: np.ndarray, *, f_now: float, v_now: float, approach_mps: float, separation_m: float,
+                  t_r_s: float, z_d_m: float, lookahead_s: float, tracked: bool = True) -> np.ndarray:
+        """What the separation must exceed now for each new fraction in `f_new` (the module docstring's rule)."""
+        f_new = np.asarray(f_new, float)
+        v_h = human_speed_mps(approach_mps, separation_m, self.model.config, tracked=tracked)
+        lowering = f_new < f_now
+        stops = lowering & (f_new == 0.0)
+        still_at = np.where(stops, self.command_s + (f_now - f_new) * SLIDER_RAMP_S, np.inf)
+        t = np.where(lowering, np.minimum(lookahead_s, still_at), lookahead_s)
+        ramped = np.maximum(f_new, f_now - np.maximum(0.0, t - self.command_s) / SLIDER_RAMP_S)
+        f_t = np.where(lowering, ramped, f_new)
+        fastest = np.maximum(v_now, f_new * self.vmax)
+        closing = (v_h + fastest) * t
+        owed = self._s_p(f_t * self.vmax, v_h, t_r_s, z_d_m) + closing
+        if v_now > 0:
+            owed = np.maximum(owed, self._s_p(fastest, v_h, t_r_s, z_d_m))
+        if self.keep_slider_stop:
             # from the speed reached then, the slider's own stop must still keep S_p when the arm comes to rest
-            at_rest = self.model.at_speed(robot_speed_mps=0.0, **common)
+            at_rest = float(self._s_p(np.zeros(1), v_h, t_r_s, z_d_m)[0])
             ramp_s = self.command_s + f_t * SLIDER_RAMP_S
             arm_m = f_t * self.vmax * (self.command_s + f_t * SLIDER_RAMP_S / 2)
-            owed = max(owed, at_rest.total_m + closing + at_rest.v_h_mps * ramp_s + arm_m)
+            owed = np.where(f_new > 0.0, np.maximum(owed, at_rest + closing + v_h * ramp_s + arm_m), owed)
         return owed
+
+    def owed_m(self, *, f_new: float, **kw) -> float:
+        """`owed_over` for one new fraction."""
+        return float(self.owed_over(np.array([f_new]), **kw)[0])
 
     def choose(self, *, f_now: float, v_now: float, approach_mps: float, separation_m: float, t_r_s: float,
                z_d_m: float, lookahead_s: float, extra_m: float, still: bool, tracked: bool = True,
-               keep_slowest: bool = False) -> SpeedChoice:
+               keep_slowest: bool = False, hysteresis_m: float | None = None) -> tuple[SpeedChoice, float]:
         """The largest fraction with `extra_m` to spare (with `keep_slowest`, the slowest one when it keeps S_p
-        without the spare), and whether the slider stop keeps S_p."""
+        without the spare), whether the slider stop keeps S_p, and the largest fraction with `hysteresis_m` more
+        to spare (for raising; 0.0 when none)."""
         kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach_mps, separation_m=separation_m, t_r_s=t_r_s,
                   z_d_m=z_d_m, lookahead_s=lookahead_s, tracked=tracked)
-        allowed = 0.0
-        for f in self.fractions[::-1]:                     # fastest first; S_p grows with speed
-            if separation_m >= self.owed_m(f_new=float(f), **kw) + extra_m:
-                allowed = float(f)
-                break
-        if allowed == 0.0 and keep_slowest and separation_m >= self.owed_m(f_new=float(self.fractions[0]), **kw):
+        grid = np.append(self.fractions, 0.0)
+        owed = self.owed_over(grid, **kw)
+        on_grid = owed[:-1]
+
+        def fastest(spare: float) -> float:
+            ok = separation_m >= on_grid + spare
+            return float(self.fractions[np.flatnonzero(ok)[-1]]) if ok.any() else 0.0
+
+        allowed = fastest(extra_m)
+        if allowed == 0.0 and keep_slowest and separation_m >= on_grid[0]:
             allowed = float(self.fractions[0])             # the margin is for slowing early, not for stopping
-        stop_ok = still or separation_m >= self.owed_m(f_new=0.0, **kw)
-        return SpeedChoice(allowed, stop_ok)
+        up = fastest(extra_m + hysteresis_m) if hysteresis_m is not None else allowed
+        return SpeedChoice(allowed, still or separation_m >= owed[-1]), up
 
     def ceiling(self, *, detection_range_m: float, approach_mps: float, t_r_s: float, z_d_m: float,
                 lookahead_s: float, extra_m: float) -> float:

@@ -54,9 +54,10 @@ UNLOCK_RETRY_S = 1.0
 #: Robot states kept to stitch a frame with the arm as it was when the frame's chirps ran (a frame spends up to a
 #: frame period on the wire; states come at the controller rate or at least every watchdog kick).
 STATE_HISTORY = 64
-#: An arm whose fastest point moves slower than this, with the slider at 0, counts as still (it owes nothing to a
-#: person close by as long as it stays so).
-STILL_MPS = 0.005
+#: An arm whose fastest point moves slower than this, with the slider at 0 and its ramp run out (the arm settling
+#: under its speedJ acceleration), is at rest: it owes nothing to a person close by as long as it stays so (the
+#: ground-truth judge's threshold of a moving arm, issue 6).
+STILL_MPS = 0.05
 
 
 class Mode(str, enum.Enum):
@@ -389,8 +390,8 @@ class Supervisor:
         vmax = self.distance.max_speed_mps
         f_now = max(self.ramp.at(now), robot.speed_fraction * robot.speed_scaling, pose.max_speed_mps / vmax)
         v_now = max(pose.max_speed_mps, f_now * vmax)
-        still = f_now <= 0.0 or (self.speed_fraction == 0.0 and pose.max_speed_mps < STILL_MPS
-                                 and robot.speed_fraction == 0.0)
+        still = f_now <= 0.0 or (self.speed_fraction == 0.0 and self.ramp.at(now) == 0.0
+                                 and robot.speed_fraction == 0.0 and pose.max_speed_mps < STILL_MPS)
         lookahead_s = reaction.frame_period_s
         allowed = allowed_up = self.ceiling
         limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
@@ -410,10 +411,10 @@ class Supervisor:
             closing_m = (sp.v_h_mps + v_now) * lookahead_s
             kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach, separation_m=p.separation_m,
                       t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=lookahead_s, still=still, tracked=tracked)
-            choice = self.speeds.choose(**kw, extra_m=cfg.distance.margin_m, keep_slowest=True)
+            choice, up = self.speeds.choose(**kw, extra_m=cfg.distance.margin_m, keep_slowest=True,
+                                            hysteresis_m=cfg.distance.hysteresis_m)
             f = min(choice.allowed, self.ceiling)
-            f_up = min(self.speeds.choose(**kw, extra_m=cfg.distance.margin_m + cfg.distance.hysteresis_m).allowed,
-                       self.ceiling)
+            f_up = min(up, self.ceiling)
             persons.append({**p.summary(), "s_p": sp.as_dict(), "closing_m": round(closing_m, 5),
                             "allowed": f, "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
                             "track": None if est is None else est.summary(), "tracked": tracked})

@@ -27,7 +27,7 @@ from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
 
-WALK_SPEED_MPS = 1.5
+WALK_SPEED_MPS = 3.0      # a run: the slider's ramp cannot follow it, so the path must trigger a protective stop
 FAR_M, NEAR_M = 9.0, 1.0
 DWELL_S = 60.0
 RELAXED = "[radar]\nlost_after_periods = 10\n\n[robot]\nstate_max_age_s = 0.5\n"

@@ -60,18 +60,18 @@ def test_what_is_owed_for_a_slower_speed_is_s_p_at_the_speed_the_ramp_has_reache
 
 def test_the_choice_is_the_fastest_that_fits_and_the_slider_stop_needs_no_protective_stop_while_it_fits():
     for sep in (2.0, 2.3, 2.6, 2.9, 3.5):
-        choice = CHOOSER.choose(f_now=1.0, v_now=1.0, separation_m=sep, extra_m=0.1, still=False, **KW)
+        choice, _ = CHOOSER.choose(f_now=1.0, v_now=1.0, separation_m=sep, extra_m=0.1, still=False, **KW)
         f = choice.allowed
         if f:
             assert sep >= CHOOSER.owed_m(f_now=1.0, v_now=1.0, f_new=f, separation_m=sep, **KW) + 0.1
         if f < 1.0:
             faster = min(1.0, f + CONFIG.modes.fraction_step) if f else CONFIG.modes.min_speed_fraction
             assert sep < CHOOSER.owed_m(f_now=1.0, v_now=1.0, f_new=faster, separation_m=sep, **KW) + 0.1
-    near = CHOOSER.choose(f_now=0.1, v_now=0.1, separation_m=2.3, extra_m=0.1, still=False, **KW)
+    near, _ = CHOOSER.choose(f_now=0.1, v_now=0.1, separation_m=2.3, extra_m=0.1, still=False, **KW)
     assert near.allowed == 0.0 and near.slider_stop_ok
-    closer = CHOOSER.choose(f_now=0.1, v_now=0.1, separation_m=1.5, extra_m=0.1, still=False, **KW)
+    closer, _ = CHOOSER.choose(f_now=0.1, v_now=0.1, separation_m=1.5, extra_m=0.1, still=False, **KW)
     assert not closer.slider_stop_ok                              # only a protective stop keeps S_p now
-    assert CHOOSER.choose(f_now=0.0, v_now=0.0, separation_m=0.5, extra_m=0.1, still=True, **KW).slider_stop_ok
+    assert CHOOSER.choose(f_now=0.0, v_now=0.0, separation_m=0.5, extra_m=0.1, still=True, **KW)[0].slider_stop_ok
 
 
 def test_the_sensing_range_ceiling():

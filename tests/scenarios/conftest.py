@@ -6,11 +6,13 @@ The world needs the emulators' ground truth and fault injection, so these tests 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
 
 from hil.rig import RigDescription
+from hil.safety.config import load_safety_config
 from hil.scenarios.judge import Judge
 from hil.scenarios.run import judge_for
 from hil.scenarios.world import World
@@ -20,7 +22,10 @@ from hil.scenarios.world import World
 def world(rig: RigDescription, tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
     if not rig.emulated:
         pytest.skip("the scenarios need the emulators' ground truth and fault injection: not on the bench rig")
-    w = World(rig, tmp_path_factory.mktemp("world"), progress=print)
+    # HIL_SCENARIO_SAFETY: a safety config over the shipped defaults for the whole world (e.g. the directed v_h mode)
+    override = os.environ.get("HIL_SCENARIO_SAFETY")
+    config = load_safety_config(override) if override else None
+    w = World(rig, tmp_path_factory.mktemp("world"), config=config, progress=print)
     try:
         w.start()
         yield w
