@@ -64,6 +64,7 @@ class SpeedChooser:
         self.command_s = command_s
         self.keep_slider_stop = keep_slider_stop
         self.fractions = model.fractions
+        self._grid = np.append(model.fractions, 0.0)      # the slider grid and the slider stop
         self.vmax = model.max_speed_mps
 
     def _s_p(self, v: np.ndarray, v_h: float, t_r_s: float, z_d_m: float) -> np.ndarray:
@@ -87,15 +88,16 @@ class SpeedChooser:
         f_t = np.where(lowering, ramped, f_new)
         fastest = np.maximum(v_now, f_new * self.vmax)
         closing = (v_h + fastest) * t
-        owed = self._s_p(f_t * self.vmax, v_h, t_r_s, z_d_m) + closing
+        n = len(f_new)
+        s_p = self._s_p(np.concatenate((f_t * self.vmax, fastest, [0.0])), v_h, t_r_s, z_d_m)
+        owed = s_p[:n] + closing
         if v_now > 0:
-            owed = np.maximum(owed, self._s_p(fastest, v_h, t_r_s, z_d_m))
+            owed = np.maximum(owed, s_p[n:2 * n])
         if self.keep_slider_stop:
             # from the speed reached then, the slider's own stop must still keep S_p when the arm comes to rest
-            at_rest = float(self._s_p(np.zeros(1), v_h, t_r_s, z_d_m)[0])
             ramp_s = self.command_s + f_t * SLIDER_RAMP_S
             arm_m = f_t * self.vmax * (self.command_s + f_t * SLIDER_RAMP_S / 2)
-            owed = np.where(f_new > 0.0, np.maximum(owed, at_rest + closing + v_h * ramp_s + arm_m), owed)
+            owed = np.where(f_new > 0.0, np.maximum(owed, s_p[-1] + closing + v_h * ramp_s + arm_m), owed)
         return owed
 
     def owed_m(self, *, f_new: float, **kw) -> float:
@@ -110,8 +112,7 @@ class SpeedChooser:
         to spare (for raising; 0.0 when none)."""
         kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach_mps, separation_m=separation_m, t_r_s=t_r_s,
                   z_d_m=z_d_m, lookahead_s=lookahead_s, tracked=tracked)
-        grid = np.append(self.fractions, 0.0)
-        owed = self.owed_over(grid, **kw)
+        owed = self.owed_over(self._grid, **kw)
         on_grid = owed[:-1]
 
         def fastest(spare: float) -> float:

@@ -388,10 +388,11 @@ class Supervisor:
         assert robot is not None
         self.ramp.follow(self.speed_fraction, now)
         vmax = self.distance.max_speed_mps
-        f_now = max(self.ramp.at(now), robot.speed_fraction * robot.speed_scaling, pose.max_speed_mps / vmax)
-        v_now = max(pose.max_speed_mps, f_now * vmax)
+        arm_mps = pose.max_speed_mps
+        f_now = max(self.ramp.at(now), robot.speed_fraction * robot.speed_scaling, arm_mps / vmax)
+        v_now = max(arm_mps, f_now * vmax)
         still = f_now <= 0.0 or (self.speed_fraction == 0.0 and self.ramp.at(now) == 0.0
-                                 and robot.speed_fraction == 0.0 and pose.max_speed_mps < STILL_MPS)
+                                 and robot.speed_fraction == 0.0 and arm_mps < STILL_MPS)
         lookahead_s = reaction.frame_period_s
         allowed = allowed_up = self.ceiling
         limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
@@ -429,7 +430,7 @@ class Supervisor:
                 allowed, limiting = f, f"{who} (S_p {sp.total_m:.2f} m at {v_now:.2f} m/s, v_h {sp.v_h_mps:.2f} m/s)"
             allowed_up = min(allowed_up, f_up)
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
-                      v_r_mps=round(v_now, 5), arm_speed_mps=round(pose.max_speed_mps, 5),
+                      v_r_mps=round(v_now, 5), arm_speed_mps=round(arm_mps, 5),
                       fraction_now=round(f_now, 5), ceiling=self.ceiling)
         return _Assessment(stop, cap, reduce, allowed, allowed_up, limiting, inputs)
 

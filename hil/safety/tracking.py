@@ -33,13 +33,28 @@ NEW_TRACK_SIGMA_MPS = 0.8
 
 @dataclass
 class Track:
-    """One tracked person: state [x, y, vx, vy] (base frame, floor plane) and its covariance."""
+    """One tracked person: position and velocity on the floor plane (base frame) and their covariance.
+
+    Both axes run the same constant-velocity model with the same noises from the same start, so their 2x2
+    covariances (position, velocity) are equal: one is kept, `pp`, `pv`, `vv` (m², m²/s, m²/s²)."""
 
     id: int
-    state: np.ndarray
-    covariance: np.ndarray
+    position: np.ndarray          # (2,)
+    velocity: np.ndarray          # (2,)
+    pp: float
+    pv: float
+    vv: float
     updated_at: float
     updates: int = 1
+
+    def predicted(self, t: float, q: float) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+        """(position, velocity, pp, pv, vv) predicted to `t` with white-noise acceleration `q` (m/s²)."""
+        dt = max(t - self.updated_at, 0.0)
+        q2 = q * q
+        pp = self.pp + 2 * dt * self.pv + dt * dt * self.vv + q2 * dt ** 4 / 4
+        pv = self.pv + dt * self.vv + q2 * dt ** 3 / 2
+        vv = self.vv + q2 * dt * dt
+        return self.position + self.velocity * dt, self.velocity, pp, pv, vv
 
 
 @dataclass(frozen=True)
@@ -50,7 +65,7 @@ class Estimate:
     updates: int
     position: np.ndarray          # (2,)
     velocity: np.ndarray          # (2,)
-    velocity_sigma_mps: float     # the largest standard deviation of the velocity
+    velocity_sigma_mps: float     # the velocity's standard deviation (the same along every direction)
     directed_mps: float           # velocity toward the arm (+ approaching)
     approach_mps: float           # v_h's measured part: directed + sigmas, at least the median Doppler approach
 
@@ -58,14 +73,6 @@ class Estimate:
         return {"track": self.track, "updates": self.updates, "velocity": np.round(self.velocity, 3).tolist(),
                 "sigma_v": round(self.velocity_sigma_mps, 3), "directed_mps": round(self.directed_mps, 3),
                 "approach_mps": round(self.approach_mps, 3)}
-
-
-def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    dt = max(dt, 0.0)
-    f = np.eye(4)
-    f[0, 2] = f[1, 3] = dt
-    g = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
-    return f @ x, f @ p @ f.T + (q * q) * (g @ g.T)
 
 
 class Tracker:
@@ -81,6 +88,7 @@ class Tracker:
         """An estimate per person in `persons` (None for one remembered but unseen); `measured`: the persons come
         from a cloud that changed since the last update."""
         cfg = self.config
+        q = cfg.acceleration_noise_mps2
         self.tracks = [t for t in self.tracks if now - t.updated_at <= cfg.forget_s]
         out: list[Estimate | None] = []
         free = list(self.tracks)
@@ -91,8 +99,8 @@ class Tracker:
             z = np.asarray(person.centroid[:2], float)
             best, best_d = None, math.inf
             for track in free:
-                x, _ = _predict(track.state, track.covariance, now - track.updated_at, cfg.acceleration_noise_mps2)
-                d = float(np.hypot(*(x[:2] - z)))
+                dt = max(now - track.updated_at, 0.0)
+                d = float(math.hypot(*(track.position + track.velocity * dt - z)))
                 if d < best_d:
                     best, best_d = track, d
             if best is not None and best_d <= cfg.gate_m:
@@ -106,37 +114,31 @@ class Tracker:
         return out
 
     def _start(self, z: np.ndarray, now: float) -> Track:
-        r = self.config.measurement_noise_m ** 2
-        track = Track(self._next_id, np.array([z[0], z[1], 0.0, 0.0]),
-                      np.diag([r, r, NEW_TRACK_SIGMA_MPS ** 2, NEW_TRACK_SIGMA_MPS ** 2]), now)
+        track = Track(self._next_id, z.copy(), np.zeros(2), self.config.measurement_noise_m ** 2, 0.0,
+                      NEW_TRACK_SIGMA_MPS ** 2, now)
         self._next_id += 1
         self.tracks.append(track)
         return track
 
     def _correct(self, track: Track, z: np.ndarray, now: float) -> None:
-        x, p = _predict(track.state, track.covariance, now - track.updated_at, self.config.acceleration_noise_mps2)
-        h = np.zeros((2, 4))
-        h[0, 0] = h[1, 1] = 1.0
-        s = h @ p @ h.T + np.eye(2) * self.config.measurement_noise_m ** 2
-        k = p @ h.T @ np.linalg.inv(s)
-        track.state = x + k @ (z - h @ x)
-        track.covariance = (np.eye(4) - k @ h) @ p
+        x, v, pp, pv, vv = track.predicted(now, self.config.acceleration_noise_mps2)
+        s = pp + self.config.measurement_noise_m ** 2
+        k_p, k_v = pp / s, pv / s
+        innovation = z - x
+        track.position = x + k_p * innovation
+        track.velocity = v + k_v * innovation
+        track.pp, track.pv, track.vv = (1 - k_p) * pp, (1 - k_p) * pv, vv - k_v * pv
         track.updated_at = now
         track.updates += 1
 
     def _estimate(self, track: Track, person: Person, pose: ArmPose, now: float) -> Estimate:
-        x, p = _predict(track.state, track.covariance, now - track.updated_at, self.config.acceleration_noise_mps2)
-        toward = nearest_arm_point(pose, person) - person.closest_point
-        toward = toward[:2]
-        norm = float(np.hypot(*toward))
-        u = toward / norm if norm > 1e-9 else np.zeros(2)
-        v = x[2:]
-        directed = float(v @ u)
-        sigma_along = float(math.sqrt(max(u @ p[2:, 2:] @ u, 0.0))) if norm > 1e-9 else \
-            float(math.sqrt(max(np.linalg.eigvalsh(p[2:, 2:]).max(), 0.0)))
-        sigma = float(math.sqrt(max(np.linalg.eigvalsh(p[2:, 2:]).max(), 0.0)))
-        approach = max(0.0, directed + self.config.velocity_sigmas * sigma_along, person.median_approach_mps)
-        return Estimate(track.id, track.updates, x[:2].copy(), v.copy(), sigma, directed, approach)
+        x, v, _, _, vv = track.predicted(now, self.config.acceleration_noise_mps2)
+        toward = (nearest_arm_point(pose, person) - person.closest_point)[:2]
+        norm = float(math.hypot(*toward))
+        directed = float(v @ toward) / norm if norm > 1e-9 else float(math.hypot(*v))
+        sigma = math.sqrt(max(vv, 0.0))
+        approach = max(0.0, directed + self.config.velocity_sigmas * sigma, person.median_approach_mps)
+        return Estimate(track.id, track.updates, x, v.copy(), sigma, directed, approach)
 
 
 def nearest_arm_point(pose: ArmPose, person: Person) -> np.ndarray:

@@ -171,10 +171,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "A worker comes in through the door 4 m to the arm's right and walks to the bench: a newcomer at the "
             "edge of the zone costs a slowdown, and the worker at the bench holds the arm.")),
     Scenario(
-        "walk_away", "a person walking away from the arm", "cell_walk_away", 3.5,
-        ("NORMAL",), final_mode="NORMAL", shows=(
-            "A person just outside S_p at full speed walks straight away from the arm: the arm keeps working, "
-            "at full speed once they are clear.")),
+        "walk_away", "a person walking away from the arm", "cell_walk_away", 5.5,
+        ("NORMAL", "REDUCED"), final_mode="NORMAL", shows=(
+            "A person walks toward slot 0 to 2.8 m, turns and walks straight away: the arm slows as they come and "
+            "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
+            "them leaving).")),
 )}
 
 #: What `hil demo` plays without --scenario: the whole stop path in one run (slow down, stop, resume).
