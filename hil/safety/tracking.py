@@ -11,8 +11,8 @@ not count as a second measurement of a person standing still. Pure arithmetic on
 
 `approach_mps` is v_h's measured part as ISO/TS 15066 defines it, the speed directed toward the robot: the track's
 velocity along the line from the person's nearest point to the arm's nearest point, plus `velocity_sigmas` standard
-deviations of it, never below the cluster's median Doppler approach (robust to a swinging limb, and immediate when
-a walk turns into a run before the filter follows).
+deviations of it, never below the median Doppler approach of a cluster of `DOPPLER_MIN_POINTS` or more (robust to a
+swinging limb, and immediate when a walk turns into a run before the filter follows).
 """
 
 from __future__ import annotations
@@ -26,6 +26,9 @@ from hil.safety.config import TrackingConfig
 from hil.safety.person import Person
 from hil.safety.separation import ArmPose
 
+#: The cluster's median Doppler counts toward v_h only for a cluster of at least this many points: a few points split
+#: off a walking body are a swinging limb (2-3 m/s), whose reach C holds, not the body's approach.
+DOPPLER_MIN_POINTS = 8
 #: A new track's velocity standard deviation (m/s): half ISO 13855's walking speed, so that a new track's
 #: approach (two sigmas) starts at the walking speed; a runner shows in the median Doppler at once.
 NEW_TRACK_SIGMA_MPS = 0.8
@@ -137,7 +140,8 @@ class Tracker:
         norm = float(math.hypot(*toward))
         directed = float(v @ toward) / norm if norm > 1e-9 else float(math.hypot(*v))
         sigma = math.sqrt(max(vv, 0.0))
-        approach = max(0.0, directed + self.config.velocity_sigmas * sigma, person.median_approach_mps)
+        doppler = person.median_approach_mps if person.points >= DOPPLER_MIN_POINTS else 0.0
+        approach = max(0.0, directed + self.config.velocity_sigmas * sigma, doppler)
         return Estimate(track.id, track.updates, x, v.copy(), sigma, directed, approach)
 
 

@@ -16,10 +16,10 @@ CONFIG = load_safety_config()
 POSE = ArmCapsules(UR10E, CONFIG.arm, CONFIG.tool).pose(home(UR10E))
 
 
-def person(x: float, y: float = 0.0, doppler: float = 0.0) -> Person:
+def person(x: float, y: float = 0.0, doppler: float = 0.0, points: int = 12) -> Person:
     centre = np.array([x, y, 1.0])
     return Person(separation_m=x - 0.6, closest_point=centre - [0.2, 0, 0], closest_range_m=x - 0.5, closest_slot=0,
-                  nearest_link=POSE.names[-1], approach_speed_mps=doppler, points=6, centroid=centre,
+                  nearest_link=POSE.names[-1], approach_speed_mps=doppler, points=points, centroid=centre,
                   xyz=np.array([centre]), median_approach_mps=doppler)
 
 
@@ -54,6 +54,8 @@ def test_a_new_track_starts_at_the_walking_speed_and_a_runner_shows_in_the_doppl
     assert first.updates == 1 and first.approach_mps == pytest.approx(1.6, abs=0.05)
     runner = tracker.update(0.011, (person(4.0, doppler=2.7),), POSE, measured=True)[0]
     assert runner.approach_mps >= 2.7
+    limb = tracker.update(0.022, (person(4.0, doppler=2.7, points=4),), POSE, measured=True)[0]
+    assert limb.approach_mps < 2.0                 # four points at 2.7 m/s: a swinging leg, not the body
 
 
 def test_a_tick_on_the_same_cloud_is_no_measurement_and_an_old_track_is_forgotten():
