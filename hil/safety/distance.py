@@ -6,7 +6,8 @@ v_h: the person's approach speed, never below ISO 13855's 1.6 m/s, or 2.0 m/s wi
 `[human]`). T_r: the path's reaction time, the frame period + the frame's time on the wire + processing + command
 (`ReactionTime`; measured figures where the path has them). T_s, B: the arm's stopping time and distance at its
 speed v_r, from the UR10 stopping data (`hil.robot.stopping`) for the configured stop category. C, Z_r: from the
-safety config. Z_d: the radar's resolution cell at the point's range (`position_uncertainty_m`).
+safety config. Z_d: half a range cell and `angle_cells` of the angle resolution across, at the point's range
+(`position_uncertainty_m`).
 
 `DistanceModel` also answers the supervisor's question "what is the fastest speed fraction this separation allows":
 it evaluates S_p on the slider grid at once (stopping data precomputed per grid speed), plus the distance both can

@@ -9,13 +9,17 @@ the fused points against the arm as the latest robot state has it.
 
 Modes:
 - NORMAL, slider 1.0.
-- REDUCED: the slider is the fastest grid fraction whose S_p, plus what person and arm can close before the next
-  frame, plus `margin_m`, the separation still exceeds (less speed also shrinks S_p). It drops at once; it rises only
-  after the higher fraction has been allowed, with `hysteresis_m` more separation, for `raise_hold_s`.
-- STOP: a protective stop is triggered as soon as the separation is at most S_p at the arm's current speed plus what
-  can happen before the next frame, or on a fault below. Resume needs the zone clear (every fault gone, the minimum
+- REDUCED: the slider is the fastest grid fraction whose S_p, with the slider's ramp from the current speed to it
+  (`hil.safety.speed`), the separation still allows at the next frame, with `margin_m` to spare; never above the
+  sensing-range ceiling. It drops at once; it rises only after the higher fraction has been allowed, with
+  `hysteresis_m` more separation, for `raise_hold_s`. People are tracked over frames (`hil.safety.tracking`): v_h is
+  the tracked speed toward the arm, floored as `[tracking] v_h_mode` says.
+- STOP: the slider scaled to 0 when no fraction is left but its ramp to 0 still keeps S_p (no protective stop:
+  lifted `raise_hold_s` after the slowest fraction is allowed again); a protective stop when the ramp cannot keep
+  S_p, or on a fault below. After a protective stop the resume needs the zone clear (every fault gone, the minimum
   speed allowed with hysteresis) for `clear_hold_s`, and `unlock_delay_s` after the robot reported the stop (the UR
-  refuses `unlock protective stop` for 5 s); the slider is set before the unlock. A person who drops out of every
+  refuses `unlock protective stop` for 5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run
+  out, under 0.05 m/s) owes nothing to a person close by. A person who drops out of every
   frame still counts where last seen for `vanish_hold_s` (`PersonMemory`).
   From `start` until every radar and the robot have reported, the arm is held with the slider at 0 (nothing to
   unlock); faults then behave as above.

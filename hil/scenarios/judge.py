@@ -12,9 +12,9 @@ safety path's own estimate:
   point to the arm's (a limb swinging ahead of the body is ISO 13855's reach, which C holds, not an approach; the
   posture's lean and bob step where a walk starts or halts, which is not an approach either);
 - that instant's S_p (`hil.safety.distance`'s formula) fed with the truth: v_h the true approach speed floored by
-  ISO 13855's 1.6 / 2.0 m/s, v_r the arm's true speed, T_r the path's stated reaction budget (the largest T_r its
+  ISO 13855's 1.6 / 2.0 m/s (by the directed floor in `[tracking] v_h_mode = "directed"`), v_r the arm's true speed, T_r the path's stated reaction budget (the largest T_r its
   decisions gave in the window), T_s and B from `hil.robot.stopping` at the arm's speed, C and Z_r as configured,
-  Z_d the radar's resolution cell at the true range from the nearest module.
+  Z_d the radar's position uncertainty (`hil.safety.distance`) at the true range from the nearest module.
 
 A stop changes what is owed. Stops are what the UR emulator logged arriving: a `triggerProtectiveStop`, or any
 program stop (the RTDE watchdog among them). Before a stop arrives, the reaction still ahead is the time to that
@@ -27,6 +27,9 @@ in while the arm brakes, by no more than the stopping still ahead allows.
 A violation is a logged state where the arm's fastest point moves faster than 0.05 m/s and the true separation is
 below that instant's S_p. Fault deadlines are judged on the same logs: from the injection to the safe state's
 command arriving (a stop, or for a covered radar loss a slider at most the degraded cap), and to standstill.
+
+The verdict also carries the window's productivity, the path's and the two-field scanner baseline's, both from
+ground truth (`hil.scenarios.baseline`).
 """
 
 from __future__ import annotations
