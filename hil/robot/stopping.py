@@ -89,3 +89,53 @@ def _check(speed: float, category: int) -> float:
     if not math.isfinite(speed) or speed < 0.0:
         raise ValueError(f"TCP speed must be a finite speed >= 0 m/s, got {speed!r}")
     return speed
+
+
+# ---------------------------------------------------------------------------------------------- the slider's ramp
+#: The controller does not apply a new speed fraction at once: it slews the effective fraction (slider times the
+#: trajectory limiter) by at most a full scale per this time, the monitored braking slope, so a slider step never
+#: asks for more deceleration than a stop would (the UR emulator's model, `hil.robot.emulator.arm`). Estimate for a
+#: real controller: measure target_speed_fraction against actual_TCP_speed after a slider step.
+SLIDER_RAMP_S = MONITORED_RAMP_S
+
+
+def slider_fraction_after(from_fraction: float, to_fraction: float, elapsed_s: float, *,
+                          delay_s: float = 0.0) -> float:
+    """The effective speed fraction `elapsed_s` after a slider change from `from_fraction` to `to_fraction` was
+    sent, the command taking `delay_s` to act: unchanged until then, then slewed at full scale per
+    `SLIDER_RAMP_S`."""
+    ramping = max(0.0, elapsed_s - delay_s)
+    step = ramping / SLIDER_RAMP_S
+    if to_fraction < from_fraction:
+        return max(to_fraction, from_fraction - step)
+    return min(to_fraction, from_fraction + step)
+
+
+def slider_ramp_time_s(from_fraction: float, to_fraction: float) -> float:
+    """How long the slider's ramp takes from one effective fraction to another."""
+    return abs(from_fraction - to_fraction) * SLIDER_RAMP_S
+
+
+def stopping_times_s(tcp_speeds_mps: np.ndarray, *, category: int = 2) -> np.ndarray:
+    """`stopping_time_s` over an array of speeds (>= 0)."""
+    v = np.maximum(np.asarray(tcp_speeds_mps, float), 0.0)
+    _check(0.0, category)
+    if category != 0:
+        return np.full(v.shape, BRAKING_DELAY_S + MONITORED_RAMP_S)
+    limits = np.array([row[0] for row in CATEGORY0_STOPPING_TIME_S])
+    times = np.array([row[1] for row in CATEGORY0_STOPPING_TIME_S])
+    slope = (times[-1] - times[-2]) / (limits[-1] - limits[-2])
+    return np.where(v <= limits[-1], np.interp(v, limits, times), times[-1] + slope * (v - limits[-1]))
+
+
+def stopping_distances_m(tcp_speeds_mps: np.ndarray, *, category: int = 2,
+                         speed_limit_mps: float = DEFAULT_SPEED_LIMIT_MPS) -> np.ndarray:
+    """`stopping_distance_m` over an array of speeds (>= 0)."""
+    v = np.maximum(np.asarray(tcp_speeds_mps, float), 0.0)
+    if category == 0:
+        return v * stopping_times_s(v, category=0)
+    _check(0.0, category)
+    limit = np.maximum(speed_limit_mps, v)
+    ramp_s = np.where(limit > 0, MONITORED_RAMP_S * v / np.where(limit > 0, limit, 1.0), 0.0)
+    hold_s = BRAKING_DELAY_S + MONITORED_RAMP_S - ramp_s
+    return v * hold_s + 0.5 * v * ramp_s

@@ -7,7 +7,8 @@ v_h: the person's approach speed, never below ISO 13855's 1.6 m/s, or 2.0 m/s wi
 goes unsampled before the radar counts as lost, the frame's time on the wire, the command, and the longer of the
 path's decision deadline and the controller's watchdog period. T_s, B: the arm's stopping time and distance at its
 speed v_r, from the UR10 stopping data (`hil.robot.stopping`) for the configured stop category. C, Z_r: from the
-safety config. Z_d: the radar's resolution cell at the point's range (`position_uncertainty_m`).
+safety config. Z_d: half a range cell and `angle_cells` of the angle resolution across, at the point's range
+(`position_uncertainty_m`).
 
 `DistanceModel` also answers the supervisor's question "what is the fastest speed fraction this separation allows":
 it evaluates S_p on the slider grid at once (stopping data precomputed per grid speed), plus the distance both can
@@ -168,18 +169,28 @@ class ProtectiveDistance:
         return out
 
 
-def human_speed_mps(measured_mps: float, separation_m: float, config: SafetyConfig) -> float:
-    """v_h: the measured approach speed, never below ISO 13855's walking (or, near the arm, hand) speed."""
+def human_speed_mps(measured_mps: float, separation_m: float, config: SafetyConfig, *,
+                    tracked: bool = True) -> float:
+    """v_h: the measured approach speed, never below ISO 13855's walking (or, near the arm, hand) speed; in the
+    directed mode (`[tracking] v_h_mode`) a `tracked` person away from the arm has the directed floor instead."""
     h = config.human
-    floor = h.near_approach_speed_mps if separation_m <= h.near_distance_m else h.approach_speed_mps
+    if separation_m <= h.near_distance_m:
+        floor = h.near_approach_speed_mps
+    elif config.tracking.v_h_mode == "directed" and tracked:
+        floor = config.tracking.directed_floor_mps
+    else:
+        floor = h.approach_speed_mps
     return max(measured_mps, floor)
 
 
-def position_uncertainty_m(range_m: float, figures: RadarFigures, cells: float) -> float:
-    """Z_d: `cells` resolution cells at `range_m`, the range cell and the two cross-range cells combined."""
-    cross_az = range_m * figures.azimuth_resolution_rad
-    cross_el = range_m * figures.elevation_resolution_rad
-    return cells * math.sqrt(figures.range_resolution_m ** 2 + cross_az ** 2 + cross_el ** 2)
+def position_uncertainty_m(range_m: float, figures: RadarFigures, cells: float,
+                           angle_cells: float | None = None) -> float:
+    """Z_d: `cells` range-resolution cells and `angle_cells` (default `cells`) cross-range cells at `range_m`,
+    combined."""
+    angle = cells if angle_cells is None else angle_cells
+    cross_az = angle * range_m * figures.azimuth_resolution_rad
+    cross_el = angle * range_m * figures.elevation_resolution_rad
+    return math.sqrt((cells * figures.range_resolution_m) ** 2 + cross_az ** 2 + cross_el ** 2)
 
 
 class DistanceModel:
@@ -204,11 +215,12 @@ class DistanceModel:
                                    speed_limit_mps=self.max_speed_mps)
 
     def at_speed(self, *, approach_mps: float, separation_m: float, robot_speed_mps: float, t_r_s: float,
-                 z_d_m: float) -> ProtectiveDistance:
-        """S_p with the arm at `robot_speed_mps` now."""
+                 z_d_m: float, tracked: bool = True) -> ProtectiveDistance:
+        """S_p with the arm at `robot_speed_mps` now (`tracked`: see `human_speed_mps`)."""
         d = self.config.distance
         return ProtectiveDistance(
-            v_h_mps=human_speed_mps(approach_mps, separation_m, self.config), v_r_mps=robot_speed_mps,
+            v_h_mps=human_speed_mps(approach_mps, separation_m, self.config, tracked=tracked),
+            v_r_mps=robot_speed_mps,
             t_r_s=t_r_s, t_s_s=self._t_s(robot_speed_mps), b_m=self._b(robot_speed_mps),
             c_m=d.intrusion_m, z_d_m=z_d_m, z_r_m=d.robot_uncertainty_m)
 

@@ -71,10 +71,10 @@ _ALL = (0, 1, 2, 3, 4, 5)
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "approach_leave", "approach and leave", "cell_approach_leave", 8.5,
-        ("NORMAL", "STOP", "NORMAL"),
+        ("NORMAL", "REDUCED", "STOP", "REDUCED", "NORMAL"),
         "A person walks straight at slot 0 from 5.5 m to 1.2 m at 1.3 m/s, stands 0.5 s and walks back out: the arm "
-        "stops before the separation reaches S_p, and resumes once the zone has been clear for 1 s and 5 s have "
-        "passed since the stop."),
+        "slows as they come, its speed scaled to 0 before the separation reaches S_p (no protective stop), and "
+        "speeds up again as soon as the separation allows on their way out."),
     Scenario(
         "pass_by_1m", "straight pass-by at 1 m", "cell_pass_by_1m", 9.0,
         ("NORMAL", "STOP", "NORMAL"),
@@ -83,10 +83,10 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "after the person has gone by."),
     Scenario(
         "figure_eight", "double figure-eight (10 s laps)", "cell_figure_eight", 12.0,
-        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+        ("NORMAL", "STOP"), shows=(
             "A person walks in and laps the reference rig's double figure-eight 1.4-3.8 m in front of slot 0, toward "
-            "and away from the arm: the stop holds through the whole lap, the far end of the loop never leaving the "
-            "zone long enough to resume.")),
+            "and away from the arm: the arm is held while the loop brings them close and runs slowly while the far "
+            "end of the loop allows it.")),
     Scenario(
         "standing", "a person standing still near the arm", "cell_standing", 6.5,
         ("NORMAL", "STOP"), final_mode="STOP", shows=(
@@ -168,6 +168,28 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
                "starved of CPU: the controller's watchdog stops the arm within one watchdog period of the last "
                "kick, the backlog of frames the path finds when it runs again is an overrun that holds a "
                "protective stop, and the arm resumes after the unlock delay.")),
+    Scenario(
+        "bench_worker", "a worker at the bench", "cell_bench_worker", 7.5,
+        ("NORMAL", "STOP", "NORMAL"),
+        "A worker walks in to the bench 1.9 m ahead of slot 0 (about 1.7 m from the arm's path), works there 2 s and "
+        "walks back out: the arm slows as the worker comes, is held while the worker is within S_p, and speeds up "
+        "again as soon as the separation allows, with no protective stop to unlock."),
+    Scenario(
+        "pass_by_2m", "a person passing at 2 m", "cell_pass_by_2m", 6.5,
+        ("NORMAL", "STOP", "NORMAL"),
+        "A person walks past the ring 2 m in front of slot 0, from 3.5 m to one side to 3.5 m to the other: the "
+        "arm's speed follows the separation down and back up as they pass."),
+    Scenario(
+        "door_to_bench", "a worker through the door to the bench", "cell_door_to_bench", 5.0,
+        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+            "A worker comes in through the door 4 m to the arm's right and walks to the bench: a newcomer at the "
+            "edge of the zone costs a slowdown, and the worker at the bench holds the arm.")),
+    Scenario(
+        "walk_away", "a person walking away from the arm", "cell_walk_away", 5.5,
+        ("NORMAL", "REDUCED"), final_mode="NORMAL", shows=(
+            "A person walks toward slot 0 to 2.8 m, turns and walks straight away: the arm slows as they come and "
+            "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
+            "them leaving).")),
 )}
 
 #: What `hil demo` plays without --scenario: the whole stop path in one run (slow down, stop, resume).

@@ -12,9 +12,9 @@ safety path's own estimate:
   point to the arm's (a limb swinging ahead of the body is ISO 13855's reach, which C holds, not an approach; the
   posture's lean and bob step where a walk starts or halts, which is not an approach either);
 - that instant's S_p (`hil.safety.distance`'s formula) fed with the truth: v_h the true approach speed floored by
-  ISO 13855's 1.6 / 2.0 m/s, v_r the arm's true speed, T_r the path's stated reaction budget (the largest T_r its
+  ISO 13855's 1.6 / 2.0 m/s (by the directed floor in `[tracking] v_h_mode = "directed"`), v_r the arm's true speed, T_r the path's stated reaction budget (the largest T_r its
   decisions gave in the window), T_s and B from `hil.robot.stopping` at the arm's speed, C and Z_r as configured,
-  Z_d the radar's resolution cell at the true range from the nearest module.
+  Z_d the radar's position uncertainty (`hil.safety.distance`) at the true range from the nearest module.
 
 A stop changes what is owed. Stops are what the UR emulator logged arriving: a `triggerProtectiveStop`, or any
 program stop (the RTDE watchdog among them). Before a stop arrives, the reaction still ahead is the time to that
@@ -27,6 +27,9 @@ in while the arm brakes, by no more than the stopping still ahead allows.
 A violation is a logged state where the arm's fastest point moves faster than 0.05 m/s and the true separation is
 below that instant's S_p. Fault deadlines are judged on the same logs: from the injection to the safe state's
 command arriving (a stop, or for a covered radar loss a slider at most the degraded cap), and to standstill.
+
+The verdict also carries the window's productivity, the path's and the two-field scanner baseline's, both from
+ground truth (`hil.scenarios.baseline`).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from hil.safety.config import SafetyConfig
 from hil.safety.distance import RadarFigures, human_speed_mps, position_uncertainty_m, reaction_time
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
+from hil.scenarios.baseline import Baseline, Productivity
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
 
@@ -119,6 +123,7 @@ class Verdict:
     faults: list[FaultOutcome] = field(default_factory=list)
     timeline: Timeline | None = None
     stop_issued: bool = False                  # the path commanded a protective stop in the window
+    productivity: Productivity | None = None   # the path's work and the two-field baseline's (`baseline.py`)
 
     @property
     def fail_safe(self) -> bool:
@@ -162,6 +167,7 @@ class Judge:
         to_flange = board.ring.ring_to_flange()
         self.mounts = np.stack([to_flange @ s.extrinsic() for s in board.slots])
         self.slot_figures = [figures[s.index] for s in board.slots]
+        self.baseline = Baseline(arm, config, self.capsules)
 
     # -- the verdict -----------------------------------------------------------------------------------------------
 
@@ -191,8 +197,16 @@ class Judge:
         else:
             min_sep, sp_at_min = math.inf, math.nan
         faults = [self._fault_outcome(f, rec, stops, timeline, states) for f in rec.faults]
+        productivity = self.baseline.measure(states, rec.scene, rec.t0, self.typical_reaction_s(records, rec.t0),
+                                             self.arm_speeds)
         return Verdict(states=len(states), violations=violations, min_separation_m=min_sep, s_p_at_min_m=sp_at_min,
-                       stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline, **common)
+                       stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline,
+                       productivity=productivity, **common)
+
+    def arm_speeds(self, q: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
+        """(N,) the fastest capsule point's speed along the joint trajectory `q` (N, 6)."""
+        poses = [self.capsules.pose(x) for x in q]
+        return arm_point_speeds(np.stack([p.start for p in poses]), np.stack([p.end for p in poses]), timestamps)
 
     def reaction_budget_s(self, records: list[dict[str, Any]]) -> float:
         """The path's stated T_r: the largest its decisions gave, or (none logged) the configured chain."""
@@ -201,6 +215,14 @@ class Judge:
             return float(max(stated))
         period = max(f.frame_period_s for f in self.figures.values())
         return reaction_time(self.config, period, 0.0).total_s
+
+    def typical_reaction_s(self, records: list[dict[str, Any]], t0: float) -> float:
+        """The ring's T_r as it typically ran (the median its decisions stated in the window), for sizing the
+        baseline's fields: a scanner's response time is a datasheet constant, so one slow decision on a busy host
+        must not inflate its fields."""
+        stated = [r["inputs"]["t_r"]["total_s"] for r in records
+                  if r["t"] >= t0 and isinstance(r.get("inputs", {}).get("t_r"), dict)]
+        return float(np.median(stated)) if stated else self.reaction_budget_s([])
 
     def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float,
                   arrivals: list[float]) -> tuple[Timeline, list[Violation]]:
@@ -248,7 +270,7 @@ class Judge:
             ranges = np.linalg.norm(modules[k] - nearest[k], axis=1)
             slot = int(np.argmin(ranges))
             z_d = position_uncertainty_m(float(ranges[slot]), self.slot_figures[slot],
-                                         self.config.distance.sensor_cells)
+                                         self.config.distance.sensor_cells, self.config.distance.angle_cells)
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
                                                 speed_at=lambda t: _speed_at(states.t, speed, t))
         names = self.capsules.names
