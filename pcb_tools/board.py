@@ -116,6 +116,23 @@ class RadarUsb:
     data_baud: int
 
 
+#: The ATmega32u4's general-purpose pins (port letter, bit) in its 44-pin package.
+MEGA32U4_PINS = tuple(f"B{b}" for b in range(8)) + ("C6", "C7") + tuple(f"D{b}" for b in range(8)) + (
+    "E2", "E6", "F0", "F1", "F4", "F5", "F6", "F7")
+
+
+@dataclass(frozen=True)
+class SequencerPins:
+    """The sequencer MCU's lines, as "B0"-style pin names; one per slot, in slot order, where a list."""
+
+    enable: tuple[str, ...]          # opto switch drive, active high (a pull-down keeps it off while the pin floats)
+    power_good: tuple[str, ...]      # the module rail's supervisor, active high
+    dip_manual: tuple[str, ...]      # DIP pole 1 closed (low): the channel follows pole 2, not the MCU
+    dip_on: tuple[str, ...]          # DIP pole 2 closed (low): held on; open: held off
+    led_status: str
+    led_fault: str
+
+
 @dataclass(frozen=True)
 class SequencerUsb:
     mcu: str
@@ -123,6 +140,7 @@ class SequencerUsb:
     hub_port: int
     usage_page: int
     report_bytes: int
+    pins: SequencerPins | None = None    # the board file's [usb.sequencer.pins]; the firmware's pin map
 
 
 @dataclass(frozen=True)
@@ -273,6 +291,7 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         sq.get("hub_port", int, check=lambda v: 1 <= v <= hub.ports, rule=f"a hub port in 1..{hub.ports}"),
         sq.get("usage_page", int, check=lambda v: 0 <= v <= 0xFFFF, rule="a 16-bit usage page"),
         sq.get("report_bytes", int, check=lambda v: 8 <= v <= 64, rule="8..64 (a full-speed interrupt packet)"),
+        _sequencer_pins(sq, n_slots=len(top.data.get("slot", []))) if "pins" in sq.data else None,
     )
     sq.finish()
     usb.finish()
@@ -310,6 +329,29 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         raise top.error("slot", "must list at least one slot")
     top.finish()
     return Board(path, name, revision, ring, radar, hub, radar_usb, sequencer, power, crystal, timing, tuple(slots))
+
+
+def _sequencer_pins(sq: TomlTable, n_slots: int) -> SequencerPins:
+    t = sq.table("pins")
+    used: dict[str, str] = {}
+
+    def pin(key: str, value: str) -> str:
+        if value not in MEGA32U4_PINS:
+            raise t.error(key, f"names pin {value!r}: the ATmega32u4 has {', '.join(MEGA32U4_PINS)}")
+        if value in used:
+            raise t.error(key, f"uses pin {value} that {used[value]} already uses")
+        used[value] = key
+        return value
+
+    def pins(key: str) -> tuple[str, ...]:
+        values = t.get(key, list, check=lambda v: len(v) == n_slots and all(isinstance(x, str) for x in v),
+                       rule=f"a list of {n_slots} pin names, one per slot")
+        return tuple(pin(key, v) for v in values)
+
+    out = SequencerPins(pins("enable"), pins("power_good"), pins("dip_manual"), pins("dip_on"),
+                        pin("led_status", t.get("led_status", str)), pin("led_fault", t.get("led_fault", str)))
+    t.finish()
+    return out
 
 
 def _is_file_name(name: str) -> bool:

@@ -91,6 +91,13 @@ class Sequencer:
         self._channels = reply.version.channels
         return reply.version
 
+    def diagnostics(self) -> p.Diagnostics:
+        """Why the MCU last reset (power-on, watchdog, brown-out, ...) and what it refused or dropped since."""
+        reply = self._ask(p.Command.GET_DIAGNOSTICS)
+        if reply.diagnostics is None:
+            raise ProtocolError("GET_DIAGNOSTICS reply carries no diagnostics", where=self.name)
+        return reply.diagnostics
+
     def status(self) -> p.Snapshot:
         return self._snapshot(self._ask(p.Command.GET_STATUS))
 

@@ -66,7 +66,7 @@ class SequencerEmulator:
         path: bytes = b"emulated-sequencer",
         on_power: Callable[[int, bool], None] | None = None,
         pgood_delay_s: float = 0.01,
-        pgood_timeout_s: float = 0.2,
+        pgood_timeout_s: float = p.POWER_GOOD_TIMEOUT_MS / 1000,
         reply_delay_s: float = 0.001,
     ) -> None:
         if not 1 <= channels <= p.MAX_CHANNELS:
@@ -87,6 +87,7 @@ class SequencerEmulator:
         self._timer_ids = itertools.count()
         self._handles: set[EmulatedHidDevice] = set()
         self._event_seq = 0
+        self._bad_reports = 0
         self._last_reply: bytes | None = None
         self._sequence: tuple[list[int], int] | None = None   # (channels still to power, dwell_ms)
         self._sequence_gen = 0
@@ -160,6 +161,7 @@ class SequencerEmulator:
                     self._settle(k)
             else:
                 self._booted_at = time.monotonic()
+                self._bad_reports = 0
                 for k in range(self.n):
                     self._settle(k)     # DIP-forced channels stay on whatever the MCU does
 
@@ -237,12 +239,16 @@ class SequencerEmulator:
             request = p.decode_request(report)
         except ProtocolError:
             status = p.Status.BAD_LENGTH if len(report) != p.REPORT_BYTES else p.Status.UNKNOWN_COMMAND
+            self._bad_reports += 1
             self._send(bytes([report[0] | p.REPLY_FLAG, report[1], status]) + p.encode_snapshot(self.snapshot()))
             return
         status = self._execute(request)
         if request.command is p.Command.GET_VERSION and status is p.Status.OK:
             reply = p.Reply(request.command, request.seq, status, version=p.Version(
                 *FIRMWARE, p.PROTOCOL_VERSION, self.n, GIT))
+        elif request.command is p.Command.GET_DIAGNOSTICS:
+            reply = p.Reply(request.command, request.seq, status, snapshot=self.snapshot(),
+                            diagnostics=p.Diagnostics(p.ResetCause.POWER_ON, self._bad_reports & 0xFFFF, 0))
         else:
             reply = p.Reply(request.command, request.seq, status, snapshot=self.snapshot())
         self._send(p.encode_reply(reply))
@@ -303,7 +309,7 @@ class SequencerEmulator:
             gen = self._sequence_gen
             self._after(dwell_ms / 1000, lambda: self._sequence_step(gen))
             return p.Status.OK
-        return p.Status.OK          # GET_STATUS, GET_VERSION
+        return p.Status.OK          # GET_STATUS, GET_VERSION, GET_DIAGNOSTICS
 
     def _sequence_step(self, gen: int) -> None:
         if self._sequence is None or gen != self._sequence_gen:

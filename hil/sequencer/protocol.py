@@ -15,6 +15,9 @@ Channel k is bit k of a mask; at most 8 channels:
     0x03 SET_MASK    [mask]                drive every channel at once; aborts a running sequence
     0x10 GET_STATUS  []
     0x20 GET_VERSION []                    -> major, minor, patch, protocol, channels, git[8] (ASCII, NUL-padded)
+    0x21 GET_DIAGNOSTICS []                -> the snapshot, then reset_cause (MCUSR's flags at the last reset:
+                                              1 power-on, 2 external, 4 brown-out, 8 watchdog, 16 JTAG),
+                                              bad_reports u16 (refused since reset), lost_events (never sent)
     0x30 SEQUENCE    [mask, dwell_ms u16]  all off, then each channel of `mask` in order, `dwell_ms` apart
 
 Every reply except GET_VERSION's carries the status snapshot taken after the command (also on errors):
@@ -44,14 +47,17 @@ from hil.errors import ProtocolError
 
 REPORT_BYTES = 64
 REPORT_ID = 0
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_CHANNELS = 8
 REPLY_FLAG = 0x80
 EVENT_CODE = 0x40
 NO_CHANNEL = 0xFF
 SNAPSHOT_BYTES = 20
+#: The firmware opens a switch whose rail shows no power-good this long after it closed (a POWER_GOOD_TIMEOUT fault).
+POWER_GOOD_TIMEOUT_MS = 200
 _SNAPSHOT = struct.Struct("<8B8BI")
 _VERSION = struct.Struct("<5B8s")
+_DIAGNOSTICS = struct.Struct("<BHB")
 
 
 class Command(enum.IntEnum):
@@ -60,13 +66,14 @@ class Command(enum.IntEnum):
     SET_MASK = 0x03
     GET_STATUS = 0x10
     GET_VERSION = 0x20
+    GET_DIAGNOSTICS = 0x21
     SEQUENCE = 0x30
 
 
 #: Argument bytes each command takes.
 ARG_BYTES = {
     Command.POWER_ON: 1, Command.POWER_OFF: 1, Command.SET_MASK: 1,
-    Command.GET_STATUS: 0, Command.GET_VERSION: 0, Command.SEQUENCE: 3,
+    Command.GET_STATUS: 0, Command.GET_VERSION: 0, Command.GET_DIAGNOSTICS: 0, Command.SEQUENCE: 3,
 }
 
 
@@ -84,6 +91,16 @@ class Fault(enum.IntEnum):
     NONE = 0
     POWER_GOOD_TIMEOUT = 1
     OVER_CURRENT = 2
+
+
+class ResetCause(enum.IntFlag):
+    """Why the MCU last started: the ATmega32u4's MCUSR flags."""
+
+    POWER_ON = 1
+    EXTERNAL = 2
+    BROWN_OUT = 4
+    WATCHDOG = 8
+    JTAG = 16
 
 
 class EventKind(enum.IntEnum):
@@ -145,6 +162,13 @@ class Version:
 
 
 @dataclass(frozen=True)
+class Diagnostics:
+    reset_cause: ResetCause
+    bad_reports: int = 0        # reports refused (BAD_LENGTH, UNKNOWN_COMMAND) since the reset
+    lost_events: int = 0        # events dropped because the host did not read them in time
+
+
+@dataclass(frozen=True)
 class Request:
     command: Command
     seq: int
@@ -158,6 +182,7 @@ class Reply:
     status: Status
     snapshot: Snapshot | None = None    # every reply but GET_VERSION's
     version: Version | None = None      # GET_VERSION's
+    diagnostics: Diagnostics | None = None   # GET_DIAGNOSTICS's (beside its snapshot)
 
 
 @dataclass(frozen=True)
@@ -262,6 +287,9 @@ def encode_reply(reply: Reply) -> bytes:
         body += _VERSION.pack(v.major, v.minor, v.patch, v.protocol, v.channels, git)
     elif reply.snapshot is not None:
         body += encode_snapshot(reply.snapshot)
+        if reply.diagnostics is not None:
+            d = reply.diagnostics
+            body += _DIAGNOSTICS.pack(int(d.reset_cause) & 0xFF, d.bad_reports & 0xFFFF, d.lost_events & 0xFF)
     return _pad(body)
 
 
@@ -304,4 +332,10 @@ def decode_report(data: bytes | bytearray | list[int]) -> Reply | Event:
         if not all(0x20 <= b < 0x7F for b in text):
             raise ProtocolError(f"version's git id {git!r} is not printable ASCII")
         return Reply(command, report[1], status, version=Version(major, minor, patch, protocol, channels, text.decode()))
-    return Reply(command, report[1], status, snapshot=decode_snapshot(report[3:]))
+    snapshot = decode_snapshot(report[3:])
+    if command is Command.GET_DIAGNOSTICS and status is Status.OK:
+        cause, bad, lost = _DIAGNOSTICS.unpack_from(report, 3 + SNAPSHOT_BYTES)
+        if cause & ~0x1F:
+            raise ProtocolError(f"diagnostics report reset cause 0x{cause:02x}: MCUSR has flags 0x01..0x10 only")
+        return Reply(command, report[1], status, snapshot=snapshot, diagnostics=Diagnostics(ResetCause(cause), bad, lost))
+    return Reply(command, report[1], status, snapshot=snapshot)

@@ -156,7 +156,8 @@ def sequencer(board: Board, serial: str) -> DeviceModel:
     """The ATmega32u4 running the sequencer firmware: one vendor raw HID interface, 64-byte interrupt reports."""
     s = board.sequencer
     report = vendor_raw_hid_report(s.usage_page, s.report_bytes)
-    eps = (EndpointModel(0x81, INTERRUPT, s.report_bytes, 1), EndpointModel(0x01, INTERRUPT, s.report_bytes, 1))
+    # the 32u4's endpoints have one direction each: reports in on endpoint 1, out on endpoint 2
+    eps = (EndpointModel(0x81, INTERRUPT, s.report_bytes, 1), EndpointModel(0x02, INTERRUPT, s.report_bytes, 1))
     return DeviceModel(
         s.id.vid, s.id.pid, 0x0100, 0, 0, 0, usb.util.SPEED_FULL,
         (InterfaceModel(0, 0, HID_CLASS, 0, 0, eps, extra=_hid_descriptor(len(report)), kernel_driver="usbhid"),),

@@ -28,6 +28,10 @@ versions = st.builds(
     st.integers(1, p.MAX_CHANNELS), st.text(alphabet=st.characters(min_codepoint=0x21, max_codepoint=0x7E), max_size=8))
 
 
+diagnostics = st.builds(p.Diagnostics, st.builds(p.ResetCause, st.integers(0, 0x1F)), st.integers(0, 0xFFFF),
+                        st.integers(0, 255))
+
+
 @st.composite
 def replies(draw):
     command = draw(st.sampled_from(list(p.Command)))
@@ -35,6 +39,8 @@ def replies(draw):
     seq = draw(st.integers(0, 255))
     if command is p.Command.GET_VERSION and status is p.Status.OK:
         return p.Reply(command, seq, status, version=draw(versions))
+    if command is p.Command.GET_DIAGNOSTICS and status is p.Status.OK:
+        return p.Reply(command, seq, status, snapshot=draw(snapshots()), diagnostics=draw(diagnostics))
     return p.Reply(command, seq, status, snapshot=draw(snapshots()))
 
 
