@@ -4,9 +4,32 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench clean
+.PHONY: setup toolchain firmware flash demo test bench clean
 
-setup: $(STAMP)
+setup: $(STAMP) toolchain
+
+# The sequencer firmware's toolchain and simulator (Debian packages). A machine that has them skips apt entirely;
+# as root the packages are installed, otherwise make stops with the command to run.
+AVR_PACKAGES := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libsimavrparts1 libelf-dev
+toolchain:
+	@if command -v avr-gcc >/dev/null && command -v avr-objcopy >/dev/null && command -v avr-size >/dev/null \
+	    && test -f /usr/share/doc/avr-libc/copyright && test -f /usr/include/simavr/sim_avr.h \
+	    && test -f /usr/include/libelf.h -o -f /usr/include/libelf/libelf.h; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing the AVR toolchain and simavr: $(AVR_PACKAGES)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(AVR_PACKAGES) >/dev/null; \
+	else \
+	    echo "the sequencer firmware needs the AVR toolchain and simavr; run:"; \
+	    echo "  sudo apt-get update && sudo apt-get install -y $(AVR_PACKAGES)"; exit 1; \
+	fi
+
+# The boot sequencer's firmware (.elf, .hex, .eep) and its simavr harness; prints the flash and RAM use.
+firmware: $(STAMP) toolchain
+	@$(MAKE) --no-print-directory -C firmware/sequencer PYTHON=$(abspath $(BIN)/python)
+
+# Writes the firmware to a board in its factory DFU bootloader; never run by the tests.
+flash: firmware
+	$(MAKE) -C firmware/sequencer flash PYTHON=$(abspath $(BIN)/python) SERIAL=$(SERIAL)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,11 +40,11 @@ demo: setup
 	$(BIN)/hil demo
 
 # Two workers on the reference 2-core machine; tests that share one emulated world stay on one worker (loadgroup).
-test: setup
+test: setup firmware
 	$(BIN)/python -m pytest -q -n auto --dist loadgroup
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build

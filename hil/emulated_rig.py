@@ -11,6 +11,10 @@ the hub port its USB cable is in after `enumeration_delay_s`; the sequencer live
 when that port loses VBUS. Faults a bench shows now and then can be set up on purpose: a dead or hung module
 (through the module host), a CP2105 that never enumerates, a cable in the wrong hub port, DIP switches, a sequencer
 that does not answer, a hub whose ports switch ganged or not at all.
+
+The sequencer is the Python model (`[emulation] sequencer = "model"`, the default) or the board's own firmware
+under simavr (`"firmware"`, real time): then the firmware's enable pins switch the modules' power, and the USB tree
+shows the descriptors the firmware itself sent when the harness enumerated it.
 """
 
 from __future__ import annotations
@@ -59,10 +63,19 @@ class EmulatedRig:
         self.usb = EmulatedUsb(board, description.hub_location,
                                power_switching=power_switching or e.hub_power_switching)
         seq = board.sequencer
-        self.sequencer = SequencerEmulator(
-            n, vid=seq.id.vid, pid=seq.id.pid, serial=description.sequencer.serial or DEFAULT_SERIAL,
-            on_power=self._on_switch)
-        self.usb.plug(seq.hub_port, devices.sequencer(board, self.sequencer.serial), after_s=0.0, tag="sequencer")
+        serial = description.sequencer.serial or DEFAULT_SERIAL
+        if e.sequencer == "firmware":
+            from hil.sequencer.firmware import FirmwareSequencer
+            self.sequencer: SequencerEmulator | FirmwareSequencer = FirmwareSequencer(
+                n, vid=seq.id.vid, pid=seq.id.pid, serial=serial, on_power=self._on_switch, speed=1.0)
+            d = self.sequencer.descriptors
+            assert d is not None
+            model = devices.from_descriptors(d.device, d.configuration, d.strings, d.hid_report)
+        else:
+            self.sequencer = SequencerEmulator(n, vid=seq.id.vid, pid=seq.id.pid, serial=serial,
+                                               on_power=self._on_switch)
+            model = devices.sequencer(board, serial)
+        self.usb.plug(seq.hub_port, model, after_s=0.0, tag="sequencer")
         self.usb.on_port_power.append(self._on_vbus)
 
     # -- what the drivers get --------------------------------------------------------------------------------

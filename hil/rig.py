@@ -21,6 +21,7 @@ RIGS_DIR = Path(__file__).resolve().parent.parent / "rigs"
 DEFAULT_RIG = RIGS_DIR / "emulated.toml"
 BENCH_RIG = RIGS_DIR / "bench.toml"
 KINDS = ("emulated", "bench")
+SEQUENCERS = ("model", "firmware")     # what an emulated rig's boot sequencer is
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,7 @@ class Emulation:
     boot_delay_s: float = 0.25           # CP2105 enumerated -> the firmware's banner on the CLI
     wire_pacing: bool = True             # pace the data port at its baud rate (real time on the wire)
     hub_power_switching: str | None = None   # the emulated hub's LPSM; None: what the board file says
+    sequencer: str = "model"             # "model": hil.sequencer.emulator; "firmware": the C firmware under simavr
 
 
 @dataclass(frozen=True)
@@ -147,6 +149,7 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
         e.get("wire_pacing", bool, Emulation.wire_pacing),
         e.get("hub_power_switching", str, None, check=lambda v: v in POWER_SWITCHING,
               rule='"per-port", "ganged" or "none"'),
+        e.get("sequencer", str, Emulation.sequencer, check=lambda v: v in SEQUENCERS, rule='"model" or "firmware"'),
     )
     e.finish()
 

@@ -56,7 +56,7 @@ size: $(B)/sequencer.elf
 
 $(B)/harness: harness/harness.c $(GEN)/pins.h Makefile
 	cc -O2 -std=gnu11 -Wall -Wextra -Werror -I$(GEN) $$(pkg-config --cflags simavr) -o $@ $< \
-	   $$(pkg-config --libs simavr) -lelf -lpthread -ldl -rdynamic
+	   $$(pkg-config --libs simavr) -lelf -lpthread
 
 flash: $(B)/sequencer.hex $(B)/sequencer.eep
 	dfu-programmer $(MCU) erase

@@ -187,3 +187,43 @@ def generic_hub(ports: int = 4) -> DeviceModel:
         strings={1: "GenesysLogic", 2: "USB2.1 Hub"}, manufacturer=1, product=2, max_power_ma=100,
         hub=HubDescriptor(ports, LPSM_BITS["ganged"], 100, 100, (True,) * ports),
     )
+
+
+def from_descriptors(device: bytes, configuration: bytes, strings: dict[int, str], hid_report: bytes = b"",
+                     speed: int = usb.util.SPEED_FULL) -> DeviceModel:
+    """A `DeviceModel` from the descriptors a device answered GET_DESCRIPTOR with (the firmware under simulation):
+    the emulated USB tree then shows pyusb exactly what the firmware sends. Raises ValueError on a malformed one."""
+    if len(device) < 18 or device[0] != 18 or device[1] != DEVICE:
+        raise ValueError(f"device descriptor of {len(device)} bytes is not one (bLength 18, type {DEVICE})")
+    bcd_usb, cls, subclass, protocol, max0, vid, pid, bcd_device, i_man, i_prod, i_serial = struct.unpack_from(
+        "<HBBBBHHHBBB", device, 2)
+    if len(configuration) < 9 or configuration[1] != CONFIGURATION:
+        raise ValueError("configuration descriptor is not one")
+    total = int.from_bytes(configuration[2:4], "little")
+    if total != len(configuration):
+        raise ValueError(f"configuration's wTotalLength is {total}, {len(configuration)} bytes came")
+    attributes, max_power = configuration[7], configuration[8]
+    interfaces: list[InterfaceModel] = []
+    current: dict | None = None
+    at = 9
+    while at < total:
+        length, kind = configuration[at], configuration[at + 1] if at + 1 < total else 0
+        if length < 2 or at + length > total:
+            raise ValueError(f"descriptor at byte {at} of the configuration has length {length}")
+        body = configuration[at:at + length]
+        if kind == INTERFACE:
+            if current:
+                interfaces.append(InterfaceModel(**current))
+            current = dict(number=body[2], alternate=body[3], cls=body[5], subclass=body[6], protocol=body[7],
+                           endpoints=(), string=body[8], extra=b"",
+                           kernel_driver="usbhid" if body[5] == HID_CLASS else None)
+        elif kind == ENDPOINT and current is not None:
+            address, attrs, size, interval = struct.unpack_from("<BBHB", body, 2)
+            current["endpoints"] += (EndpointModel(address, attrs, size, interval),)
+        elif current is not None:
+            current["extra"] += bytes(body)
+        at += length
+    if current:
+        interfaces.append(InterfaceModel(**current))
+    return DeviceModel(vid, pid, bcd_device, cls, subclass, protocol, speed, tuple(interfaces), dict(strings),
+                       i_man, i_prod, i_serial, max_power * 2, attributes, bcd_usb, max0, hid_report=hid_report)

@@ -1,4 +1,5 @@
-"""The sequencer driver against the emulated MCU (and, under --hw, the bench's sequencer where no fault is needed)."""
+"""The sequencer driver against the emulated MCU, the Python model and the firmware under simavr (and, under --hw,
+the bench's sequencer where no fault is needed)."""
 
 import time
 
@@ -6,6 +7,7 @@ import pytest
 
 from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
 from hil.sequencer import protocol as p
+from fixtures.sequencer import model_only
 from hil.sequencer.driver import ChannelOverridden, Sequencer
 
 
@@ -114,6 +116,7 @@ def test_a_bad_channel_is_refused_by_the_firmware(sequencer):
 
 
 def test_a_sequencer_that_does_not_answer_times_out_saying_what_was_asked(sequencer, emulated_sequencer):
+    model_only(emulated_sequencer, "a silent MCU that no watchdog resets (the firmware's hang: test_firmware.py)")
     emulated_sequencer.inject("silent")
     sequencer.timeout_s = 0.3
     with pytest.raises(DeviceTimeout) as err:
@@ -124,6 +127,7 @@ def test_a_sequencer_that_does_not_answer_times_out_saying_what_was_asked(sequen
 
 
 def test_stale_replies_are_dropped_and_counted(sequencer, emulated_sequencer):
+    model_only(emulated_sequencer, "the firmware does not resend stale replies")
     sequencer.status()
     emulated_sequencer.inject("stale")
     for k in range(3):
@@ -132,6 +136,7 @@ def test_stale_replies_are_dropped_and_counted(sequencer, emulated_sequencer):
 
 
 def test_a_reply_that_comes_after_its_timeout_is_dropped_later(sequencer, emulated_sequencer):
+    model_only(emulated_sequencer, "the model's reply delay is a knob")
     emulated_sequencer.reply_delay_s = 0.4
     sequencer.timeout_s = 0.1
     with pytest.raises(DeviceTimeout):
@@ -144,6 +149,7 @@ def test_a_reply_that_comes_after_its_timeout_is_dropped_later(sequencer, emulat
 
 
 def test_malformed_reports_are_dropped_and_counted(sequencer, emulated_sequencer):
+    model_only(emulated_sequencer, "the firmware sends no malformed reports")
     emulated_sequencer.inject("garbage")
     assert sequencer.power_on(1).powered(1)
     assert sequencer.malformed_reports >= 1

@@ -1,8 +1,10 @@
 /* The sequencer firmware's simulation harness: an ATmega32u4 on libsimavr, its board, and the USB host.
  *
  * usage: harness FIRMWARE.elf [--speed X] [--serial S] [--pgood-rise-ms N]
- *   --speed X   1 = real time (simulated time never runs ahead of the wall clock), 2 = twice as fast, 0 = as fast
- *               as the host allows (the firmware's sleep costs nothing); said in the hello frame
+ *   --speed X   1 = real time (simulated time never runs ahead of the wall clock, and a host that falls behind
+ *               slows it rather than letting it sprint to catch up: timers keep their spacing in wall time),
+ *               2 = at most twice as fast, 0 = as fast as the host allows (the firmware's sleep costs nothing);
+ *               the hello frame says which
  *
  * It runs the core in one thread (the USB model is not thread-safe), models the board around the chip (each
  * channel's opto switch is the enable unless the DIP switch holds it; power-good rises --pgood-rise-ms after the
@@ -19,7 +21,6 @@
  *   g port bit level | s channel on | k type status | t | x mcusr | d (the device left the bus).
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <errno.h>
 #include <poll.h>
 #include <pthread.h>
@@ -702,7 +703,7 @@ int main(int argc, char **argv)
                                    (double)(wall_ns() - wall0) / 1e9) * 1000.0;
                 if (ahead_ms > 1.0)
                     wait_input((int)ahead_ms);
-                else if (ahead_ms < -200.0) {     /* fell far behind (a loaded host): start over from now */
+                else if (ahead_ms < -2.0) {       /* behind (a loaded host): carry on from now, never sprint */
                     wall0 = wall_ns();
                     cycle0 = avr->cycle;
                 }
@@ -710,13 +711,6 @@ int main(int argc, char **argv)
         }
     }
 done:
-    if (getenv("HARNESS_STATS"))
-        for (avr_cycle_timer_slot_p t = avr->cycle_timers.timer; t; t = t->next) {
-            Dl_info info;
-            dladdr((void *)t->timer, &info);
-            fprintf(stderr, "timer %s %lx at +%lld\n", info.dli_sname ? info.dli_sname : "?", (unsigned long)((char *)t->timer - (char *)info.dli_fbase),
-                    (long long)(t->when - avr->cycle));
-        }
     if (getenv("HARNESS_STATS"))
         fprintf(stderr, "harness: %llu cycles, %llu steps, %llu asleep\n", (unsigned long long)avr->cycle,
                 (unsigned long long)runs, (unsigned long long)sleeps);
