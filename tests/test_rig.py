@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from fixtures.sequencer import model_only
 from hil.bringup import STATES, Rig
 from hil.errors import BringUpError, FirmwareHalted, InputError
 from hil.rig import DEFAULT_RIG, load_rig
@@ -15,6 +16,7 @@ scene = "default"
 enumeration_delay_s = 0.05
 boot_delay_s = 0.1
 wire_pacing = true
+sequencer = "{sequencer}"
 {extra_emulation}
 
 [timing]
@@ -25,9 +27,9 @@ dwell_s = 0.02
 
 
 @pytest.fixture
-def make_ring(tmp_path: Path, pytestconfig):
+def make_ring(tmp_path: Path, pytestconfig, sequencer_kind):
     """`make_ring(serials={slot: serial}, enumeration_timeout_s=1.0, **emulation_options)` -> an unbooted emulated
-    rig with short emulation delays, closed after the test."""
+    rig with short emulation delays, closed after the test; its sequencer is the model or the firmware."""
     if pytestconfig.getoption("--hw"):
         pytest.skip("injects faults into the emulated rig")
     made = []
@@ -36,7 +38,8 @@ def make_ring(tmp_path: Path, pytestconfig):
         base = DEFAULT_RIG.read_text()
         base = base[:base.index("[emulation]")]
         extra = f'hub_power_switching = "{hub_power_switching}"' if hub_power_switching else ""
-        text = base + FAST.format(extra_emulation=extra, enumeration_timeout_s=enumeration_timeout_s)
+        text = base + FAST.format(extra_emulation=extra, enumeration_timeout_s=enumeration_timeout_s,
+                                  sequencer=sequencer_kind)
         for slot, serial in (serials or {}).items():
             text += f'\n[[radar.slot]]\nslot = {slot}\nserial = "{serial}"\n'
         text = text.replace('[radar]\nfirmware = "xwr64xx-aop"\n', '[radar]\nfirmware = "xwr64xx-aop"\n', 1)
@@ -130,6 +133,7 @@ def test_a_module_that_never_enumerates(make_ring):
 
 def test_a_power_fault_the_sequencer_saw_is_named(make_ring):
     ring = make_ring(enumeration_timeout_s=0.5)
+    model_only(ring.emulation.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
     ring.emulation.sequencer.pgood_timeout_s = 0.02     # trips before the CP2105 would enumerate
     ring.emulation.sequencer.inject("no_power_good", channel=1)
     report = ring.boot(retries=0)
@@ -139,6 +143,7 @@ def test_a_power_fault_the_sequencer_saw_is_named(make_ring):
 
 def test_a_module_that_loses_power_while_booting(make_ring):
     ring = make_ring()
+    model_only(ring.emulation.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
     ring.emulation.sequencer.pgood_timeout_s = 0.08     # trips after the CP2105 enumerated, before the banner
     ring.emulation.sequencer.inject("no_power_good", channel=1)
     s = ring.boot(retries=0).slot(1)
@@ -182,6 +187,7 @@ def test_dip_switches_override_the_sequence(make_ring):
 
 def test_a_sequencer_that_does_not_answer_stops_the_bring_up_clearly(make_ring):
     ring = make_ring()
+    model_only(ring.emulation.sequencer, "a silent MCU that no watchdog resets")
     ring.emulation.sequencer.inject("silent")
     with pytest.raises(BringUpError) as err:
         ring.boot()
@@ -247,6 +253,7 @@ def test_a_dip_held_module_is_recovered_through_hub_port_power(make_ring):
 
 def test_a_silent_sequencer_falls_back_to_hub_port_power(make_ring):
     ring = make_ring()
+    model_only(ring.emulation.sequencer, "a silent MCU that no watchdog resets")
     assert ring.boot().ok
     ring.emulation.sequencer.inject("silent")
     assert ring.recover(5).reason == "power-cycled through the hub port 6 power"

@@ -189,11 +189,20 @@ static int powered = 1;
 
 static avr_irq_t *pin_irq(struct line l) { return avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(l.port), l.bit); }
 
+static uint8_t ext_mask[5], ext_value[5];
+
+/* Drive an input line from the board. simavr re-raises an input pin with its pull-up whenever the firmware writes
+ * its PORT register (an LED on the same port, each millisecond), unless the port has an external value for it. */
 static void drive_input(struct line l, int level, int force)
 {
     avr_irq_t *irq = pin_irq(l);
     if (!irq)
         return;
+    int i = l.port - 'B';
+    ext_mask[i] |= (uint8_t)(1u << l.bit);
+    ext_value[i] = (uint8_t)((ext_value[i] & ~(1u << l.bit)) | (level ? 1u << l.bit : 0));
+    avr_ioport_external_t e = {.name = (unsigned)l.port, .mask = ext_mask[i], .value = ext_value[i]};
+    avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(l.port), &e);
     if (force)
         avr_raise_irq(irq, !level);       /* the IRQ filters repeats; after a reset the register is cleared */
     avr_raise_irq(irq, level);
