@@ -186,6 +186,18 @@ class SequencerEmulator:
         self._thread.join(timeout=2)
         self._notifier.join(timeout=2)
 
+    def wait_quiet(self, timeout_s: float = 5.0) -> bool:
+        """Wait until nothing is left to happen on its own: no request waiting, no timer (power-good, sequence step)
+        pending, every switch change delivered. For tests that compare states settled in time."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                quiet = not self._requests and not self._timers
+            if quiet and not self._notices.unfinished_tasks:
+                return True
+            time.sleep(0.002)
+        return False
+
     def wait_idle(self, timeout_s: float = 2.0) -> bool:
         """Wait until every switch change so far has reached `on_power` (for tests that look right after)."""
         deadline = time.monotonic() + timeout_s

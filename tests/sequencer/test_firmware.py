@@ -1,0 +1,274 @@
+"""The sequencer firmware itself, under simavr: enumeration and descriptors, the power sequence timed in simulated
+cycles, the watchdog, hostile OUT reports, resets, DIP switches, power-good faults, and the generated headers.
+
+These run the simulation as fast as the host allows (`speed=0`) and judge time in simulated cycles, never the wall
+clock. They skip, saying why, where the firmware or its harness is not built (`make firmware`).
+"""
+
+import struct
+import sys
+from pathlib import Path
+
+import pytest
+import usb.core
+import usb.util
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hil.rig import DEFAULT_RIG, RIGS_DIR
+from hil.sequencer import firmware
+from hil.sequencer import protocol as p
+from hil.sequencer.driver import ChannelOverridden, Sequencer
+from hil.usb import devices
+from hil.usb.emulated import EmulatedUsb
+
+pytestmark = pytest.mark.skipif(firmware.unavailable() is not None, reason=str(firmware.unavailable()))
+
+F = firmware.F_CPU
+MS = F // 1000
+
+
+@pytest.fixture
+def fw(rig):
+    seq = rig.board.sequencer
+    mcu = firmware.FirmwareSequencer(len(rig.board.slots), vid=seq.id.vid, pid=seq.id.pid, speed=0)
+    yield mcu
+    mcu.close()
+
+
+@pytest.fixture
+def driver(fw):
+    d = Sequencer.open(fw.device, vid=fw.vid, pid=fw.pid, timeout_s=2.0)
+    yield d
+    d.close()
+
+
+def events_until(driver, kind, timeout_s=3.0):
+    seen = []
+    while (e := driver.next_event(timeout_s)) is not None:
+        seen.append(e)
+        if e.kind is kind:
+            return seen
+    raise AssertionError(f"no {kind.name} event; saw {[x.kind.name for x in seen]}")
+
+
+# -- enumeration and descriptors -----------------------------------------------------------------------------------
+
+
+def test_it_enumerates_with_the_descriptors_of_the_board_file(fw, rig):
+    d = fw.descriptors
+    made = devices.from_descriptors(d.device, d.configuration, d.strings, d.hid_report)
+    assert made == devices.sequencer(rig.board, "RING-SEQ-0001")
+    assert d.langid == devices.LANGID_EN_US
+    assert 0 < fw.enumeration.cycles < 100 * MS, fw.enumeration
+
+
+def test_pyusb_reads_the_firmwares_descriptors_from_the_emulated_tree(fw, rig):
+    d = fw.descriptors
+    tree = EmulatedUsb(rig.board, rig.hub_location)
+    tree.plug(rig.board.sequencer.hub_port, devices.from_descriptors(d.device, d.configuration, d.strings,
+                                                                     d.hid_report))
+    dev = usb.core.find(idVendor=rig.board.sequencer.id.vid, idProduct=rig.board.sequencer.id.pid, backend=tree)
+    assert dev is not None and dev.port_numbers[-1] == rig.board.sequencer.hub_port
+    assert usb.util.get_string(dev, dev.iSerialNumber) == "RING-SEQ-0001"
+    intf = dev.get_active_configuration()[(0, 0)]
+    assert intf.bInterfaceClass == devices.HID_CLASS
+    assert sorted((e.bEndpointAddress, e.wMaxPacketSize, e.bInterval) for e in intf) == [(0x02, 64, 1), (0x81, 64, 1)]
+
+
+def test_the_serial_number_comes_from_eeprom(rig):
+    with firmware.FirmwareSequencer(serial="RING-SEQ-0042", speed=0) as mcu:
+        dev = mcu.device()
+        dev.open(0x2341, 0x8036, "RING-SEQ-0042")
+        assert dev.get_serial_number_string() == "RING-SEQ-0042"
+        assert dev.get_manufacturer_string() == "radar-ring"
+        dev.close()
+
+
+# -- the power sequence, in simulated time ----------------------------------------------------------------------
+
+
+def test_the_sequence_keeps_its_dwell_in_simulated_cycles(fw, driver):
+    start = len(fw.log)
+    driver.run_sequence(0b10110, dwell_s=0.020)
+    events_until(driver, p.EventKind.SEQUENCE_DONE)
+    ons = [(t, k) for t, k, on in fw.log[start:] if on]
+    assert [k for _, k in ons] == [1, 2, 4]
+    gaps_ms = [(b - a) * 1000 for (a, _), (b, _) in zip(ons, ons[1:])]
+    assert all(abs(g - 20) <= 1.0 for g in gaps_ms), gaps_ms       # one 1 ms tick of granularity
+    fw.advance(15)
+    s = driver.status()
+    assert s.power_mask == s.pgood_mask == 0b10110 and not s.sequence_running
+
+
+def test_power_good_that_never_comes_trips_the_channel_at_the_timeout(fw, driver):
+    fw.inject("no_power_good", channel=3)
+    start = len(fw.log)
+    driver.power_on(3)
+    fw.advance(p.POWER_GOOD_TIMEOUT_MS + 10)
+    (t_on, k, on), (t_off, k2, off) = fw.log[start:start + 2]
+    assert (k, on, k2, off) == (3, True, 3, False)
+    assert abs((t_off - t_on) * 1000 - p.POWER_GOOD_TIMEOUT_MS) <= 2.0, (t_off - t_on)
+    s = driver.status()
+    assert s.fault(3) is p.Fault.POWER_GOOD_TIMEOUT and not s.powered(3)
+    fw.clear_faults()
+    assert driver.power_on(3).fault(3) is p.Fault.NONE               # switching on again clears the latch
+
+
+def test_over_current_opens_the_switch(fw, driver):
+    driver.set_mask(0b11)
+    fw.advance(15)
+    fw.inject("over_current", channel=1)
+    s = driver.status()
+    assert s.power_mask == 0b01 and s.fault(1) is p.Fault.OVER_CURRENT
+
+
+# -- the watchdog, resets -------------------------------------------------------------------------------------------
+
+
+def test_the_watchdog_ends_a_hang_with_every_module_off(fw, driver):
+    driver.set_mask(0b111)
+    fw.advance(15)
+    start, hung_at = len(fw.log), fw.cycle
+    fw.inject("hang")
+    assert fw.wait_enumerated(2), "no re-enumeration after the hang"
+    offs = [(t, k) for t, k, on in fw.log[start:] if not on]
+    assert sorted(k for _, k in offs) == [0, 1, 2]
+    after_ms = (offs[0][0] * F - hung_at) / MS
+    assert 200 <= after_ms <= 300, after_ms                          # WDTO_250MS: 256 ms of the 128 kHz oscillator
+    assert any(mcusr & p.ResetCause.WATCHDOG for _, mcusr in fw.resets)
+    again = Sequencer.open(fw.device, vid=fw.vid, pid=fw.pid)
+    assert again.diagnostics().reset_cause == p.ResetCause.WATCHDOG
+    assert again.status().power_mask == 0
+    again.close()
+
+
+@pytest.mark.parametrize("cause", [p.ResetCause.EXTERNAL, p.ResetCause.BROWN_OUT])
+def test_a_reset_in_the_middle_of_a_sequence_leaves_everything_off(rig, cause):
+    fw = firmware.FirmwareSequencer(speed=1.0)                        # real time: the host reacts within a dwell
+    driver = Sequencer.open(fw.device, vid=fw.vid, pid=fw.pid)
+    driver.run_sequence(0b111111, dwell_s=0.1)
+    while not any(e.kind is p.EventKind.SEQUENCE_STEP and e.channel == 1
+                  for e in events_until(driver, p.EventKind.SEQUENCE_STEP)):
+        pass
+    fw.reset(cause)
+    ons = [k for _, k, on in fw.log if on]
+    assert 2 <= len(ons) < 6 and ons == list(range(len(ons)))
+    assert [on for _, _, on in fw.log[-len(ons):]] == [False] * len(ons)   # the reset opened every switch
+    again = Sequencer.open(fw.device, vid=fw.vid, pid=fw.pid)
+    d, s = again.diagnostics(), again.status()
+    assert d.reset_cause == cause and s.power_mask == 0 and not s.sequence_running
+    fw.advance(200)
+    assert again.status().power_mask == 0                              # the sequence does not resume
+    again.close()
+    fw.close()
+
+
+# -- DIP switches ------------------------------------------------------------------------------------------------------
+
+
+def test_dip_switch_readings(fw, driver):
+    enables_before = [g for g in fw.gpio if g[1] == "B" and g[2] < 6]
+    fw.set_dip(0, True)
+    fw.set_dip(5, False)
+    s = driver.status()
+    assert (s.dip_on_mask, s.dip_off_mask, s.power_mask, s.drive_mask) == (0b1, 0b100000, 0b1, 0)
+    assert fw.log[-1][1:] == (0, True)                                 # the DIP powers the module ...
+    assert [g for g in fw.gpio if g[1] == "B" and g[2] < 6] == enables_before   # ... not the enable
+    with pytest.raises(ChannelOverridden):
+        driver.power_on(5)
+    kinds = [(e.kind, e.channel) for e in iter(lambda: driver.next_event(0.05), None)]
+    assert (p.EventKind.DIP, 0) in kinds and (p.EventKind.DIP, 5) in kinds
+    fw.set_dip(0, None)
+    assert driver.status().override_mask == 0b100000 and not driver.status().powered(0)
+
+
+# -- hostile OUT reports ------------------------------------------------------------------------------------------------
+
+reports = st.one_of(
+    st.binary(max_size=64),
+    st.builds(lambda c, body: bytes([c]) + body, st.sampled_from([int(c) for c in p.Command] + [0, 0x40, 0x7F, 0xFF]),
+              st.binary(min_size=0, max_size=63)),
+    st.builds(lambda c, body: (bytes([c]) + body).ljust(64, b"\0"), st.sampled_from([int(c) for c in p.Command]),
+              st.binary(min_size=1, max_size=8)),
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(report=reports)
+def test_hostile_out_reports_get_an_error_or_an_answer_and_never_hang_it(fw, report):
+    dev = fw.device()
+    dev.open_path(fw.path)
+    try:
+        before = fw.log[:]
+        assert dev.write(b"\0" + report) == len(report) + 1
+        probe = p.encode_request(p.Request(p.Command.GET_STATUS, 0xEE))
+        assert dev.write(b"\0" + probe) == 65
+        replies = []
+        while True:
+            data = bytes(dev.read(64, 2000))
+            assert data, f"no reply after {report.hex()}: the firmware hangs"
+            if data[0] != p.EVENT_CODE:
+                replies.append(data)
+            if data[:2] == bytes([0x90, 0xEE]):
+                break
+        status = p.decode_report(replies[-1])
+        if len(report) < 2:
+            assert len(replies) == 1                                   # nothing to answer to
+            return
+        first = replies[0]
+        assert first[:2] == bytes([report[0] | 0x80, report[1]])
+        if len(report) != 64:
+            assert first[2] == p.Status.BAD_LENGTH
+        elif report[0] not in set(p.Command):
+            assert first[2] == p.Status.UNKNOWN_COMMAND
+        else:
+            p.decode_report(first)                                     # a well-formed reply
+        if first[2] in (p.Status.BAD_LENGTH, p.Status.UNKNOWN_COMMAND):
+            assert fw.log == before                                    # pins untouched by what it refused
+    finally:
+        Sequencer(dev).set_mask(0) if dev._open and not dev._gone else None
+        dev.close()
+    assert isinstance(status, p.Reply)
+
+
+def test_refused_reports_are_counted(fw, driver):
+    dev = fw.device()
+    dev.open_path(fw.path)
+    dev.write(b"\0\x01\x02\x03")
+    dev.write(b"\0" + bytes([0x7E, 1]).ljust(64, b"\0"))
+    dev.close()
+    fw.advance(5)
+    assert driver.diagnostics().bad_reports == 2
+
+
+# -- one source of truth -------------------------------------------------------------------------------------------------
+
+
+def test_the_built_headers_are_what_the_python_sources_generate(tmp_path):
+    sys.path.insert(0, str(firmware.FIRMWARE_DIR))
+    try:
+        import gen_headers
+    finally:
+        sys.path.remove(str(firmware.FIRMWARE_DIR))
+    built = firmware.BUILD_DIR / "gen"
+    assert (built / "protocol.h").read_text() == gen_headers.protocol_h()
+    assert (built / "pins.h").read_text() == gen_headers.pins_h(None)
+    assert (built / "descriptors.h").read_text() == gen_headers.descriptors_h(None)
+    snap = gen_headers._offsets()
+    raw = p.encode_snapshot(p.Snapshot(1, 2, 4, 8, 16, 6, True, 3, (p.Fault.OVER_CURRENT,) * 6, 0x01020304))
+    assert raw[snap["uptime_ms"]:snap["uptime_ms"] + 4] == struct.pack("<I", 0x01020304)
+
+
+def test_the_firmware_rig_is_the_default_rig_but_for_its_sequencer():
+    body = lambda path: [line for line in path.read_text().splitlines() if not line.startswith("#")]  # noqa: E731
+    default, other = body(DEFAULT_RIG), body(RIGS_DIR / "emulated-firmware.toml")
+    assert len(default) == len(other)
+    differ = [b for a, b in zip(default, other) if a != b]
+    assert differ == ['name = "emulated-firmware"',
+                      'sequencer = "firmware"        # the boot sequencer: the Python model, or "firmware" (the C'
+                      ' firmware under simavr)']
+
+
+def test_make_firmware_is_incremental():
+    assert Path(firmware.ELF).stat().st_mtime >= (firmware.FIRMWARE_DIR / "build" / "gen.stamp").stat().st_mtime
