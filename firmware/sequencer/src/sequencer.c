@@ -53,7 +53,11 @@ static uint8_t powered_now(uint8_t k)
 
 static void snapshot(uint8_t *out)
 {
-    out[SNAP_POWER_MASK] = s.powered;
+    uint8_t closed = 0;
+    for (uint8_t k = 0; k < SEQ_CHANNELS; k++)     /* the switches as they are now (a DIP acts at once) */
+        if (powered_now(k))
+            closed |= bit(k);
+    out[SNAP_POWER_MASK] = closed;
     out[SNAP_DRIVE_MASK] = s.drive;
     out[SNAP_DIP_ON_MASK] = s.dip_on;
     out[SNAP_DIP_OFF_MASK] = s.dip_off;
