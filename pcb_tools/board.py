@@ -291,7 +291,7 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         sq.get("hub_port", int, check=lambda v: 1 <= v <= hub.ports, rule=f"a hub port in 1..{hub.ports}"),
         sq.get("usage_page", int, check=lambda v: 0 <= v <= 0xFFFF, rule="a 16-bit usage page"),
         sq.get("report_bytes", int, check=lambda v: 8 <= v <= 64, rule="8..64 (a full-speed interrupt packet)"),
-        _sequencer_pins(sq, n_slots=len(top.data.get("slot", []))) if "pins" in sq.data else None,
+        _sequencer_pins(sq, _count(top.data.get("slot"))) if "pins" in sq.data else None,
     )
     sq.finish()
     usb.finish()
@@ -331,21 +331,25 @@ def parse_board(top: TomlTable, path: Path) -> Board:
     return Board(path, name, revision, ring, radar, hub, radar_usb, sequencer, power, crystal, timing, tuple(slots))
 
 
+def _count(value: object) -> int:
+    return len(value) if isinstance(value, list) else 0      # the slots' own parse reports anything else
+
+
 def _sequencer_pins(sq: TomlTable, n_slots: int) -> SequencerPins:
     t = sq.table("pins")
     used: dict[str, str] = {}
 
     def pin(key: str, value: str) -> str:
         if value not in MEGA32U4_PINS:
-            raise t.error(key, f"names pin {value!r}: the ATmega32u4 has {', '.join(MEGA32U4_PINS)}")
+            raise t.error(key, f"must name ATmega32u4 pins (B0-B7, C6, C7, D0-D7, E2, E6, F0, F1, F4-F7), got {value!r}")
         if value in used:
-            raise t.error(key, f"uses pin {value} that {used[value]} already uses")
+            raise t.error(key, f"must not reuse pin {value}, which {used[value]} already uses")
         used[value] = key
         return value
 
     def pins(key: str) -> tuple[str, ...]:
-        values = t.get(key, list, check=lambda v: len(v) == n_slots and all(isinstance(x, str) for x in v),
-                       rule=f"a list of {n_slots} pin names, one per slot")
+        values = t.get(key, list, check=lambda v: len(v) >= n_slots and all(isinstance(x, str) for x in v),
+                       rule=f"a list of at least {n_slots} pin names: one per slot, in slot order (more: unfitted)")
         return tuple(pin(key, v) for v in values)
 
     out = SequencerPins(pins("enable"), pins("power_good"), pins("dip_manual"), pins("dip_on"),

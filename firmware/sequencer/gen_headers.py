@@ -95,7 +95,7 @@ def pins_h(board_file: str | None) -> str:
              "/* X(index, port letter, bit): one entry per slot, in slot order */"]
     for name, values in (("ENABLE", pins.enable), ("POWER_GOOD", pins.power_good), ("DIP_MANUAL", pins.dip_manual),
                          ("DIP_ON", pins.dip_on)):
-        entries = " ".join(f"X({k}, {v[0]}, {v[1]})" for k, v in enumerate(values))
+        entries = " ".join(f"X({k}, {v[0]}, {v[1]})" for k, v in enumerate(values[:len(board.slots)]))
         lines.append(f"#define SEQ_PINS_{name}(X) {entries}")
     lines.append(f"#define SEQ_PIN_LED_STATUS(X) X(0, {pins.led_status[0]}, {pins.led_status[1]})")
     lines.append(f"#define SEQ_PIN_LED_FAULT(X) X(0, {pins.led_fault[0]}, {pins.led_fault[1]})")
