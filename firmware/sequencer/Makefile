@@ -22,6 +22,10 @@ CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu99 -Wall -Wextra -Werror -f
            -fdata-sections -I$(GEN) -Isrc $(if $(SERIAL),-DSEQ_SERIAL='"$(SERIAL)"')
 LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 
+# libsimavr-dev ships a pkg-config file; without pkg-config, Debian's paths
+SIMAVR_CFLAGS := $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
+SIMAVR_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr)
+
 SRCS    := $(wildcard src/*.c)
 OBJS    := $(SRCS:src/%.c=$(B)/obj/%.o)
 HEADERS := $(GEN)/protocol.h $(GEN)/pins.h $(GEN)/descriptors.h $(GEN)/version.h
@@ -55,8 +59,7 @@ size: $(B)/sequencer.elf
 	@$(SIZE) --format=avr --mcu=$(MCU) $< | grep -E 'Program|Data|EEPROM'
 
 $(B)/harness: harness/harness.c $(GEN)/pins.h Makefile
-	cc -O2 -std=gnu11 -Wall -Wextra -Werror -I$(GEN) $$(pkg-config --cflags simavr) -o $@ $< \
-	   $$(pkg-config --libs simavr) -lelf -lpthread
+	cc -O2 -std=gnu11 -Wall -Wextra -Werror -I$(GEN) $(SIMAVR_CFLAGS) -o $@ $< $(SIMAVR_LIBS) -lelf -lpthread
 
 flash: $(B)/sequencer.hex $(B)/sequencer.eep
 	dfu-programmer $(MCU) erase
