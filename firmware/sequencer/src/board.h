@@ -52,13 +52,16 @@ static inline enum dip board_dip(uint8_t k)
 }
 
 static inline void board_led_status_write(uint8_t on) { pin_write(&board_led_status, on); }
-static inline void board_led_fault_write(uint8_t on) { pin_write(&board_led_fault, on); }
+/* The fault LED hangs from 5 V into its pin (active low): the pin is PE2, HWB, which must read high at reset or
+ * the chip starts its DFU bootloader instead of the firmware. */
+static inline void board_led_fault_write(uint8_t on) { pin_write(&board_led_fault, !on); }
 
 /* Every enable low and driven, LEDs off, inputs with their pull-ups: the safe state. Plain register writes with
  * constant addresses (no table), so it works in .init3, before .data is loaded. */
 #define SAFE_OUTPUT(k, P, b) PORT##P &= (uint8_t)~(1u << (b)); DDR##P |= (uint8_t)(1u << (b));
 #define SAFE_INPUT(k, P, b) DDR##P &= (uint8_t)~(1u << (b)); PORT##P &= (uint8_t)~(1u << (b));
 #define SAFE_PULLUP(k, P, b) DDR##P &= (uint8_t)~(1u << (b)); PORT##P |= (uint8_t)(1u << (b));
+#define SAFE_HIGH(k, P, b) PORT##P |= (uint8_t)(1u << (b)); DDR##P |= (uint8_t)(1u << (b));
 static inline void board_safe(void)
 {
     SEQ_PINS_ENABLE(SAFE_OUTPUT)          /* low first, then driven: the line never goes high on the way */
@@ -66,7 +69,7 @@ static inline void board_safe(void)
     SEQ_PINS_DIP_MANUAL(SAFE_PULLUP)      /* DIP poles close to ground */
     SEQ_PINS_DIP_ON(SAFE_PULLUP)
     SEQ_PIN_LED_STATUS(SAFE_OUTPUT)
-    SEQ_PIN_LED_FAULT(SAFE_OUTPUT)
+    SEQ_PIN_LED_FAULT(SAFE_HIGH)          /* active low: off */
 }
 
 #endif
