@@ -111,7 +111,8 @@ class FirmwareSequencer:
         self.resets: list[tuple[int, int]] = []                # (cycle, MCUSR) of every reset
         self.descriptors: Descriptors | None = None
         self.enumeration: Enumeration | None = None
-        self.cycle = 0
+        self.cycle = 0                                          # the simulated cycle of the last frame
+        self.acked_at: dict[str, int] = {}                      # harness command -> cycle it was carried out
         self.f_cpu = F_CPU
         self.harness_speed: float | None = None
         self._lock = threading.RLock()
@@ -366,6 +367,7 @@ class FirmwareSequencer:
             elif kind == "g":
                 self.gpio.append((cycle, chr(d[0]), d[1], d[2]))
             elif kind == "k":
+                self.acked_at[chr(d[0])] = cycle
                 q = self._acks.get(chr(d[0]))
                 if q is not None:
                     q.put(d[1])

@@ -21,6 +21,11 @@ CHANNELS = 6
 PGOOD_S = 0.002        # rail rise time on both sides: shorter than a dwell, so their events never race
 SETTLE_MS = 7 * 25 + 30
 
+def long_sequence(report: bytes) -> bool:
+    """A well-formed SEQUENCE whose dwell outlasts the settle: the comparison would catch it mid-way."""
+    return len(report) == 64 and report[0] == p.Command.SEQUENCE and int.from_bytes(report[3:5], "little") > 25
+
+
 commands = st.one_of(
     st.builds(lambda c, k: (c, p.channel_args(k)), st.sampled_from([p.Command.POWER_ON, p.Command.POWER_OFF]),
               st.integers(0, 7)),
@@ -33,7 +38,8 @@ steps = st.one_of(
     st.tuples(st.just("request"), commands),
     st.tuples(st.just("raw"), st.one_of(
         st.binary(max_size=64),
-        st.builds(lambda c, b: (bytes([c]) + b).ljust(64, b"\0"), st.integers(0, 255), st.binary(max_size=4)))),
+        st.builds(lambda c, b: (bytes([c]) + b).ljust(64, b"\0"), st.integers(0, 255), st.binary(max_size=4)),
+    ).filter(lambda r: not long_sequence(r))),
     st.tuples(st.just("dip"), st.tuples(st.integers(0, CHANNELS - 1), st.sampled_from([True, False, None]))),
     st.tuples(st.just("over_current"), st.integers(0, CHANNELS - 1)),
 )

@@ -129,8 +129,9 @@ def test_over_current_opens_the_switch(fw, driver):
 def test_the_watchdog_ends_a_hang_with_every_module_off(fw, driver):
     driver.set_mask(0b111)
     fw.advance(15)
-    start, hung_at = len(fw.log), fw.cycle
+    start = len(fw.log)
     fw.inject("hang")
+    hung_at = fw.acked_at["H"]
     assert fw.wait_enumerated(2), "no re-enumeration after the hang"
     offs = [(t, k) for t, k, on in fw.log[start:] if not on]
     assert sorted(k for _, k in offs) == [0, 1, 2]

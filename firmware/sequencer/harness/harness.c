@@ -1,8 +1,8 @@
 /* The sequencer firmware's simulation harness: an ATmega32u4 on libsimavr, its board, and the USB host.
  *
  * usage: harness FIRMWARE.elf [--speed X] [--serial S] [--pgood-rise-ms N]
- *   --speed X   1 = real time (simulated time never runs ahead of the wall clock, and a host that falls behind
- *               slows it rather than letting it sprint to catch up: timers keep their spacing in wall time),
+ *   --speed X   1 = real time (simulated time never runs ahead of the wall clock; it catches up a lag of up to
+ *               8 ms, and a host that starves it longer loses that time rather than letting timers bunch up),
  *               2 = at most twice as fast, 0 = as fast as the host allows (the firmware's sleep costs nothing);
  *               the hello frame says which
  *
@@ -712,7 +712,7 @@ int main(int argc, char **argv)
                                    (double)(wall_ns() - wall0) / 1e9) * 1000.0;
                 if (ahead_ms > 1.0)
                     wait_input((int)ahead_ms);
-                else if (ahead_ms < -2.0) {       /* behind (a loaded host): carry on from now, never sprint */
+                else if (ahead_ms < -8.0) {       /* far behind (a starved host): carry on from now */
                     wall0 = wall_ns();
                     cycle0 = avr->cycle;
                 }
