@@ -13,7 +13,8 @@ in order and from a thread of their own (so no lock of the emulator is held), to
 the emulated rig powers the emulated radar modules.
 
 Faults for tests (`inject`): `silent` (stops answering, as a hung MCU), `stale` (sends the previous reply again before
-each reply), `garbage` (a malformed report before each reply), `no_power_good` / `over_current` (on a channel).
+each reply), `garbage` (a malformed report before each reply), `no_power_good` / `over_current` (on a channel;
+over-current acts on a rail that is up, as a switch's current limit pulls it down).
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ class SequencerEmulator:
                 ch = self.channels[channel]
                 if fault == "no_power_good":
                     ch.no_power_good = True
-                elif ch.powered:
+                elif ch.powered and ch.power_good:     # the switch's current limit pulls a live rail down
                     self._trip(channel, p.Fault.OVER_CURRENT)
             else:
                 raise ValueError(f"unknown sequencer fault {fault!r} (channel {channel})")

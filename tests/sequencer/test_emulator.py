@@ -82,6 +82,9 @@ def test_over_current_opens_the_switch():
         dev = mcu.device()
         dev.open()
         exchange(dev, p.encode_request(p.Request(p.Command.SET_MASK, 1, p.mask_args(0b11))))
+        mcu.inject("over_current", channel=0)                 # still rising: nothing to pull down yet
+        assert mcu.snapshot().fault(0) is p.Fault.NONE
+        time.sleep(0.05)
         mcu.inject("over_current", channel=1)
         s = mcu.snapshot()
         assert s.power_mask == 0b01 and s.fault(1) is p.Fault.OVER_CURRENT

@@ -537,7 +537,8 @@ static int handle(struct msg *m)
                 no_pgood[k] = over_current[k] = 0;
             } else if (m->data[1] == 1) {
                 no_pgood[k] = 1;
-            } else if (m->data[1] == 2 && switch_closed[k]) {
+            } else if (m->data[1] == 2 && switch_closed[k] && !pgood_due[k] && !no_pgood[k] && !over_current[k]) {
+                /* only a live rail can be pulled down by the switch's current limit */
                 over_current[k] = 1;
                 drive_input(pg_lines[k], 0, 0);
             }
