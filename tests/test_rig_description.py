@@ -28,6 +28,14 @@ def test_a_timing_override_that_is_not_positive_is_refused(tmp_path):
         load_rig(path)
 
 
+def test_the_sequencer_is_the_model_or_the_firmware(tmp_path):
+    assert load_rig(DEFAULT_RIG).emulation.sequencer == "model"
+    path = tmp_path / "rig.toml"
+    path.write_text(DEFAULT_RIG.read_text().replace('sequencer = "model"', 'sequencer = "fpga"'))
+    with pytest.raises(InputError, match=r'rig.toml: emulation.sequencer: must be "model" or "firmware", got .fpga.'):
+        load_rig(path)
+
+
 def test_every_value_of_both_rig_files_replaced_by_a_hostile_one_gives_only_input_errors(tmp_path):
     path = tmp_path / "rig.toml"
     for template in (DEFAULT_RIG, BENCH_RIG):
