@@ -182,7 +182,9 @@ static void sequence_step(void)
     s.dwell_left = s.dwell_ms;
 }
 
-static void read_dips(void)
+/* Returns the channels whose DIP switch is moving (read, but not yet stable): their rails follow the switch at once,
+ * so power-good is not judged on them until the reading settles. */
+static uint8_t read_dips(void)
 {
     uint8_t on = 0, off = 0;
     for (uint8_t k = 0; k < SEQ_CHANNELS; k++) {
@@ -206,12 +208,13 @@ static void read_dips(void)
         event(EVENT_DIP, k);
         settle(k);
     }
+    return (uint8_t)(((on ^ s.dip_on) | (off ^ s.dip_off)) & ALL_CHANNELS);
 }
 
-static void watch_power_good(void)
+static void watch_power_good(uint8_t moving)
 {
     for (uint8_t k = 0; k < SEQ_CHANNELS; k++) {
-        if (!(s.powered & bit(k)) || s.fault[k] != FAULT_NONE)
+        if (!(s.powered & bit(k)) || s.fault[k] != FAULT_NONE || (moving & bit(k)))
             continue;
         uint8_t up = board_power_good(k), reported = (s.pgood & bit(k)) != 0;
         if (up && !reported) {
@@ -227,8 +230,7 @@ static void watch_power_good(void)
 
 void seq_tick(void)
 {
-    read_dips();
-    watch_power_good();
+    watch_power_good(read_dips());
     if (s.running && s.dwell_left && --s.dwell_left == 0)
         sequence_step();
     leds();
