@@ -183,7 +183,7 @@ class FirmwareSequencer:
         if fault in _FAULTS and channel is not None and 0 <= channel < self.n:
             self._command("F", bytes([channel, _FAULTS[fault]]))
             if fault == "over_current":
-                self.advance(3)
+                self.advance(5)                  # two 1 ms samples of the sagging rail, and the tick before
             return
         if fault in ("silent", "stale", "garbage"):
             raise UnsupportedFault(f"{fault!r} is a fault of the Python model; the firmware has no such bug")

@@ -24,6 +24,7 @@ static struct {
     uint8_t pgood;               /* rails reported up */
     uint8_t fault[SEQ_CHANNELS];
     uint16_t waiting_ms[SEQ_CHANNELS];   /* since the switch closed, while power-good has not come */
+    uint8_t sagging_ms[SEQ_CHANNELS];    /* power-good low after it was up */
     uint8_t running, remaining;
     uint16_t dwell_ms, dwell_left;
     uint8_t event_seq;
@@ -107,6 +108,7 @@ static void settle(uint8_t k)
     if (now) {
         s.powered |= bit(k);
         s.waiting_ms[k] = 0;
+        s.sagging_ms[k] = 0;
     } else {
         s.powered &= (uint8_t)~bit(k);
         s.pgood &= (uint8_t)~bit(k);
@@ -214,14 +216,19 @@ static uint8_t read_dips(void)
 static void watch_power_good(uint8_t moving)
 {
     for (uint8_t k = 0; k < SEQ_CHANNELS; k++) {
-        if (!(s.powered & bit(k)) || s.fault[k] != FAULT_NONE || (moving & bit(k)))
+        if (!(s.powered & bit(k)))
             continue;
         uint8_t up = board_power_good(k), reported = (s.pgood & bit(k)) != 0;
+        if (up)
+            s.sagging_ms[k] = 0;
         if (up && !reported) {
-            s.pgood |= bit(k);
+            s.pgood |= bit(k);                        /* the rail is up (a DIP-held one, fault latched or not) */
             event(EVENT_CHANNEL, k);
+        } else if (s.fault[k] != FAULT_NONE || (moving & bit(k))) {
+            continue;                                 /* no new verdict while latched, or while its DIP moves */
         } else if (!up && reported) {
-            trip(k, FAULT_OVER_CURRENT);              /* the load switch limits: its output sags */
+            if (++s.sagging_ms[k] >= 2)               /* the load switch limits: its output sags (two samples, */
+                trip(k, FAULT_OVER_CURRENT);          /* so a DIP flip between two reads is not taken for one) */
         } else if (!up && ++s.waiting_ms[k] >= PROTO_POWER_GOOD_TIMEOUT_MS) {
             trip(k, FAULT_POWER_GOOD_TIMEOUT);
         }
