@@ -228,7 +228,8 @@ def test_hostile_out_reports_get_an_error_or_an_answer_and_never_hang_it(fw, rep
         if first[2] in (p.Status.BAD_LENGTH, p.Status.UNKNOWN_COMMAND):
             assert fw.log == before                                    # pins untouched by what it refused
     finally:
-        Sequencer(dev).set_mask(0) if dev._open and not dev._gone else None
+        if not dev._gone:
+            Sequencer(dev).set_mask(0)                                  # the next example starts all off
         dev.close()
     assert isinstance(status, p.Reply)
 

@@ -19,6 +19,7 @@
  * From it, payload starting with the cycle (u64 LE): h f_cpu u32, speed_milli u32 | e reset_cycle u64, wall_ns u64,
  *   then (u16 length, bytes) for the device, configuration, report and string 0..3 descriptors | r report[64] |
  *   g port bit level | s channel on | k type status | t | x mcusr | d (the device left the bus).
+ * HARNESS_STATS=1 in the environment prints the cycles and core steps run to stderr at exit.
  */
 #define _GNU_SOURCE
 #include <errno.h>
