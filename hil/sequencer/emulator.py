@@ -13,7 +13,8 @@ in order and from a thread of their own (so no lock of the emulator is held), to
 the emulated rig powers the emulated radar modules.
 
 Faults for tests (`inject`): `silent` (stops answering, as a hung MCU), `stale` (sends the previous reply again before
-each reply), `garbage` (a malformed report before each reply), `no_power_good` / `over_current` (on a channel).
+each reply), `garbage` (a malformed report before each reply), `no_power_good` / `over_current` (on a channel;
+over-current acts on a rail that is up, as a switch's current limit pulls it down).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ class SequencerEmulator:
         path: bytes = b"emulated-sequencer",
         on_power: Callable[[int, bool], None] | None = None,
         pgood_delay_s: float = 0.01,
-        pgood_timeout_s: float = 0.2,
+        pgood_timeout_s: float = p.POWER_GOOD_TIMEOUT_MS / 1000,
         reply_delay_s: float = 0.001,
     ) -> None:
         if not 1 <= channels <= p.MAX_CHANNELS:
@@ -87,6 +88,7 @@ class SequencerEmulator:
         self._timer_ids = itertools.count()
         self._handles: set[EmulatedHidDevice] = set()
         self._event_seq = 0
+        self._bad_reports = 0
         self._last_reply: bytes | None = None
         self._sequence: tuple[list[int], int] | None = None   # (channels still to power, dwell_ms)
         self._sequence_gen = 0
@@ -131,7 +133,7 @@ class SequencerEmulator:
                 ch = self.channels[channel]
                 if fault == "no_power_good":
                     ch.no_power_good = True
-                elif ch.powered:
+                elif ch.powered and ch.power_good:     # the switch's current limit pulls a live rail down
                     self._trip(channel, p.Fault.OVER_CURRENT)
             else:
                 raise ValueError(f"unknown sequencer fault {fault!r} (channel {channel})")
@@ -160,6 +162,7 @@ class SequencerEmulator:
                     self._settle(k)
             else:
                 self._booted_at = time.monotonic()
+                self._bad_reports = 0
                 for k in range(self.n):
                     self._settle(k)     # DIP-forced channels stay on whatever the MCU does
 
@@ -183,6 +186,18 @@ class SequencerEmulator:
         self._notices.put(None)
         self._thread.join(timeout=2)
         self._notifier.join(timeout=2)
+
+    def wait_quiet(self, timeout_s: float = 5.0) -> bool:
+        """Wait until nothing is left to happen on its own: no request waiting, no timer (power-good, sequence step)
+        pending, every switch change delivered. For tests that compare states settled in time."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                quiet = not self._requests and not self._timers
+            if quiet and not self._notices.unfinished_tasks:
+                return True
+            time.sleep(0.002)
+        return False
 
     def wait_idle(self, timeout_s: float = 2.0) -> bool:
         """Wait until every switch change so far has reached `on_power` (for tests that look right after)."""
@@ -237,12 +252,16 @@ class SequencerEmulator:
             request = p.decode_request(report)
         except ProtocolError:
             status = p.Status.BAD_LENGTH if len(report) != p.REPORT_BYTES else p.Status.UNKNOWN_COMMAND
+            self._bad_reports += 1
             self._send(bytes([report[0] | p.REPLY_FLAG, report[1], status]) + p.encode_snapshot(self.snapshot()))
             return
         status = self._execute(request)
         if request.command is p.Command.GET_VERSION and status is p.Status.OK:
             reply = p.Reply(request.command, request.seq, status, version=p.Version(
                 *FIRMWARE, p.PROTOCOL_VERSION, self.n, GIT))
+        elif request.command is p.Command.GET_DIAGNOSTICS:
+            reply = p.Reply(request.command, request.seq, status, snapshot=self.snapshot(),
+                            diagnostics=p.Diagnostics(p.ResetCause.POWER_ON, self._bad_reports & 0xFFFF, 0))
         else:
             reply = p.Reply(request.command, request.seq, status, snapshot=self.snapshot())
         self._send(p.encode_reply(reply))
@@ -303,7 +322,7 @@ class SequencerEmulator:
             gen = self._sequence_gen
             self._after(dwell_ms / 1000, lambda: self._sequence_step(gen))
             return p.Status.OK
-        return p.Status.OK          # GET_STATUS, GET_VERSION
+        return p.Status.OK          # GET_STATUS, GET_VERSION, GET_DIAGNOSTICS
 
     def _sequence_step(self, gen: int) -> None:
         if self._sequence is None or gen != self._sequence_gen:
