@@ -4,8 +4,8 @@ ur_rtde keeps the Python GIL during its blocking calls (a constructor waiting 5 
 waiting for data), so it never runs in the caller's process. The parent side (`RobotLink`) only reads shared memory
 and writes commands to a pipe: nothing it offers blocks, except `close()` and the explicit `wait_for_state()`. A
 command is one write of a pickled tuple, from the caller's own thread (no feeder thread to wake, and a write below
-PIPE_BUF is atomic); the pipe is non-blocking, so a child that stopped reading costs the caller a `LinkBackedUp`
-error, never a wait.
+PIPE_BUF is atomic); the pipe is non-blocking, so a command a gone or hung child cannot take waits in the parent
+for the child that replaces it (never a speedJ or a kick), and the caller never waits.
 
 The child reads the state at the controller rate and publishes each new snapshot to shared memory (a sequence
 counter makes a torn read detectable; the parent retries, then keeps its last good snapshot). It takes commands
@@ -295,8 +295,8 @@ class RobotLink:
             self._unsent[ident] = (name, args, enqueued)
         try:
             _write(generation.commands, (name, ident, args, enqueued))
-        except OSError as err:                # the child's end is gone: the supervisor starts a fresh child
-            raise DeviceError(f"{name}: the link's child is gone ({err})", where=f"robot {self.host}") from None
+        except (OSError, LinkBackedUp):       # gone or hung: kept in `_unsent` for the child that replaces it
+            pass
         return ident
 
     def set_speed_fraction(self, fraction: float) -> None:

@@ -11,8 +11,8 @@ after is the path's doing. What a scenario asserts:
 - no violation, judged from ground truth (`hil.scenarios.judge`);
 - for each fault: its safe state reached within its deadline (`Fault.deadline_s`, derived in `Fault.why` from the
   rules and figures of the shipped safety config and the ring cfg: 66.7 ms frames, radars lost after 1.5 periods,
-  3 rejected frames within 1 s, robot state stale after 100 ms, a 50 ms decision deadline and 8 ms to the
-  controller, the RTDE watchdog at 20 Hz kicked every 17 ms).
+  3 rejected frames within 1 s, robot state stale after 100 ms, a 100 ms decision deadline and 8 ms to the
+  controller, the RTDE watchdog at 10 Hz kicked every 33 ms).
 
 Durations are as short as the action allows, with a second to spare for a busy machine: the scene clock starts
 where the action starts, and a scenario that stops the arm runs on to show the resume only where the resume is part
@@ -71,7 +71,7 @@ _ALL = (0, 1, 2, 3, 4, 5)
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "approach_leave", "approach and leave", "cell_approach_leave", 8.5,
-        ("NORMAL", "REDUCED", "STOP", "REDUCED", "NORMAL"),
+        ("NORMAL", "REDUCED", "STOP", "NORMAL"),
         "A person walks straight at slot 0 from 5.5 m to 1.2 m at 1.3 m/s, stands 0.5 s and walks back out: the arm "
         "slows as they come, its speed scaled to 0 before the separation reaches S_p (no protective stop), and "
         "speeds up again as soon as the separation allows on their way out."),
@@ -105,10 +105,10 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "radar_loss", "radar loss in the person's sector", "cell_sector_walk", 4.5,
         ("NORMAL", "REDUCED", "STOP"), faults=(
-            Fault(0.2, "radar", "stall", {"seconds": 30.0}, slots=(1,), safe_state="reduced", deadline_s=0.25, why=(
+            Fault(0.2, "radar", "stall", {"seconds": 30.0}, slots=(1,), safe_state="reduced", deadline_s=0.3, why=(
                 "slot 1 is lost 1.5 frame periods (100 ms) after its last frame; a frame already on the wire when "
                 "the module stalled can still arrive (one more period, 67 ms); then the decision and the slider "
-                "command (the 50 ms deadline + 8 ms): 225 ms, 0.25 s with scheduling slack. Slots 0 and 2 still "
+                "command (the 100 ms deadline + 8 ms): 275 ms, 0.3 s with scheduling slack. Slots 0 and 2 still "
                 "cover its sector, so the safe state is REDUCED (slider <= 0.5), and they must stop the arm for the "
                 "person.")),),
         shows=("The module facing a person walking in from 7.5 m goes silent before the person comes within the "
@@ -117,22 +117,22 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "data_stall", "a data stall", "cell_far_walker", 6.5,
         ("NORMAL", "STOP", "NORMAL"), faults=(
-            Fault(0.3, "radar", "stall", {"seconds": 1.0}, slots=_ALL, deadline_s=0.25, why=(
+            Fault(0.3, "radar", "stall", {"seconds": 1.0}, slots=_ALL, deadline_s=0.3, why=(
                 "every radar is stale 1.5 frame periods (100 ms) after its last frame, one more period for a "
-                "frame in flight (67 ms), then the decision and the stop command (58 ms): 225 ms, 0.25 s with "
+                "frame in flight (67 ms), then the decision and the stop command (108 ms): 275 ms, 0.3 s with "
                 "slack.")),),
         shows=("All six data ports go silent for 1 s (the ring's hub stalls): the path stops the arm within the "
                "staleness deadline and resumes after the stall and the unlock delay.")),
     Scenario(
         "garbage_burst", "a garbage burst", "cell_far_walker", 6.5,
         ("NORMAL", "STOP", "NORMAL"), faults=(
-            Fault(0.3, "radar", "garbage", {"bytes": 4000}, slots=(0,), deadline_s=0.4, why=(
+            Fault(0.3, "radar", "garbage", {"bytes": 4000}, slots=(0,), deadline_s=0.45, why=(
                 "the burst goes out before slot 0's next frame (<= 1 period, 67 ms) and takes 43 ms on the wire; "
                 "the next three frames are cut short, each rejected when the following frame's magic word "
                 "arrives (3 periods, 200 ms): the third rejection within 1 s is a burst; then the decision and "
-                "the stop command (58 ms): 368 ms, 0.4 s with slack."),
+                "the stop command (108 ms): 418 ms, 0.45 s with slack."),
                   ),
-            Fault(0.3, "radar", "truncate", {"frames": 3, "keep_fraction": 0.6}, slots=(0,), deadline_s=0.4,
+            Fault(0.3, "radar", "truncate", {"frames": 3, "keep_fraction": 0.6}, slots=(0,), deadline_s=0.45,
                   why="(the frames cut short that come with the garbage burst: the same deadline)"),
         ),
         shows=("Line noise on slot 0's data port: a burst of random bytes and three frames cut short. The decoder "
@@ -141,17 +141,17 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "robot_link_loss", "robot link loss", "cell_far_walker", 8.0,
         ("NORMAL", "STOP", "NORMAL"), faults=(
-            Fault(0.3, "robot", "drop", {"servers": ["rtde"]}, deadline_s=0.15, why=(
+            Fault(0.3, "robot", "drop", {"servers": ["rtde"]}, deadline_s=0.2, why=(
                 "the controller's RTDE connections close, so the host's commands cannot reach it: the RTDE "
-                "watchdog the path armed (20 Hz) stops the program 50 ms after the last kick, kicks come at "
-                "least every 17 ms, plus a controller period: 75 ms, 0.15 s with slack. (ur_rtde's control "
+                "watchdog the path armed (10 Hz) stops the program 100 ms after the last kick, kicks come at "
+                "least every 33 ms, plus a controller period: 141 ms, 0.2 s with slack. (ur_rtde's control "
                 "interface, reconnecting at once, usually stops the script itself first.) The path sees the robot "
                 "state go stale after 100 ms and stops; its stop reaches the controller once the link has "
                 "reconnected.")),
-            Fault(0.3, "robot", "stall", {"seconds": 0.5}, deadline_s=0.2, why=(
+            Fault(0.3, "robot", "stall", {"seconds": 0.5}, deadline_s=0.25, why=(
                 "the link stays down for half a second, as a pulled cable does (without it ur_rtde sometimes "
                 "reconnects within the 100 ms the path allows a robot state, and the path never sees the loss): "
-                "the robot state is stale after 100 ms, then the decision and the stop (58 ms), 0.2 s with slack; "
+                "the robot state is stale after 100 ms, then the decision and the stop (108 ms), 0.25 s with slack; "
                 "the watchdog above stops the program first.")),),
         shows=("The RTDE connections to the controller drop and nothing comes for half a second: the arm stops by "
                "the controller's own watchdog, the path declares the robot state stale and holds the stop, the "
@@ -159,11 +159,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "starved_path", "a starved safety path", "cell_far_walker", 8.0,
         ("NORMAL", "STOP", "NORMAL"), faults=(
-            Fault(0.3, "path", "stall", {"seconds": 0.5}, deadline_s=0.15, why=(
+            Fault(0.3, "path", "stall", {"seconds": 0.5}, deadline_s=0.2, why=(
                 "the path's thread stops deciding, as on a host starved of CPU: no more kicks, so the RTDE "
-                "watchdog (20 Hz) stops the program 50 ms after the last one, kicks come at least every 17 ms, "
-                "plus a controller period: 75 ms, 0.15 s with slack. When the thread runs again, every frame it "
-                "finds queued is past the 50 ms deadline: an overrun, and a protective stop.")),),
+                "watchdog (10 Hz) stops the program 100 ms after the last one, kicks come at least every 33 ms, "
+                "plus a controller period: 141 ms, 0.2 s with slack. When the thread runs again, every frame it "
+                "finds queued is past the 100 ms deadline: an overrun, and a protective stop.")),),
         shows=("The arm works at full speed and the path's thread stops deciding for half a second, as on a host "
                "starved of CPU: the controller's watchdog stops the arm within one watchdog period of the last "
                "kick, the backlog of frames the path finds when it runs again is an overrun that holds a "

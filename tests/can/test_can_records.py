@@ -11,13 +11,13 @@ from hil.can.records import decode_log, format_table
 from hil.can.srdo import Demand, State, pair
 
 from can_cell import wait_for
-from hil.cli import CommandTree
+from hil.cli import COMMANDS, CommandTree
 from hil.commands import can as can_command
 
 
 def main(argv):
     """`hil` with only the `can` commands registered (the same dispatch and error mapping as hil.cli)."""
-    tree = CommandTree("hil", "test")
+    tree = CommandTree("hil", "test", COMMANDS)
     can_command.register(tree)
     return tree.main(argv)
 

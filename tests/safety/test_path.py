@@ -36,7 +36,10 @@ from tests.safety.ring import make_supervisor, robot_state
 WALK_SPEED_MPS = 1.5
 FAR_M, NEAR_M = 9.0, 1.0
 DWELL_S = 60.0
-RELAXED = "[radar]\nlost_after_periods = 10\n\n[robot]\nstate_max_age_s = 0.5\n\n[reaction]\ndeadline_ms = 500\n"
+#: Relaxed for radars that share this process: a loss limit, deadline and state age ten times the defaults, and
+#: the sensing range that makes the speed ceiling full speed again with the reaction time those give.
+RELAXED = ("[radar]\nlost_after_periods = 10\n\n[robot]\nstate_max_age_s = 0.5\n\n[reaction]\ndeadline_ms = 500\n\n"
+           "[speed]\ndetection_range_m = 9.0\n")
 
 
 def walker() -> tuple[Scene, BackAndForth]:

@@ -36,7 +36,7 @@ def standing(x: float):
     return lambda t: (np.array([x, -0.17, FLANGE_HEIGHT]), np.zeros(3))
 
 
-REDUCED_X = -3.5       # a person walking in and standing here leaves the arm at a reduced speed
+REDUCED_X = -3.85      # a person walking in and standing here leaves the arm at a reduced speed
 
 
 def approach_and_stand(driver: RingDriver, x: float = REDUCED_X) -> list:

@@ -53,7 +53,7 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     assert done.returncode == 0, done.stdout + done.stderr[-2000:]
     doc = json.loads(done.stdout)
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
-                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report"]
+                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report", "realtime"]
     assert doc["scenario"] == "radar_loss" and doc["radars"] == 6 and doc["violations"] == 0
     assert doc["fail_safe"]          # the stop: a protective stop, or the speed scaled to 0 while its ramp keeps S_p
     assert [m["mode"] for m in doc["modes"]][-1] == "STOP" and "REDUCED" in [m["mode"] for m in doc["modes"]]
