@@ -236,6 +236,14 @@ class Supervisor:
         if state.safety_mode == SafetyMode.PROTECTIVE_STOP and self.protective and self.stop_seen_at is None:
             self.stop_seen_at = state.received_at
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
+        if (state.safety_mode == SafetyMode.PROTECTIVE_STOP and not self.protective
+                and self.unlock_sent_at is None):
+            # a protective stop this supervisor did not make (a previous path's, or the robot's own): held, and
+            # unlocked by the same rules as one of its own
+            self.protective, self.slider_stopped = True, False
+            self.mode, self.speed_fraction = Mode.STOP, 0.0
+            self.stopped_at = self.stop_seen_at = state.received_at
+            return self._decide(now, "robot", {"robot": _state_inputs(state)})
         if self.unlock_sent_at is not None and state.safety_mode != SafetyMode.PROTECTIVE_STOP:
             self.unlock_sent_at = None
         return None

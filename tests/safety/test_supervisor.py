@@ -479,3 +479,16 @@ def test_a_frame_is_stitched_with_the_arm_as_it_was_when_its_chirps_ran():
     expected = sup.stitcher.place(1, frame(1, 0.07, points), sup.capsules.pose(q_now))
     np.testing.assert_allclose(sup.radars[1].cloud.xyz, expected.xyz)
     assert d.inputs["robot_at_sample"] is None
+
+
+def test_a_protective_stop_the_supervisor_did_not_make_is_held_and_unlocked_by_its_rules():
+    """A fresh path (a restart) finds the robot in a previous path's protective stop: it must unlock it itself."""
+    driver = running_driver()
+    sup = driver.supervisor
+    d = sup.on_robot_state(robot_state(driver.t, safety_mode=SafetyMode.PROTECTIVE_STOP), driver.t)
+    assert d is not None and d.mode is Mode.STOP and sup.protective and sup.stop_seen_at == driver.t
+    unlock_due = driver.t + M.unlock_delay_s
+    driver.protective_since = driver.t - driver.robot_stop_delay_s        # the driver's robot is in that stop
+    decisions = driver.run(M.unlock_delay_s + M.clear_hold_s + 0.5)
+    unlocks = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
+    assert unlocks and unlocks[0][0] >= unlock_due

@@ -70,7 +70,7 @@ def test_approach_and_leave(world, judge):
     # `hil demo --json`'s document, exactly the issue's shape
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
-                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report"]
+                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report", "realtime"]
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
     assert doc["fail_safe"] is True
@@ -99,8 +99,9 @@ def test_double_figure_eight(world, judge):
 def test_a_person_standing_still_keeps_the_arm_stopped(world, judge):
     outcome = played(world, judge, "standing")
     rec, v = outcome.recording, outcome.verdict
-    stopped_at = first_stop(outcome)["t"]
-    assert rec.t_end - stopped_at > world.config.modes.unlock_delay_s, "the stand outlasts the unlock delay"
+    stop = first_stop(outcome)
+    if any(c["kind"] == "protective_stop" for c in stop["commands"]):   # a slider stop has no unlock to wait for
+        assert rec.t_end - stop["t"] > world.config.modes.unlock_delay_s, "the stand outlasts the unlock delay"
     assert not logs.ur_events(rec.ur_log, rec.t0, rec.t_end, "command", name="unlock protective stop")
     person = rec.scene.people_at(rec.t_end - rec.t0)[0]
     assert np.hypot(*person.velocity[:2]) < 0.05, "standing still at the end"
