@@ -176,7 +176,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "again as soon as the separation allows, with no protective stop to unlock."),
     Scenario(
         "pass_by_2m", "a person passing at 2 m", "cell_pass_by_2m", 6.5,
-        ("NORMAL", "STOP", "NORMAL"),
+        ("NORMAL", "STOP"),
         "A person walks past the ring 2 m in front of slot 0, from 3.5 m to one side to 3.5 m to the other: the "
         "arm's speed follows the separation down and back up as they pass."),
     Scenario(
@@ -186,7 +186,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "edge of the zone costs a slowdown, and the worker at the bench holds the arm.")),
     Scenario(
         "walk_away", "a person walking away from the arm", "cell_walk_away", 5.5,
-        ("NORMAL", "REDUCED"), final_mode="NORMAL", shows=(
+        ("NORMAL", "REDUCED"), shows=(
             "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),

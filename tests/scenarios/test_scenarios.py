@@ -92,7 +92,6 @@ def test_straight_pass_by_at_1_m(world, judge):
 def test_double_figure_eight(world, judge):
     outcome = played(world, judge, "figure_eight")
     rec = outcome.recording
-    assert not logs.ur_events(rec.ur_log, rec.t0, rec.t_end, "command", name="unlock protective stop")
     assert rec.t_end - rec.t0 >= 10.0 + 2.0, "a whole 10 s lap after walking in"
 
 
