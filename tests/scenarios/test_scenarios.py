@@ -29,6 +29,9 @@ STOP_LATENCIES: list = []
 PRODUCTIVITY: list = []
 
 
+#: How far the path's work may exceed the simulated nominal run's (see `played`).
+NOMINAL_TOLERANCE = 0.05
+
 def played(world, judge, name: str, **options) -> Outcome:
     """Play `name`, print its summary, and assert what every scenario promises."""
     outcome = play(world, SCENARIOS[name], judge=judge, **options)
@@ -43,7 +46,9 @@ def played(world, judge, name: str, **options) -> Outcome:
     for lat in outcome.latencies:
         assert lat.last_byte_t < lat.decided_t < lat.arrived_t
     p = v.productivity
-    assert p is not None and 0.0 <= p.path <= 1.0 + 1e-6 and 0.0 <= p.two_field_baseline <= 1.0 + 1e-6
+    # The nominal run (nobody in the cell) is simulated from the logged start state; the emulated arm, whose
+    # controller periods jitter with the machine, may do a little more work than that simulation (1.009 seen).
+    assert p is not None and 0.0 <= p.path <= 1.0 + NOMINAL_TOLERANCE and 0.0 <= p.two_field_baseline <= 1.0 + 1e-6
     PRODUCTIVITY.append((name, p.path, p.two_field_baseline, v.min_separation_m, v.s_p_at_min_m, p.path_stopped_s,
                          p.baseline_stopped_s))
     return outcome
