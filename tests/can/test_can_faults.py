@@ -20,8 +20,11 @@ MARGIN_S = 0.5           # scheduling noise on a shared 2-core machine; the prot
 
 EXPECTED = {"corruption": {Fault.INVERSION}, "repetition": {Fault.REPETITION}, "sequence": {Fault.SEQUENCE, Fault.SRVT},
             "loss": {Fault.SCT}, "delay": {Fault.SCT, Fault.SRVT}, "insertion": {Fault.REPETITION, Fault.SEQUENCE, Fault.PAIR},
-            "masquerade": {Fault.SOURCE, Fault.PAIR}, "addressing": {Fault.ADDRESS, Fault.PAIR}, "bus_off": {Fault.SCT, Fault.SRVT},
-            "adapter_unplugged": {Fault.SCT}, "module_reset": {Fault.BOOT}}
+            "masquerade": {Fault.SOURCE, Fault.PAIR}, "addressing": {Fault.ADDRESS, Fault.PAIR},
+            "bus_off": {Fault.SCT, Fault.SRVT},
+            "adapter_unplugged": {Fault.SCT, Fault.SRVT}, "module_reset": {Fault.BOOT}}
+# A stream that ends (bus-off, an unplugged adapter) ends between the two frames of a pair as often as after one:
+# SRVT then trips before SCT, and both are that loss detected.
 
 
 @pytest.mark.parametrize("name", FAULTS)
