@@ -2,10 +2,9 @@
 
 ur_rtde keeps the Python GIL during its blocking calls (a constructor waiting 5 s for the control script, a reconnect
 waiting for data), so it never runs in the caller's process. The parent side (`RobotLink`) only reads shared memory
-and writes commands to a pipe: nothing it offers blocks, except `close()` and the explicit `wait_for_state()`. A
-command is one write of a pickled tuple, from the caller's own thread (no feeder thread to wake, and a write below
-PIPE_BUF is atomic); the pipe is non-blocking, so a command a gone or hung child cannot take waits in the parent
-for the child that replaces it (never a speedJ or a kick), and the caller never waits.
+and puts commands on a queue: nothing it offers blocks, except `close()` and the explicit `wait_for_state()`. (A
+non-blocking pipe written from the caller's thread was tried and given up: a child blocked for seconds in a ur_rtde
+reconnect let it fill, and the slider write it dropped was never sent again.)
 
 The child reads the state at the controller rate and publishes each new snapshot to shared memory (a sequence
 counter makes a torn read detectable; the parent retries, then keeps its last good snapshot). It takes commands
@@ -30,9 +29,7 @@ import faulthandler
 import math
 import multiprocessing as mp
 import os
-import pickle
 import queue
-import struct
 import threading
 import time
 import traceback
@@ -41,7 +38,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.errors import DeviceError, DeviceTimeout, HilError
+from hil.errors import DeviceTimeout, HilError
 from hil.realtime import ThreadPolicy
 from hil.robot.modes import RobotMode, RobotStatusBits, SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
@@ -59,10 +56,6 @@ _MOTION = ("speed_j",)
 _STOPS = ("protective_stop", "stop")
 _NOT_REPLAYED = ("speed_j", "kick_watchdog")
 Command = tuple[str, int, tuple, float]       # name, id, args, enqueued at
-
-
-class LinkBackedUp(DeviceError):
-    """The child has not read its commands for so long that the pipe is full: the command was not sent."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +89,7 @@ class _Generation:
     """One child process and the channels that belong to it alone."""
 
     process: Any
-    commands: Any                # the write end of the command pipe (non-blocking)
+    commands: Any
     events: Any
     shared: Any
     started_at: float
@@ -158,10 +151,7 @@ class RobotLink:
         with self._lock:
             generation, self._generation = self._generation, None
         if generation is not None:
-            try:
-                _write(generation.commands, ("close", 0, (), time.monotonic()))
-            except (OSError, LinkBackedUp):
-                pass                      # a child that cannot read is killed below
+            generation.commands.put(("close", 0, (), time.monotonic()))
             generation.process.join(timeout_s)
             if generation.process.is_alive():
                 generation.process.kill()
@@ -185,19 +175,14 @@ class RobotLink:
 
     def _spawn(self) -> _Generation:
         shared = _CTX.RawArray("d", _SLOTS)
-        (receive, send), events = _CTX.Pipe(duplex=False), _CTX.Queue()
-        process = _CTX.Process(target=_child_main, args=(self._config, receive, events, shared),
+        commands, events = _CTX.Queue(), _CTX.Queue()
+        process = _CTX.Process(target=_child_main, args=(self._config, commands, events, shared),
                                name=f"robot-link-{self.host}", daemon=True)
         process.start()
-        receive.close()
-        os.set_blocking(send.fileno(), False)
-        generation = _Generation(process, send, events, shared, time.monotonic())
+        generation = _Generation(process, commands, events, shared, time.monotonic())
         with self._lock:
             for ident, (name, args, enqueued) in sorted(self._unsent.items()):
-                try:
-                    _write(send, (name, ident, args, enqueued))
-                except LinkBackedUp:
-                    break
+                commands.put((name, ident, args, enqueued))
         return generation
 
     def _supervise(self) -> None:
@@ -293,10 +278,7 @@ class RobotLink:
             self._ids += 1
             ident = self._ids
             self._unsent[ident] = (name, args, enqueued)
-        try:
-            _write(generation.commands, (name, ident, args, enqueued))
-        except (OSError, LinkBackedUp):       # gone or hung: kept in `_unsent` for the child that replaces it
-            pass
+        generation.commands.put((name, ident, args, enqueued))
         return ident
 
     def set_speed_fraction(self, fraction: float) -> None:
@@ -333,20 +315,10 @@ class RobotLink:
         self._send("unlock_protective_stop")
 
 
-def _write(conn: Any, command: Command) -> None:
-    """One command in `multiprocessing.Connection`'s framing (a 4-byte length, then the pickle), in one write."""
-    data = pickle.dumps(command, protocol=pickle.HIGHEST_PROTOCOL)
-    try:
-        os.write(conn.fileno(), struct.pack("!i", len(data)) + data)
-    except BlockingIOError:
-        raise LinkBackedUp(f"{command[0]}: not sent, the link's child has stopped reading its commands",
-                           where="robot link") from None
-
-
 def _release(generation: _Generation) -> None:
-    generation.commands.close()
-    generation.events.cancel_join_thread()
-    generation.events.close()
+    for q in (generation.commands, generation.events):
+        q.cancel_join_thread()
+        q.close()
 
 
 def _to_state(v: Sequence[float]) -> RobotState:
@@ -577,14 +549,15 @@ class _Child:
 
     def _take_commands(self) -> bool:
         """Wait for commands until the next state poll; False when the parent asked to close."""
-        if not self.commands.poll(self.period_s):
+        try:
+            batch = [self.commands.get(timeout=self.period_s)]
+        except queue.Empty:
             return True
-        batch = []
-        while self.commands.poll(0):
+        while True:
             try:
-                batch.append(self.commands.recv())
-            except EOFError:                  # the parent is gone
-                return False
+                batch.append(self.commands.get_nowait())
+            except queue.Empty:
+                break
         if any(c[0] == "close" for c in batch):
             return False
         self.pending, dropped = _collapse(self.pending + batch)
