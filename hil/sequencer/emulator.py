@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from hil.errors import ProtocolError
 from hil.sequencer import protocol as p
+from hil.sequencer.handle import HidHandle
 
 DEFAULT_SERIAL = "RING-SEQ-0001"
 MANUFACTURER = "radar-ring"
@@ -390,101 +391,21 @@ class SequencerEmulator:
         self._broadcast(p.encode_event(p.Event(self._event_seq, kind, channel, self.snapshot())))
 
 
-class EmulatedHidDevice:
-    """A handle onto the emulated MCU with `hid.device`'s methods and failure modes."""
+class EmulatedHidDevice(HidHandle):
+    """A handle onto the emulated MCU with `hid.device`'s methods and failure modes (`hil.sequencer.handle`)."""
 
-    def __init__(self, mcu: SequencerEmulator) -> None:
-        self._mcu = mcu
-        self._open = False
-        self._gone = False
-        self._nonblocking = False
-        self._inbox: queue.Queue[bytes | None] = queue.Queue()
-        self._error = "Success"
+    _mcu: SequencerEmulator
 
-    # hid.device raises OSError('open failed') when nothing matches
-    def open(self, vendor_id: int = 0, product_id: int = 0, serial_number: str | None = None) -> None:
+    def _present(self) -> bool:
+        return self._mcu._usb_powered
+
+    def _matches(self, vendor_id: int, product_id: int, serial_number: str | None) -> bool:
         m = self._mcu
-        if not (m._usb_powered and vendor_id in (0, m.vid) and product_id in (0, m.pid)
-                and serial_number in (None, m.serial)):
-            raise OSError("open failed")
-        self._attach()
+        return vendor_id in (0, m.vid) and product_id in (0, m.pid) and serial_number in (None, m.serial)
 
-    def open_path(self, path: bytes | str) -> None:
-        path = path.encode() if isinstance(path, str) else bytes(path)
-        if not (self._mcu._usb_powered and path == self._mcu.path):
-            raise OSError("open failed")
-        self._attach()
+    def _send(self, report: bytes) -> bool:
+        self._mcu._receive(report, self)
+        return True
 
-    def _attach(self) -> None:
-        with self._mcu._lock:
-            self._open, self._gone = True, False
-            self._mcu._handles.add(self)
-
-    def close(self) -> None:
-        with self._mcu._lock:
-            self._mcu._handles.discard(self)
-        self._open = False
-        self._inbox.put(None)       # wake a blocked reader
-
-    def _check(self) -> None:
-        if not self._open:
-            raise ValueError("not open")
-
-    def write(self, buff) -> int:
-        self._check()
-        data = bytes(buff)
-        if self._gone:
-            self._error = "hid_write/libusb_interrupt_transfer: No such device"
-            return -1
-        if not data:
-            return -1
-        # an unnumbered device: the first byte is hidapi's report id 0 and not sent on the wire
-        if data[0] != p.REPORT_ID:
-            self._error = f"report id {data[0]} on a device without numbered reports"
-            return -1
-        self._mcu._receive(data[1:], self)
-        return len(data)
-
-    def read(self, max_length: int, timeout_ms: int = 0) -> list[int]:
-        self._check()
-        if self._gone:
-            raise OSError("read error")
-        try:
-            if self._nonblocking:
-                report = self._inbox.get_nowait()
-            else:
-                report = self._inbox.get(timeout=timeout_ms / 1000 if timeout_ms > 0 else None)
-        except queue.Empty:
-            return []
-        if report is None:
-            if self._gone:
-                raise OSError("read error")
-            return []
-        return list(report[:max_length])
-
-    def set_nonblocking(self, v: int) -> int:
-        self._check()
-        self._nonblocking = bool(v)
-        return 0
-
-    def get_manufacturer_string(self) -> str:
-        self._check()
-        return MANUFACTURER
-
-    def get_product_string(self) -> str:
-        self._check()
-        return PRODUCT
-
-    def get_serial_number_string(self) -> str:
-        self._check()
-        return self._mcu.serial
-
-    def error(self) -> str:
-        return self._error
-
-    def _deliver(self, report: bytes) -> None:
-        self._inbox.put(report)
-
-    def _lost(self) -> None:
-        self._gone = True
-        self._inbox.put(None)
+    def _strings(self) -> tuple[str, str, str]:
+        return MANUFACTURER, PRODUCT, self._mcu.serial

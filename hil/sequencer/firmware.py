@@ -33,6 +33,7 @@ from pathlib import Path
 
 from hil.errors import DeviceError
 from hil.sequencer import protocol as p
+from hil.sequencer.handle import HidHandle
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware" / "sequencer"
 BUILD_DIR = FIRMWARE_DIR / "build"
@@ -422,111 +423,26 @@ def _read_exactly(stream, n: int) -> bytes | None:
     return data
 
 
-class FirmwareHidDevice:
-    """A handle onto the simulated firmware with `hid.device`'s methods and failure modes."""
+class FirmwareHidDevice(HidHandle):
+    """A handle onto the simulated firmware with `hid.device`'s methods and failure modes (`hil.sequencer.handle`)."""
 
-    def __init__(self, mcu: FirmwareSequencer) -> None:
-        self._mcu = mcu
-        self._open = False
-        self._gone = False
-        self._nonblocking = False
-        self._inbox: queue.Queue[bytes | None] = queue.Queue()
-        self._error = "Success"
+    _mcu: FirmwareSequencer
 
-    # hid.device raises OSError('open failed') when nothing matches
-    def open(self, vendor_id: int = 0, product_id: int = 0, serial_number: str | None = None) -> None:
+    def _present(self) -> bool:
+        return bool(self._mcu.enumerate())
+
+    def _matches(self, vendor_id: int, product_id: int, serial_number: str | None) -> bool:
         listed = self._mcu.enumerate(vendor_id, product_id)
-        if not listed or serial_number not in (None, listed[0]["serial_number"]):
-            raise OSError("open failed")
-        self._attach()
+        return bool(listed) and serial_number in (None, listed[0]["serial_number"])
 
-    def open_path(self, path: bytes | str) -> None:
-        path = path.encode() if isinstance(path, str) else bytes(path)
-        if not (self._mcu.enumerate() and path == self._mcu.path):
-            raise OSError("open failed")
-        self._attach()
+    def _send(self, report: bytes) -> bool:
+        """Longer than a packet goes as several packets, as libusb sends an interrupt transfer."""
+        packets = [report[i:i + p.REPORT_BYTES] for i in range(0, len(report), p.REPORT_BYTES)] or [b""]
+        return all(self._mcu._write_report(packet) == 0 for packet in packets)
 
-    def _attach(self) -> None:
-        with self._mcu._lock:
-            self._open, self._gone = True, False
-            self._mcu._handles.add(self)
-
-    def close(self) -> None:
-        with self._mcu._lock:
-            self._mcu._handles.discard(self)
-        self._open = False
-        self._inbox.put(None)
-
-    def _check(self) -> None:
-        if not self._open:
-            raise ValueError("not open")
-
-    def write(self, buff) -> int:
-        """hidapi's write: the report id 0, then the report; longer than a packet goes as several packets, as
-        libusb sends an interrupt transfer."""
-        self._check()
-        data = bytes(buff)
-        if self._gone:
-            self._error = "hid_write/libusb_interrupt_transfer: No such device"
-            return -1
-        if not data:
-            return -1
-        if data[0] != p.REPORT_ID:
-            self._error = f"report id {data[0]} on a device without numbered reports"
-            return -1
-        body = data[1:]
-        packets = [body[i:i + p.REPORT_BYTES] for i in range(0, len(body), p.REPORT_BYTES)] or [b""]
-        for packet in packets:
-            if self._mcu._write_report(packet) != 0:
-                self._error = "hid_write/libusb_interrupt_transfer: No such device"
-                return -1
-        return len(data)
-
-    def read(self, max_length: int, timeout_ms: int = 0) -> list[int]:
-        self._check()
-        if self._gone:
-            raise OSError("read error")
-        try:
-            if self._nonblocking:
-                report = self._inbox.get_nowait()
-            else:
-                report = self._inbox.get(timeout=timeout_ms / 1000 if timeout_ms > 0 else None)
-        except queue.Empty:
-            return []
-        if report is None:
-            if self._gone:
-                raise OSError("read error")
-            return []
-        return list(report[:max_length])
-
-    def set_nonblocking(self, v: int) -> int:
-        self._check()
-        self._nonblocking = bool(v)
-        return 0
-
-    def _string(self, index: int) -> str:
-        self._check()
+    def _strings(self) -> tuple[str, str, str]:
         d = self._mcu.descriptors
-        return d.strings.get(index, "") if d else ""
-
-    def get_manufacturer_string(self) -> str:
-        return self._string(1)
-
-    def get_product_string(self) -> str:
-        return self._string(2)
-
-    def get_serial_number_string(self) -> str:
-        return self._string(3)
-
-    def error(self) -> str:
-        return self._error
-
-    def _deliver(self, report: bytes) -> None:
-        self._inbox.put(report)
-
-    def _lost(self) -> None:
-        self._gone = True
-        self._inbox.put(None)
+        return tuple(d.strings.get(i, "") if d else "" for i in (1, 2, 3))  # type: ignore[return-value]
 
 
 def sim_mhz(cycles: int, wall_s: float) -> float:

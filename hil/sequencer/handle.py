@@ -1,0 +1,137 @@
+"""What a host's `hid.device` handle does over an emulated sequencer: hidapi's methods and its failure modes.
+
+`open` / `open_path` raise `OSError('open failed')` when nothing matches; `write` takes hidapi's report id 0 and the
+report and answers -1 with `error()` set when the device is gone or the id is wrong; `read` waits on the handle's
+inbox (or not, after `set_nonblocking(1)`) and raises `OSError('read error')` once the device is gone; every method
+of a closed handle raises `ValueError('not open')`. Whoever stands behind it (the Python model, the firmware under
+simavr) supplies the four hooks: whether it is on the bus, whether it matches a VID/PID/serial, sending one report,
+and its three strings; it hands reports back with `_deliver` and says it went away with `_lost`.
+"""
+
+from __future__ import annotations
+
+import queue
+from typing import Any
+
+from hil.sequencer import protocol as p
+
+
+class HidHandle:
+    """One open handle; `mcu` has `_lock`, `_handles` (the open handles it delivers to) and `path`."""
+
+    def __init__(self, mcu: Any) -> None:
+        self._mcu = mcu
+        self._open = False
+        self._gone = False
+        self._nonblocking = False
+        self._inbox: queue.Queue[bytes | None] = queue.Queue()
+        self._error = "Success"
+
+    # the device behind the handle -----------------------------------------------------------------------------
+
+    def _present(self) -> bool:
+        """On the bus: enumerated, so that a host could open it."""
+        raise NotImplementedError
+
+    def _matches(self, vendor_id: int, product_id: int, serial_number: str | None) -> bool:
+        """Whether `open(vendor_id, product_id, serial_number)` finds this device (0 and None match anything)."""
+        raise NotImplementedError
+
+    def _send(self, report: bytes) -> bool:
+        """Hand one report (without hidapi's id byte) to the device; False when the transfer fails."""
+        raise NotImplementedError
+
+    def _strings(self) -> tuple[str, str, str]:
+        """Manufacturer, product, serial number."""
+        raise NotImplementedError
+
+    # hid.device ---------------------------------------------------------------------------------------------------
+
+    def open(self, vendor_id: int = 0, product_id: int = 0, serial_number: str | None = None) -> None:
+        if not (self._present() and self._matches(vendor_id, product_id, serial_number)):
+            raise OSError("open failed")
+        self._attach()
+
+    def open_path(self, path: bytes | str) -> None:
+        path = path.encode() if isinstance(path, str) else bytes(path)
+        if not (self._present() and path == self._mcu.path):
+            raise OSError("open failed")
+        self._attach()
+
+    def close(self) -> None:
+        with self._mcu._lock:
+            self._mcu._handles.discard(self)
+        self._open = False
+        self._inbox.put(None)       # wake a blocked reader
+
+    def write(self, buff) -> int:
+        self._check()
+        data = bytes(buff)
+        if self._gone:
+            self._error = "hid_write/libusb_interrupt_transfer: No such device"
+            return -1
+        if not data:
+            return -1
+        # an unnumbered device: the first byte is hidapi's report id 0 and not sent on the wire
+        if data[0] != p.REPORT_ID:
+            self._error = f"report id {data[0]} on a device without numbered reports"
+            return -1
+        if not self._send(data[1:]):
+            self._error = "hid_write/libusb_interrupt_transfer: No such device"
+            return -1
+        return len(data)
+
+    def read(self, max_length: int, timeout_ms: int = 0) -> list[int]:
+        self._check()
+        if self._gone:
+            raise OSError("read error")
+        try:
+            if self._nonblocking:
+                report = self._inbox.get_nowait()
+            else:
+                report = self._inbox.get(timeout=timeout_ms / 1000 if timeout_ms > 0 else None)
+        except queue.Empty:
+            return []
+        if report is None:
+            if self._gone:
+                raise OSError("read error")
+            return []
+        return list(report[:max_length])
+
+    def set_nonblocking(self, v: int) -> int:
+        self._check()
+        self._nonblocking = bool(v)
+        return 0
+
+    def get_manufacturer_string(self) -> str:
+        self._check()
+        return self._strings()[0]
+
+    def get_product_string(self) -> str:
+        self._check()
+        return self._strings()[1]
+
+    def get_serial_number_string(self) -> str:
+        self._check()
+        return self._strings()[2]
+
+    def error(self) -> str:
+        return self._error
+
+    # the device's side ---------------------------------------------------------------------------------------------
+
+    def _deliver(self, report: bytes) -> None:
+        self._inbox.put(report)
+
+    def _lost(self) -> None:
+        self._gone = True
+        self._inbox.put(None)
+
+    def _attach(self) -> None:
+        with self._mcu._lock:
+            self._open, self._gone = True, False
+            self._mcu._handles.add(self)
+
+    def _check(self) -> None:
+        if not self._open:
+            raise ValueError("not open")
