@@ -22,8 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import queue
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -33,6 +31,7 @@ from hil.radar.emulator.host import LocalModules, ModuleProcess
 from hil.radar.reader import FrameReader
 from hil.radar.scene import make_scene
 from hil.safety.config import load_safety_config
+from procstat import cpu_seconds, start_hogs
 from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
@@ -45,12 +44,6 @@ def cfg_at(rate_hz: float) -> str:
     for line in RING_CFG.read_text().splitlines():
         lines.append(f"frameCfg 0 2 64 0 {period_ms:.3f} 1 0" if line.startswith("frameCfg") else line)
     return "\n".join(lines) + "\n"
-
-
-def cpu_seconds(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def stats_ms(values: np.ndarray) -> str:
@@ -127,7 +120,7 @@ def main() -> int:
     parser.add_argument("--realtime", default=load_safety_config().realtime.emulators,
                         help="the child's scheduling (default: the safety config's, %(default)s)")
     args = parser.parse_args()
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.hogs)]
+    hogs = start_hogs(args.hogs)
     try:
         for rate in (float(r) for r in args.rates.split(",")):
             run_rate(rate, args.seconds, args.local, args.realtime)

@@ -32,13 +32,13 @@ import gc
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 
 import numpy as np
 
 from hil.rig import load_rig
+from procstat import cpu_seconds, start_hogs
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import Scenario
@@ -48,7 +48,6 @@ from hil.scenarios.world import World
 
 QUICK_UNLOCK = "[modes]\nunlock_delay_s = 0.3\nclear_hold_s = 0.3\n\n[person]\nvanish_hold_s = 0.3\n"
 NO_REALTIME = '\n[realtime]\npath = "normal"\nlink = "normal"\nemulators = "normal"\n'
-HOG = "while True: pass"
 
 
 def line(name: str, values_ms) -> str:
@@ -57,18 +56,6 @@ def line(name: str, values_ms) -> str:
         return f"{name:<46} no samples"
     p50, p99 = np.percentile(a, [50, 99])
     return f"{name:<46} p50 {p50:7.2f} ms  p99 {p99:7.2f} ms  max {a.max():7.2f} ms  (n = {len(a)})"
-
-
-def cpu_seconds(pid: int | None) -> float:
-    """User + system CPU seconds of process `pid` and its threads so far (0 once it is gone)."""
-    if pid is None:
-        return 0.0
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class GcPauses:
@@ -126,7 +113,7 @@ def main() -> int:
         assert world.link is not None and world.emulator is not None and world.modules is not None
         pids = {"world (the path's process)": os.getpid(), "UR emulator": world.emulator.pid,
                 "ur_rtde child (link)": world.link.child_pid, "radar emulator": world.modules.pid}
-        hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.hogs)]
+        hogs = start_hogs(args.hogs)
         for i, hog in enumerate(hogs):
             pids[f"hog {i + 1}"] = hog.pid
         realtime = world.realtime()
