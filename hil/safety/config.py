@@ -16,6 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hil.realtime import ThreadPolicy
 from hil.tomlfile import TomlTable, load_toml, parse_toml
 
 DEFAULT_CONFIG = Path(str(resources.files("hil.safety") / "default.toml"))
@@ -131,7 +132,6 @@ class ModesConfig:
 
 
 def _is_policy(text: str) -> bool:
-    from hil.realtime import ThreadPolicy
     try:
         ThreadPolicy.parse(text)
     except ValueError:
@@ -150,9 +150,8 @@ class RealtimeConfig:
     emulators: str = field(metadata=_POLICY)
     lock_memory: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
 
-    def policy(self, role: str) -> "ThreadPolicy":
+    def policy(self, role: str) -> ThreadPolicy:
         """The `hil.realtime.ThreadPolicy` of `role` ("path", "path_process", "link" or "emulators")."""
-        from hil.realtime import ThreadPolicy
         return ThreadPolicy.parse(getattr(self, role), self.lock_memory and role == "path")
 
 
