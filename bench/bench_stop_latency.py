@@ -10,7 +10,8 @@ so the path's memory of a vanished person, `person.vanish_hold_s`, is 0.3 s too)
 else differs from `hil demo`.
 
 Prints, with the machine's load beside them:
-- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md) and its two parts (last byte -> the path's
+- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md), a protective stop's or the slider's 0, whichever
+  the path commanded, and its two parts (last byte -> the path's
   decision, decision -> arrival: the link's child process and RTDE);
 - every frame's arrival -> commands handed (target p99 <= 5 ms), split where the time goes: the emulator's write
   -> the path reading it (the port, the scheduler, the interpreter lock), read -> decision started (frames and
@@ -42,7 +43,7 @@ from procstat import cpu_seconds, start_hogs
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import Scenario
-from hil.scenarios.latency import stop_latencies, summary_ms
+from hil.scenarios.latency import PROTECTIVE, SLIDER, stop_latencies, summary_ms
 from hil.scenarios.run import play
 from hil.scenarios.world import World
 
@@ -125,8 +126,6 @@ def main() -> int:
         cpu = {name: (cpu_seconds(pid) - cpu_before[name]) / (time.monotonic() - t_cpu) for name, pid in pids.items()}
         gc.callbacks.remove(gc_pauses)
         load_after = os.getloadavg()[0]
-        path_ms = world.path.latencies_s() * 1000.0 if world.path is not None else []
-        overruns = world.path.supervisor.overruns if world.path is not None else 0
         expired = sum(1 for e in world.link.events() if e.kind == "command" and e.detail.get("note") == "expired")
     finally:
         for hog in hogs:
@@ -138,6 +137,9 @@ def main() -> int:
     frames = {(f["slot"], f["frame_number"]): f["last_byte_s"] for f in logs.frame_records(rec.frame_log, rec.t0,
                                                                                            rec.t_end)}
     records = logs.decisions(rec.decision_log, rec.t0, rec.t_end)
+    path_ms = [r["latency_s"] * 1000 for r in records if "latency_s" in r]   # the run's frames (not the bring-up's)
+    overruns = sum(1 for r in records if r["event"] in ("frame", "tick", "overrun") and "overran" in r["reason"]
+                   and r["mode"] == "STOP")
     t_r = [r["inputs"]["t_r"]["total_s"] * 1000 for r in records if isinstance(r["inputs"].get("t_r"), dict)]
     watchdog = [s for s in logs.stop_arrivals(rec.ur_log, rec.t0, rec.t_end) if "watchdog" in s[1]]
     print(f"world up in {boot_s:.1f} s ({world.series}-series), {args.seconds:.0f} s of intrusions, {args.hogs} hogs, "
@@ -151,8 +153,9 @@ def main() -> int:
         print(line(f"  {name}", values))
     gen2 = [p * 1000 for g, p in gc_pauses.pauses if g == 2]
     worst = max((p for _, p in gc_pauses.pauses), default=0.0) * 1000
-    print(f"overruns: {overruns}; kicks dropped as expired: {expired}; watchdog stops: {len(watchdog)}; "
-          f"GC pauses: {len(gc_pauses.pauses)} (longest {worst:.2f} ms, {len(gen2)} full)")
+    print(f"decisions stopping for an overrun: {overruns}; kicks dropped as expired: {expired}; "
+          f"watchdog stops: {len(watchdog)}; GC pauses: {len(gc_pauses.pauses)} (longest {worst:.2f} ms, "
+          f"{len(gen2)} full)")
     if t_r:
         print(f"T_r as stated: median {np.median(t_r):.1f} ms, max {max(t_r):.1f} ms")
     print("CPU (share of one core): " + ", ".join(f"{name} {100 * share:.0f} %" for name, share in cpu.items()))
@@ -160,7 +163,9 @@ def main() -> int:
                                                                       "radar emulator"))
     print(f"  the emulated world (UR emulator + link child + radars): {100 * emulated:.0f} % of a core")
     v = outcome.verdict
-    print(f"stops decided on a frame: {summary['n']}; violations against ground truth: {len(v.violations)}; "
+    kinds = {k: sum(s.kind == k for s in samples) for k in (PROTECTIVE, SLIDER)}
+    print(f"stops decided on a frame: {summary['n']} ({kinds[PROTECTIVE]} protective, {kinds[SLIDER]} by the slider "
+          f"to 0); violations against ground truth: {len(v.violations)}; "
           f"frames per radar: {sorted(rec.frames.values())}")
     for x in v.violations[:5]:
         print(f"  violation at {x.t:.3f} s: separation {x.separation_m:.2f} m < S_p {x.s_p_m:.2f} m, arm at "

@@ -1,10 +1,11 @@
 """Stop-path latency: from the last byte of the frame that showed the intrusion to the stop's arrival at the robot.
 
 Three logs on the host's one monotonic clock give it without touching the path: the decision log names the frame
-that made each protective stop (its slot, frame number and host arrival time), the radar emulator's frame log says
-when that frame's last byte left the module (`last_byte_s`), and the UR emulator's log when the next
-`triggerProtectiveStop` after the decision arrived (before the next stop decision: a stop the link did not need to
-send, the arm being still with its program already stopped, has no arrival and no latency). The emulator stamps a frame's last byte just after writing it,
+that made each stop (its slot, frame number and host arrival time), the radar emulator's frame log says
+when that frame's last byte left the module (`last_byte_s`), and the UR emulator's log when the stop arrived: the
+next `triggerProtectiveStop` after a protective stop, the next slider write of 0 after a stop by speed scaling
+(before the next stop decision: a stop the link did not need to send, the arm being still with its program already
+stopped, has no arrival and no latency). The emulator stamps a frame's last byte just after writing it,
 and on a busy machine that stamp can come a millisecond after the host's reader already had the byte: the last
 byte's time is then the earlier of the two stamps (the byte cannot arrive before it was sent), so the figure never
 flatters the path. Only stops decided on a frame count (a stop for a fault is judged against its deadline instead). The path's own figure (frame arrival -> commands handed to the link) is a
@@ -23,6 +24,7 @@ from hil.scenarios import logs
 #: A frame log record is the decision's frame when it has its slot and number and left this close to its arrival
 #: (numbers repeat only after a sensor restart, many seconds apart; a busy host can be late reading a frame).
 MATCH_S = 1.0
+PROTECTIVE, SLIDER = "protective stop", "slider to 0"
 
 
 @dataclass(frozen=True)
@@ -31,7 +33,8 @@ class StopLatency:
     frame_number: int
     last_byte_t: float           # the frame's last byte written (monotonic s; see the module docstring)
     decided_t: float             # the path's decision
-    arrived_t: float             # triggerProtectiveStop at the UR emulator
+    arrived_t: float             # triggerProtectiveStop, or the slider's 0, at the UR emulator
+    kind: str = PROTECTIVE       # PROTECTIVE or SLIDER
 
     @property
     def latency_s(self) -> float:
@@ -40,26 +43,40 @@ class StopLatency:
 
 def stop_latencies(decision_log: str | Path, frame_log: str | Path, ur_log: str | Path, t0: float,
                    t1: float) -> list[StopLatency]:
-    """Every frame-decided protective stop in [t0, t1] matched to its frame's last byte and its arrival."""
-    stops = [r for r in logs.decisions(decision_log, t0, t1)
-             if r["event"] == "frame" and any(c["kind"] == "protective_stop" for c in r["commands"])]
+    """Every frame-decided stop in [t0, t1] (protective, or the slider to 0) matched to its frame's last byte and
+    its arrival."""
+    stops = [(r, kind) for r in logs.decisions(decision_log, t0, t1) if r["event"] == "frame"
+             and (kind := _stop_kind(r["commands"])) is not None]
     if not stops:
         return []
     frames = logs.frame_records(frame_log, t0 - 2.0, t1)
-    arrivals = sorted(float(e["t"]) for e in logs.ur_events(ur_log, t0, t1 + 2.0, "command",
-                                                             name="triggerProtectiveStop"))
+    arrivals = {PROTECTIVE: sorted(float(e["t"]) for e in logs.ur_events(ur_log, t0, t1 + 2.0, "command",
+                                                                          name="triggerProtectiveStop")),
+                SLIDER: sorted(float(e["t"]) for e in logs.ur_events(ur_log, t0, t1 + 2.0, "command",
+                                                                      name="speed_slider")
+                               if float(e.get("args", {}).get("fraction", 1.0)) <= 0.0)}
     out = []
-    ends = [r["t"] for r in stops[1:]] + [float("inf")]
-    for r, next_stop in zip(stops, ends):
+    ends = [r["t"] for r, _ in stops[1:]] + [float("inf")]
+    for (r, kind), next_stop in zip(stops, ends):
         slot, number = int(r["inputs"]["slot"]), int(r["inputs"]["frame_number"])
         host_arrival = float(r["inputs"]["arrival_time"])
         sent = [f["last_byte_s"] for f in frames if f["slot"] == slot and f["frame_number"] == number
                 and abs(f["last_byte_s"] - host_arrival) < MATCH_S]
-        after = [t for t in arrivals if r["t"] <= t < next_stop]    # none: the link did not send it (arm still)
+        after = [t for t in arrivals[kind] if r["t"] <= t < next_stop]   # none: not sent (the arm was still)
         if sent and after:
             last_byte = min(min(sent, key=lambda t: abs(t - host_arrival)), host_arrival)
-            out.append(StopLatency(slot, number, last_byte, float(r["t"]), after[0]))
+            out.append(StopLatency(slot, number, last_byte, float(r["t"]), after[0], kind))
     return out
+
+
+def _stop_kind(commands: list[dict]) -> str | None:
+    """PROTECTIVE for a decision that triggers a protective stop, SLIDER for one that scales the speed to 0."""
+    kinds = {c["kind"] for c in commands}
+    if "protective_stop" in kinds:
+        return PROTECTIVE
+    if any(c["kind"] == "set_speed_fraction" and c["value"] == 0.0 for c in commands):
+        return SLIDER
+    return None
 
 
 def summary_ms(samples: list[StopLatency] | np.ndarray) -> dict[str, float | None]:

@@ -1,0 +1,50 @@
+"""Stop latency from the three logs: a protective stop and a stop by the slider, each matched to its own arrival."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hil.scenarios.latency import PROTECTIVE, SLIDER, stop_latencies, summary_ms
+
+
+def write_lines(path, records) -> None:
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+
+
+def frame_decision(t: float, slot: int, number: int, arrival: float, commands: list[dict]) -> dict:
+    return {"kind": "decision", "t": t, "event": "frame", "mode": "STOP", "speed_fraction": 0.0, "reason": "",
+            "commands": commands, "inputs": {"slot": slot, "frame_number": number, "arrival_time": arrival}}
+
+
+def test_each_stop_is_matched_to_its_own_kind_of_arrival(tmp_path):
+    decisions, frames, ur = tmp_path / "d.jsonl", tmp_path / "f.jsonl", tmp_path / "u.jsonl"
+    write_lines(decisions, [
+        {"kind": "header"},
+        frame_decision(10.002, 0, 5, 10.0015, [{"kind": "set_speed_fraction", "value": 0.0}]),      # slider stop
+        frame_decision(11.0, 1, 9, 10.999, [{"kind": "set_speed_fraction", "value": 0.5}]),         # no stop
+        frame_decision(12.003, 2, 7, 12.002, [{"kind": "protective_stop", "value": None},
+                                              {"kind": "set_speed_fraction", "value": 0.0}]),
+    ])
+    write_lines(frames, [{"slot": 0, "frame_number": 5, "last_byte_s": 10.001},
+                         {"slot": 2, "frame_number": 7, "last_byte_s": 12.0025}])
+    write_lines(ur, [
+        {"t": 10.006, "event": "command", "name": "speed_slider", "args": {"fraction": 0.0}},
+        {"t": 11.004, "event": "command", "name": "speed_slider", "args": {"fraction": 0.5}},
+        {"t": 12.006, "event": "command", "name": "speed_slider", "args": {"fraction": 0.0}},
+        {"t": 12.009, "event": "command", "name": "triggerProtectiveStop", "args": {}},
+    ])
+    samples = stop_latencies(decisions, frames, ur, 9.0, 13.0)
+    assert [(s.kind, s.slot) for s in samples] == [(SLIDER, 0), (PROTECTIVE, 2)]
+    assert samples[0].latency_s == pytest.approx(0.005)          # last byte 10.001 -> the slider's 0 at 10.006
+    assert samples[1].latency_s == pytest.approx(0.007)   # the earlier of 12.0025 and the host's 12.002 -> 12.009
+    assert summary_ms(samples)["n"] == 2
+
+
+def test_a_stop_the_link_never_sent_has_no_sample(tmp_path):
+    decisions, frames, ur = tmp_path / "d.jsonl", tmp_path / "f.jsonl", tmp_path / "u.jsonl"
+    write_lines(decisions, [frame_decision(10.0, 0, 1, 9.999, [{"kind": "protective_stop", "value": None}])])
+    write_lines(frames, [{"slot": 0, "frame_number": 1, "last_byte_s": 9.998}])
+    write_lines(ur, [{"t": 10.01, "event": "command", "name": "speed_slider", "args": {"fraction": 0.0}}])
+    assert stop_latencies(decisions, frames, ur, 9.0, 11.0) == []
