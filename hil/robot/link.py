@@ -138,7 +138,7 @@ class RobotLink:
         if self._generation is not None:
             return
         self._closing.clear()
-        self._generation = self._spawn()
+        self._spawn()
         self._supervisor = threading.Thread(target=self._supervise, name="robot-link-supervisor", daemon=True)
         self._supervisor.start()
 
@@ -162,7 +162,7 @@ class RobotLink:
 
     @property
     def child_pid(self) -> int | None:
-        """The current child's process id (diagnostics)."""
+        """The current child's process id (diagnostics; None for the moment a new one is starting)."""
         generation = self._generation
         return generation.process.pid if generation is not None else None
 
@@ -174,15 +174,20 @@ class RobotLink:
         self.close()
 
     def _spawn(self) -> _Generation:
+        """A new generation, made current, with every unsent command already on its queue, then started.
+
+        The swap and the replay happen under the lock `_send` takes: a command is either replayed here or put on the
+        queue of the generation it finds current afterwards, never lost between the two."""
         shared = _CTX.RawArray("d", _SLOTS)
         commands, events = _CTX.Queue(), _CTX.Queue()
         process = _CTX.Process(target=_child_main, args=(self._config, commands, events, shared),
                                name=f"robot-link-{self.host}", daemon=True)
-        process.start()
         generation = _Generation(process, commands, events, shared, time.monotonic())
         with self._lock:
             for ident, (name, args, enqueued) in sorted(self._unsent.items()):
                 commands.put((name, ident, args, enqueued))
+            self._generation = generation
+        process.start()
         return generation
 
     def _supervise(self) -> None:
@@ -206,13 +211,11 @@ class RobotLink:
                 generation.process.kill()
                 generation.process.join(2.0)
             self._drain(generation)
-            _release(generation)
             with self._lock:
                 for ident in [i for i, (name, _, _) in self._unsent.items() if name in _NOT_REPLAYED]:
                     del self._unsent[ident]
-            fresh = self._spawn()
-            with self._lock:
-                self._generation = fresh
+            self._spawn()
+            _release(generation)
             self._events.append(LinkEvent(time.monotonic(), "child_restarted", {"reason": reason}))
 
     def _drain(self, generation: _Generation) -> None:
@@ -270,15 +273,18 @@ class RobotLink:
     # ---- commands --------------------------------------------------------------------------------------------
 
     def _send(self, name: str, *args: Any) -> int:
-        generation = self._generation
-        if generation is None:
-            raise RuntimeError("the robot link is not started")
         enqueued = time.monotonic()
         with self._lock:
+            generation = self._generation
+            if generation is None:
+                raise RuntimeError("the robot link is not started")
             self._ids += 1
             ident = self._ids
             self._unsent[ident] = (name, args, enqueued)
-        generation.commands.put((name, ident, args, enqueued))
+        try:
+            generation.commands.put((name, ident, args, enqueued))
+        except ValueError:
+            pass                        # replaced meanwhile: the new generation got it from `_unsent` (`_spawn`)
         return ident
 
     def set_speed_fraction(self, fraction: float) -> None:

@@ -2,6 +2,7 @@
 
 import os
 import signal
+import threading
 import time
 
 import pytest
@@ -147,9 +148,42 @@ def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emul
 def test_a_dead_child_is_replaced(ur_emulator, link):
     old = link.child_pid
     os.kill(old, signal.SIGKILL)
-    wait_for(lambda: link.child_pid != old, 10.0, "a new child")
+    wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
     wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
     assert any(e.kind == "child_restarted" for e in link.events())
+
+
+def test_commands_sent_while_the_child_is_replaced_reach_the_new_one(ur_emulator, link):
+    errors: list[BaseException] = []
+    sending, done = threading.Event(), threading.Event()
+
+    def send() -> None:                   # as the safety path does: from its own thread, at any moment
+        while not done.is_set():
+            if not sending.wait(0.01):
+                continue
+            try:
+                link.set_speed_fraction(0.4)
+            except BaseException as err:  # noqa: BLE001 - the test reports whatever escaped
+                errors.append(err)
+                return
+
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
+    try:
+        for _ in range(2):
+            old = link.child_pid
+            sending.set()                 # flat out while the supervisor swaps the child and its queues
+            os.kill(old, signal.SIGKILL)
+            wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
+            sending.clear()
+            wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
+    finally:
+        done.set()
+        sender.join(5.0)
+    assert errors == []
+    link.set_speed_fraction(0.3)
+    wait_for(lambda: link.state().speed_fraction == pytest.approx(0.3), 15.0,
+             lambda: f"the slider at 0.3; the link said {link.events()[-3:]}")
 
 
 def test_a_hung_child_is_replaced(ur_emulator, robot_host):
@@ -157,7 +191,7 @@ def test_a_hung_child_is_replaced(ur_emulator, robot_host):
         link.wait_for_state(30.0)
         old = link.child_pid
         os.kill(old, signal.SIGSTOP)                # as a ur_rtde call that never returns
-        wait_for(lambda: link.child_pid != old, 10.0, "the hung child to be replaced")
+        wait_for(lambda: link.child_pid not in (old, None), 10.0, "the hung child to be replaced")
         wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
         reasons = [e.detail["reason"] for e in link.events() if e.kind == "child_restarted"]
         assert any("stopped beating" in r for r in reasons)
