@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo test test-fast test-repeat bench clean
+.PHONY: setup toolchain firmware flash demo test test-fast test-channels test-repeat bench clean
 
 setup: $(STAMP) toolchain
 
@@ -46,6 +46,12 @@ test: setup firmware
 # The inner loop: everything not marked slow (no scenario world, no path run with six emulated radars).
 test-fast: setup firmware
 	$(BIN)/python -m pytest -q -n auto --dist loadgroup -m "not slow"
+
+# Every scenario with the stops on each channel alone and on both (make test plays them on both); ~4 min each.
+test-channels: setup firmware
+	@for c in rtde can both; do echo "== stop channel $$c"; \
+	    HIL_STOP_CHANNEL=$$c $(BIN)/python -m pytest -q tests/scenarios/test_scenarios.py \
+	        tests/scenarios/test_can_channel.py || exit 1; done
 
 # make test on N fresh clones in a row (default 5), as CI runs it.
 N ?= 5

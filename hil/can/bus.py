@@ -172,6 +172,11 @@ class EmulatedBus:
             self._taps.append(tap)
         return tap
 
+    @property
+    def taps(self) -> tuple[Tap, ...]:
+        with self._cond:
+            return tuple(self._taps)
+
     def remove_tap(self, tap: Tap) -> None:
         with self._cond:
             if tap in self._taps:

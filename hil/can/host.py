@@ -27,6 +27,7 @@ from hil.can.resource import CanResource
 from hil.can.signature import expected_signatures
 from hil.can.srdo import STATUS_LENGTH, Demand, Fault, PairChecker, State, Status, StatusFlags, pair
 from hil.errors import BringUpError, DeviceDisconnected, DeviceError
+from hil.realtime import ThreadPolicy
 
 SDO_TIMEOUT_S = 0.5
 NMT_STATES = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
@@ -71,7 +72,8 @@ class ModuleView:
 class SafetyChannel:
     """The demand SRDO producer and the module's consumer, on one python-can bus."""
 
-    def __init__(self, bus: can.BusABC, resource: CanResource, *, sdo_timeout_s: float = SDO_TIMEOUT_S) -> None:
+    def __init__(self, bus: can.BusABC, resource: CanResource, *, sdo_timeout_s: float = SDO_TIMEOUT_S,
+                 realtime: ThreadPolicy | None = None) -> None:
         self.bus = bus
         self.resource = resource
         self.params: ChannelParams = resource.params
@@ -80,6 +82,7 @@ class SafetyChannel:
         self.network.NOTIFIER_CYCLE = 0.05          # the receive thread's poll: a quick, clean stop
         self.node = self.network.add_node(self.params.module_node_id)
         self.sdo_timeout_s = sdo_timeout_s
+        self.realtime = realtime            # the sender thread's scheduling: it carries every stop on this channel
         self.node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
         self.node.sdo.MAX_RETRIES = 1
         self.module = ModuleView()
@@ -178,11 +181,12 @@ class SafetyChannel:
             self._thread = threading.Thread(target=self._run, name="can-safety-sender", daemon=True)
             self._thread.start()
 
-    def demand(self, state: State) -> None:
-        """Ask for `state`: never blocks; a change goes out at once on the sender thread."""
+    def demand(self, state: State | str) -> None:
+        """Ask for `state` (a `State` or its name): never blocks; a change goes out at once on the sender thread."""
+        state = State[state] if isinstance(state, str) else State(state)
         with self._lock:
             changed = state != self._state
-            self._state = State(state)
+            self._state = state
         if changed:
             self._wake.set()
 
@@ -204,6 +208,8 @@ class SafetyChannel:
         return self._state
 
     def _run(self) -> None:
+        if self.realtime is not None:
+            self.realtime.apply("the CAN safety channel's sender")
         refresh = self.params.refresh_ms / 1000.0
         last_sent: State | None = None
         while not self._stop.is_set():

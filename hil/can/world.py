@@ -3,7 +3,8 @@
 `CanWorld(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
 python-can `slcan` bus; `on_outputs(outputs, t)` is the module's wiring (the robot's safety inputs);
 `inject(name)` starts a fault (`hil.can.faults`) and returns when (`t`, time.monotonic(), comparable across
-processes on one host); the recorder writes every frame (and error frame) on the bus in
+processes on one host); `clear()` lifts the faults on the bus (an unplugged adapter stays unplugged: its pty is
+gone) and takes the host's adapter out of bus-off, as a technician fixing the wiring would; the recorder writes every frame (and error frame) on the bus in
 a python-can log format (candump `.log`, `.asc`, `.blf` by the file's suffix).
 """
 
@@ -37,6 +38,7 @@ class CanWorld:
         self.adapter = SlcanAdapter(self.bus, "slcan")
         self.rogue = self.bus.attach("rogue")
         self.injected: list[str] = []
+        self._fault_taps: list[Any] = []
 
     @property
     def channel(self) -> str:
@@ -44,9 +46,22 @@ class CanWorld:
 
     def inject(self, name: str, **args: Any) -> dict[str, Any]:
         t = time.monotonic()
+        before = list(self.bus.taps)
         result = faults.inject(self, name, **args)
+        self._fault_taps += [tap for tap in self.bus.taps if tap not in before]
         self.injected.append(name)
         return {**result, "t": t}
+
+    def clear(self) -> dict[str, Any]:
+        """Lift every fault on the bus and recover the adapter's controller from bus-off; the module keeps its latch
+        (the host's reset clears it)."""
+        for tap in self._fault_taps:
+            self.bus.remove_tap(tap)
+        self._fault_taps = []
+        if self.adapter.plugged:
+            self.adapter.port.recover()
+        self.injected.clear()
+        return self.state()
 
     def state(self) -> dict[str, Any]:
         m = self.module

@@ -1,10 +1,12 @@
-"""`hil demo [--scenario NAME] [--json] [--out DIR] [--list] [--rig PATH] [--safety FILE]`: the main job.
+"""`hil demo [--scenario NAME] [--stop-channel rtde|can|both] [--json] [--out DIR] [--list] [--rig PATH]
+[--safety FILE]`: the main job.
 
 Brings up the whole emulated rig as a user would (the UR emulator and the robot link, the six radars booted one at a
 time through the sequencer and the hub, each cfg validated and sent), starts the safety path and the arm's work,
 plays one scenario (default `approach_leave`: slow down, stop, resume in one run) with a progress line, judges it
 from ground truth, and prints a summary (or with `--json` one document: scenario, radars, frames, violations,
-stop_issued, fail_safe, min_separation_m, stop_latency_ms {p50, p99, max}, modes [{t, mode, reason}], report).
+stop_issued, fail_safe, min_separation_m, stop_latency_ms {p50, p99, max}, stop_channel, stop_latency_by_channel_ms
+{rtde: {...}, can: {...}}, modes [{t, mode, reason}], report).
 Everything it writes goes under `--out` (default `./out/demo/`): the picture `<scenario>.png`, the decision log, the
 UR emulator's and the radars' logs. Exit 0 when the verdict passes, 1 when it fails, 2 for bad usage.
 """
@@ -31,6 +33,9 @@ def register(tree) -> None:
                              "the ground truth: no instant where the arm moves while a person is within S_p.")
     p.add_argument("--scenario", metavar="NAME", default=DEFAULT_SCENARIO,
                    help=f"what to play (default {DEFAULT_SCENARIO}; --list shows them all)")
+    p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default="both",
+                   help="what carries a stop: RTDE's protective stop, the CAN safety channel to the robot's "
+                        "Safeguard Stop input, or both at once (default %(default)s)")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--json", action="store_true", help="print one JSON document (progress goes to stderr)")
     p.add_argument("--out", metavar="DIR", default=str(DEFAULT_OUT), help="where the picture and logs go "
@@ -60,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_safety_config(args.safety)
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
-    world = World(description, out, config=config, progress=progress.line)
+    world = World(description, out, config=config, stop_channel=args.stop_channel, progress=progress.line)
     try:
         world.start()
         outcome = play(world, chosen, picture_dir=out, progress=progress.status)

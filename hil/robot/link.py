@@ -187,7 +187,14 @@ class RobotLink:
             for ident, (name, args, enqueued) in sorted(self._unsent.items()):
                 commands.put((name, ident, args, enqueued))
             self._generation = generation
-        process.start()
+        try:
+            process.start()
+        except BaseException:
+            with self._lock:
+                if self._generation is generation:
+                    self._generation = None
+            _release(generation)
+            raise
         return generation
 
     def _supervise(self) -> None:

@@ -131,6 +131,25 @@ class ModesConfig:
     unlock_delay_s: float = field(metadata=_NON_NEGATIVE)
 
 
+STOP_CHANNELS = ("rtde", "can", "both")
+
+
+@dataclass(frozen=True)
+class StopConfig:
+    channel: str = field(metadata=_rule(lambda v: v in STOP_CHANNELS, "rtde, can or both"))
+    reduced_mode_tcp_mps: float = field(metadata=_between(0.01, 10.0))
+
+    @property
+    def rtde(self) -> bool:
+        """Stops go out as RTDE's protective stop (unlocked through the Dashboard after UR's delay)."""
+        return self.channel in ("rtde", "both")
+
+    @property
+    def can(self) -> bool:
+        """Stops (and Reduced Mode) go out as the demanded state of the CAN safety channel."""
+        return self.channel in ("can", "both")
+
+
 def _is_policy(text: str) -> bool:
     try:
         ThreadPolicy.parse(text)
@@ -170,6 +189,7 @@ class SafetyConfig:
     arm: ArmConfig
     tool: ToolConfig
     modes: ModesConfig
+    stop: StopConfig
     realtime: RealtimeConfig
     source: str = field(default="", compare=False)    # the file(s) it was read from, for messages and logs
 

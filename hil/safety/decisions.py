@@ -39,7 +39,7 @@ from hil.radar.frames import Frame
 from hil.robot.kinematics import SERIES
 from hil.safety.config import safety_config_from_dict
 from hil.safety.distance import RadarFigures
-from hil.safety.supervisor import Command, CommandKind, Decision, Mode, Supervisor
+from hil.safety.supervisor import SAFE_STATES, Command, CommandKind, Decision, Mode, Supervisor
 from pcb_tools.board import load_board
 
 LOG_VERSION = 1
@@ -246,12 +246,19 @@ def _record(line: int, obj: dict[str, Any], source: str) -> DecisionRecord:
     for c in _field(obj, "commands", list, source, line):
         if not isinstance(c, dict) or c.get("kind") not in {k.value for k in CommandKind}:
             raise InputError(f"commands: each must be {{\"kind\": one of {', '.join(k.value for k in CommandKind)}"
-                             f", \"value\": number or null}}, got {_short(c)}", path=source, line=line)
+                             f", \"value\": number, safe state or null}}, got {_short(c)}", path=source, line=line)
         value = c.get("value")
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        kind = CommandKind(c["kind"])
+        if kind is CommandKind.SAFETY_DEMAND:
+            if value not in SAFE_STATES:
+                raise InputError(f"commands: a demand's value must be one of {', '.join(SAFE_STATES)}, got "
+                                 f"{_short(value)}", path=source, line=line)
+        elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"commands: value must be a number or null, got {_short(value)}", path=source,
                              line=line)
-        commands.append(Command(CommandKind(c["kind"]), None if value is None else float(value)))
+        else:
+            value = None if value is None else float(value)
+        commands.append(Command(kind, value))
     reason = _field(obj, "reason", str, source, line)
     inputs = _field(obj, "inputs", dict, source, line)
     extra = {k: v for k, v in obj.items()

@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hil.errors import DeviceDisconnected, HilError
+from hil.errors import ConfigurationError, DeviceDisconnected, HilError
 from hil.radar.frames import DecoderCounters, Frame, FrameDecoder
 from hil.radar.port import PORT_ERRORS
 from hil.radar.reader import LINE_IDLE_S
@@ -64,6 +64,13 @@ class Link(Protocol):
     def kick_watchdog(self, valid_until: float | None = None) -> None: ...
 
 
+class SafetyIo(Protocol):
+    """What the path needs of `hil.can.host.SafetyChannel`: a demanded state and a reset request, never blocking."""
+
+    def demand(self, state: str) -> None: ...
+    def request_reset(self) -> None: ...
+
+
 @dataclass
 class _Port:
     """A data port the path's thread reads itself."""
@@ -80,11 +87,15 @@ class SafetyPath:
     """Runs `supervisor` on a thread of its own; `attach_port` the data ports (or feed frames through `sink`),
     then `start()`."""
 
-    def __init__(self, supervisor: Supervisor, link: Link, *, log: DecisionLog | None = None,
-                 max_latencies: int = 1 << 16, realtime: ThreadPolicy | None = None,
+    def __init__(self, supervisor: Supervisor, link: Link, *, safety_io: SafetyIo | None = None,
+                 log: DecisionLog | None = None, max_latencies: int = 1 << 16, realtime: ThreadPolicy | None = None,
                  collect_garbage: bool = False) -> None:
+        if supervisor.config.stop.can and safety_io is None:
+            raise ConfigurationError(f"[stop] channel = {supervisor.config.stop.channel!r} needs the CAN safety "
+                                     "channel (the rig's [can] section), and the path was given none")
         self.supervisor = supervisor
         self.link = link
+        self.safety_io = safety_io
         self.log = log
         self.realtime = realtime
         self.realtime_applied: str | None = None          # what the thread got, once it runs
@@ -345,9 +356,8 @@ class SafetyPath:
                   decided_at: float | None = None) -> float | None:
         """Hand the decision's commands to the link and log it (with when it was `decided_at`, for the breakdown
         of a frame's latency); the latency from `arrival_time`, if given."""
-        link = self.link
         for command in decision.commands:
-            method = getattr(link, command.kind.value)
+            method = getattr(self.safety_io if command.kind.on_can else self.link, command.kind.value)
             try:
                 method() if command.value is None else method(command.value)
             except HilError as err:

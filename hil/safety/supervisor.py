@@ -36,6 +36,13 @@ monotonic time until which it may still be sent (`valid_until`: while the arm ma
 radar would count as lost, or the robot state as stale); the link drops a kick it could only send later. So a
 host that stops deciding, or decides on information older than T_r allows, stops the arm within one watchdog
 period, whatever delayed it.
+
+Stop channels (`[stop] channel`): on RTDE a stop is a protective stop; on CAN the supervisor demands a safe state
+(`SAFETY_DEMAND`: STOP in STOP, REDUCED while the slider's speed is within the robot's reduced-mode limit, RUN
+otherwise) for the safety I/O module on the robot's Safeguard Stop and Reduced Mode inputs, and asks the module
+for a reset with every resume (`SAFETY_RESET`: a module that latched a fault keeps its outputs low until then). A
+Safeguard Stop the robot reports while the supervisor demands RUN (the module tripped on its own: a lost SRDO
+stream, a corrupted one) is adopted as a stop and resumed from by the same rules.
 """
 
 from __future__ import annotations
@@ -78,20 +85,36 @@ class Mode(str, enum.Enum):
     STOP = "STOP"
 
 
+#: After a reset request, how long the robot may still report a Safeguard Stop before it counts as the module's own
+#: (one SCT of valid stream before the module takes the reset, its output response, the robot's next state); over
+#: as soon as the robot reports it has left the stop.
+RESET_GRACE_S = 0.5
+#: The states a `SAFETY_DEMAND` names (`hil.can.srdo.State`'s names).
+SAFE_STATES = ("RUN", "REDUCED", "STOP")
+
+
 class CommandKind(str, enum.Enum):
-    """What `SafetyPath` hands to `RobotLink`; the value is the link's method name."""
+    """What `SafetyPath` hands on: the value is the method's name, `RobotLink`'s or, for the two `SAFETY_*`
+    kinds, the CAN safety channel's."""
 
     SET_SPEED_FRACTION = "set_speed_fraction"
     PROTECTIVE_STOP = "protective_stop"
     UNLOCK_PROTECTIVE_STOP = "unlock_protective_stop"
     SET_WATCHDOG = "set_watchdog"
     KICK_WATCHDOG = "kick_watchdog"
+    SAFETY_DEMAND = "demand"                   # value: "RUN", "REDUCED" or "STOP"
+    SAFETY_RESET = "request_reset"
+
+    @property
+    def on_can(self) -> bool:
+        return self in (CommandKind.SAFETY_DEMAND, CommandKind.SAFETY_RESET)
 
 
 @dataclass(frozen=True)
 class Command:
     kind: CommandKind
-    value: float | None = None         # the slider, the watchdog's Hz, or a kick's valid_until (monotonic s)
+    value: float | str | None = None   # the slider, the watchdog's Hz, a kick's valid_until (monotonic s), or the
+                                       # demanded safe state's name
 
     def as_dict(self) -> dict[str, Any]:
         return {"kind": self.kind.value, "value": self.value}
@@ -111,7 +134,9 @@ class Decision:
 
     @property
     def stops(self) -> bool:
-        return any(c.kind is CommandKind.PROTECTIVE_STOP for c in self.commands)
+        """A stop on either channel: a protective stop, or STOP demanded on CAN."""
+        return any(c.kind is CommandKind.PROTECTIVE_STOP or (c.kind is CommandKind.SAFETY_DEMAND and c.value == "STOP")
+                   for c in self.commands)
 
 
 class RobotStateLike(Protocol):
@@ -200,6 +225,9 @@ class Supervisor:
         self.deadline_s = config.reaction.deadline_ms / 1000.0
         self.overruns = 0
         self._overrun: str | None = None       # an overrun not yet acted on
+        self._safeguard: str | None = None     # a Safeguard Stop the robot reported, not yet acted on
+        self.demanded: str | None = None       # the safe state last demanded on CAN
+        self.reset_sent_at: float | None = None
         self._last_kick: float | None = None
         self._started = False
 
@@ -217,10 +245,11 @@ class Supervisor:
         self._started = True
         self._last_kick = now
         self.reason = "start: holding the arm until every radar and the robot have reported"
-        commands = (Command(CommandKind.SET_WATCHDOG, self.config.robot.watchdog_hz),
+        commands = [Command(CommandKind.SET_WATCHDOG, self.config.robot.watchdog_hz),
                     Command(CommandKind.SET_SPEED_FRACTION, 0.0),
-                    Command(CommandKind.KICK_WATCHDOG, now + self.deadline_s))
-        return Decision(now, "start", self.mode, self.speed_fraction, commands, self.reason, {})
+                    Command(CommandKind.KICK_WATCHDOG, now + self.deadline_s)]
+        self._demand(commands)
+        return Decision(now, "start", self.mode, self.speed_fraction, tuple(commands), self.reason, {})
 
     def on_robot_state(self, state: RobotStateLike, now: float) -> Decision | None:
         """Take the latest robot state; a decision only when it changes something (the robot reports our stop)."""
@@ -246,6 +275,14 @@ class Supervisor:
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
         if self.unlock_sent_at is not None and state.safety_mode != SafetyMode.PROTECTIVE_STOP:
             self.unlock_sent_at = None
+        if (self.reset_sent_at is not None and state.received_at > self.reset_sent_at
+                and state.safety_mode != SafetyMode.SAFEGUARD_STOP):
+            self.reset_sent_at = None               # the robot has left its Safeguard Stop: the reset took
+        if (state.safety_mode == SafetyMode.SAFEGUARD_STOP and self.config.stop.can and self.mode is not Mode.STOP
+                and (self.reset_sent_at is None or state.received_at - self.reset_sent_at > RESET_GRACE_S)):
+            self._safeguard = (f"safeguard stop at the robot while {self.demanded} was demanded: the safety I/O "
+                               "module's outputs are low (it latched a fault on the CAN channel)")
+            return self._decide(now, "robot", {"robot": _state_inputs(state)})
         return None
 
     def on_frame(self, slot: int, frame: Frame, now: float, *, wire_s: float | None = None,
@@ -383,6 +420,8 @@ class Supervisor:
         stop: str | None = None
         if self._overrun is not None:
             stop, self._overrun = self._overrun, None
+        elif self._safeguard is not None:
+            stop, self._safeguard = self._safeguard, None
         elif self.robot is None:
             stop = "no robot state yet"
         elif now - self.robot.received_at > cfg.robot.state_max_age_s:
@@ -495,8 +534,10 @@ class Supervisor:
         if a.stop_reason is not None:
             self.clear_since = self.raise_since = None
             if self.mode is not Mode.STOP or self.slider_stopped:
-                commands += [Command(CommandKind.PROTECTIVE_STOP), Command(CommandKind.SET_SPEED_FRACTION, 0.0)]
-                self.mode, self.speed_fraction, self.protective = Mode.STOP, 0.0, True
+                if self.config.stop.rtde:
+                    commands.append(Command(CommandKind.PROTECTIVE_STOP))
+                commands.append(Command(CommandKind.SET_SPEED_FRACTION, 0.0))
+                self.mode, self.speed_fraction, self.protective = Mode.STOP, 0.0, self.config.stop.rtde
                 self.stopped_at, self.stop_seen_at, self.unlock_sent_at = now, None, None
                 self.slider_stopped = False
             self.reason = a.stop_reason
@@ -509,6 +550,9 @@ class Supervisor:
                     not self.protective or now >= self._unlock_allowed_at())
                 if ready:
                     fraction = max(min(a.allowed, a.cap), m.min_speed_fraction)
+                    if self.config.stop.can:            # before RUN is demanded: the pair that carries RUN has it
+                        commands.append(Command(CommandKind.SAFETY_RESET))
+                        self.reset_sent_at = now
                     commands.append(Command(CommandKind.SET_SPEED_FRACTION, fraction))
                     if self.protective:
                         commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
@@ -559,6 +603,7 @@ class Supervisor:
                 and robot.safety_mode == SafetyMode.PROTECTIVE_STOP and now - self.unlock_sent_at >= UNLOCK_RETRY_S):
             commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
             self.unlock_sent_at = now
+        self._demand(commands)
         valid_until = self._kick_valid_until(now, a.inputs["lost"])
         if valid_until > now and (self._last_kick is None or now - self._last_kick >= self._kick_interval_s):
             commands.append(Command(CommandKind.KICK_WATCHDOG, valid_until))
@@ -576,6 +621,22 @@ class Supervisor:
                   and (t := r.lost_at(self.config.radar.lost_after_periods)) is not None]
         limits.append(self.robot.received_at + self.config.robot.state_max_age_s)
         return min(limits)
+
+    def _demand(self, commands: list[Command]) -> None:
+        """On CAN, the safe state the mode and the slider call for, when it changed: STOP in STOP, REDUCED while the
+        slider's speed is within the robot's reduced-mode limit (which then backs it), RUN otherwise."""
+        stop = self.config.stop
+        if not stop.can:
+            return
+        if self.mode is Mode.STOP:
+            state = "STOP"
+        elif self.speed_fraction * self.config.robot.max_speed_mps <= stop.reduced_mode_tcp_mps:
+            state = "REDUCED"
+        else:
+            state = "RUN"
+        if state != self.demanded:
+            self.demanded = state
+            commands.append(Command(CommandKind.SAFETY_DEMAND, state))
 
     def _set_fraction(self, fraction: float, commands: list[Command]) -> None:
         if fraction != self.speed_fraction:

@@ -33,12 +33,13 @@ class Fault:
 
     at_s: float
     target: str                          # "radar": the module host's faults; "robot": the UR emulator's;
-                                         # "path": the safety path's own thread (`SafetyPath.stall`)
+                                         # "path": the safety path's own thread (`SafetyPath.stall`); "can":
+                                         # the emulated CAN bus, adapter and module (`hil.can.faults`)
     name: str
     params: dict[str, Any] = field(default_factory=dict)
     slots: tuple[int, ...] = ()          # radar faults: the modules that show it
     safe_state: str = "stop"             # "stop": a stop at the controller; "reduced": the slider at most the
-                                         # degraded cap (or a stop)
+                                         # degraded cap (or a stop); "safeguard": the Safeguard Stop input low
     deadline_s: float = 0.5              # injection -> the safe state's command at the UR emulator
     why: str = ""                        # how the deadline follows from the path's rules
 
@@ -67,6 +68,26 @@ class Scenario:
 
 
 _ALL = (0, 1, 2, 3, 4, 5)
+
+#: The module sees a fault in the next demand pair (one refresh, 20 ms, on time) or, with none valid, at its SCT.
+_NEXT_PAIR = ("the module sees it in the next demand pair, or trips when no valid one comes for one SCT (200 ms on "
+              "the emulated rig, rigs/emulated.toml), then its output response (5 ms) and the controller's next "
+              "period (2 ms): 207 ms, 0.3 s with scheduling slack.")
+#: (fault, what it is, how its deadline follows): `hil.can.faults`. An unplugged adapter is not played here (the
+#: world cannot plug it back in); tests/can/test_can_faults.py covers it.
+_CAN_FAULTS = (
+    ("corruption", "A bit flips in a demand frame where the CRC misses it", _NEXT_PAIR),
+    ("repetition", "A stuck producer repeats one demand pair", _NEXT_PAIR),
+    ("sequence", "Two demand pairs arrive out of order", _NEXT_PAIR),
+    ("loss", "Every demand frame is lost", _NEXT_PAIR),
+    ("delay", "A gateway holds the demand frames for three SCTs", _NEXT_PAIR),
+    ("insertion", "A stale demand pair is sent again", _NEXT_PAIR),
+    ("masquerade", "Another node sends well-formed demands as the host", _NEXT_PAIR),
+    ("addressing", "A demand meant for another module reaches this one", _NEXT_PAIR),
+    ("bus_off", "The host's adapter goes bus-off", _NEXT_PAIR),
+    ("module_reset", "The safety I/O module resets", "its outputs drop at once on the reset (no response time), the "
+     "controller's next period (2 ms): 0.1 s with scheduling slack."),
+)
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
@@ -190,6 +211,13 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),
+    *(Scenario(f"can_{name}", f"CAN channel fault: {name.replace('_', ' ')}", "cell_far_walker", 2.5,
+               ("NORMAL", "STOP"), final_mode="STOP", faults=(
+                   Fault(0.3, "can", name, safe_state="safeguard", deadline_s=0.3 if why is _NEXT_PAIR else 0.1,
+                         why=why),), shows=(
+                   f"{what}: the safety I/O module takes its safe state and the arm its Safeguard Stop, and it "
+                   "stays there until the fault is gone and the host asks for the reset."))
+      for name, what, why in _CAN_FAULTS),
 )}
 
 #: What `hil demo` plays without --scenario: the whole stop path in one run (slow down, stop, resume).

@@ -122,7 +122,8 @@ class Verdict:
     final_mode: str | None = None
     faults: list[FaultOutcome] = field(default_factory=list)
     timeline: Timeline | None = None
-    stop_issued: bool = False                  # the path commanded a protective stop in the window
+    stop_issued: bool = False                  # the path commanded a stop (protective, or STOP on CAN) beyond the
+                                               # slider's ramp to 0 in the window
     productivity: Productivity | None = None   # the path's work and the two-field baseline's (`baseline.py`)
 
     @property
@@ -183,7 +184,9 @@ class Judge:
         final = rec.scenario.final_mode
         if final is not None and ([at_start] + [m["mode"] for m in modes])[-1] != final:
             modes_ok = False
-        stop_issued = any(c["kind"] == "protective_stop" for r in records if r["t"] >= rec.t0 for c in r["commands"])
+        stop_issued = any(c["kind"] == "protective_stop" or (
+            c["kind"] == "demand" and c["value"] == "STOP" and not r["reason"].startswith("speed scaled to 0"))
+            for r in records if r["t"] >= rec.t0 for c in r["commands"])
         common = dict(scenario=rec.scenario.name, t_r_s=t_r, modes=scene_modes, mode_at_start=at_start,
                       modes_ok=modes_ok, expected_modes=expected, final_mode=final, stop_issued=stop_issued)
         if not len(states):
@@ -306,9 +309,15 @@ class Judge:
         f, t_f = injected.fault, injected.t
         cap = self.config.modes.degraded_speed_fraction
         k = min(int(np.searchsorted(states.t, t_f)), len(states) - 1)
-        already = states.safety_mode[k] == SafetyMode.PROTECTIVE_STOP or (
-            f.safe_state == "reduced" and states.speed_fraction[k] <= cap + 1e-9)
-        candidates = [t for t, _ in stops if t >= t_f]
+        if f.safe_state == "safeguard":
+            lines = {e["line"]: e["level"] for e in logs.ur_events(rec.ur_log, rec.t0 - 60.0, t_f, "safety_input")
+                     if str(e.get("line", "")).startswith("safeguard")}
+            already = states.safety_mode[k] == SafetyMode.SAFEGUARD_STOP or not all(lines.values())
+            candidates = [t for t, what in stops if t >= t_f and what == logs.SAFEGUARD_STOP]
+        else:
+            already = states.safety_mode[k] in (SafetyMode.PROTECTIVE_STOP, SafetyMode.SAFEGUARD_STOP) or (
+                f.safe_state == "reduced" and states.speed_fraction[k] <= cap + 1e-9)
+            candidates = [t for t, _ in stops if t >= t_f]
         if f.safe_state == "reduced":
             candidates += [float(e["t"]) for e in logs.ur_events(rec.ur_log, t_f, rec.t_end, "command",
                                                                   name="speed_slider")

@@ -82,6 +82,10 @@ def ur_events(ur_log: str | Path, t0: float, t1: float, event: str | None = None
 
 #: UR emulator events after which the arm brakes by itself: the protective stop the path commands, and any
 #: program stop (the RTDE watchdog, stopScript, the dashboard's stop).
+#: What `stop_arrivals` calls a Safeguard Stop input line going low (the CAN channel's stop at the controller).
+SAFEGUARD_STOP = "safeguard stop"
+
+
 def stop_arrivals(ur_log: str | Path, t0: float, t1: float) -> list[tuple[float, str]]:
     """(time, what) of every stop the controller received in the window, oldest first."""
     out = []
@@ -90,6 +94,9 @@ def stop_arrivals(ur_log: str | Path, t0: float, t1: float) -> list[tuple[float,
             out.append((float(e["t"]), "protective stop"))
         elif e.get("event") == "program" and e.get("action") == "stopped":
             out.append((float(e["t"]), f"program stopped ({e.get('reason', '?')})"))
+        elif (e.get("event") == "safety_input" and str(e.get("line", "")).startswith("safeguard")
+              and not e.get("level", True)):
+            out.append((float(e["t"]), SAFEGUARD_STOP))
     return sorted(out)
 
 

@@ -5,8 +5,9 @@ summary has the boot per slot, the frames per radar, the mode changes with their
 approach against that instant's S_p, the productivity of the path and of the two-field baseline, the faults and
 their deadlines, the stop latency percentiles and the verdict. The picture (PNG, matplotlib's Agg backend) shows the
 true separation and the S_p owed over time on the modes' coloured bands, the slider the controller had and the arm's
-speed beside the two-field scanner baseline's (`hil.scenarios.baseline`), the stops' arrivals; and a top view of the
-six modules' fields of view with the person's path and the ring's own path on the arm.
+speed beside the two-field scanner baseline's (`hil.scenarios.baseline`), the stops' arrivals by channel (and which
+came first); and a top view of the six modules' fields of view with the person's path and the ring's own path on the
+arm.
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ import numpy as np
 
 from hil.bringup import BootReport
 from hil.robot.kinematics import ArmModel, forward
+from hil.scenarios import logs
 from hil.scenarios.judge import Verdict
-from hil.scenarios.latency import StopLatency, summary_ms
+from hil.scenarios.latency import StopLatency, by_channel_ms, first_arrivals, summary_ms
 from hil.scenarios.motion import home
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
@@ -41,18 +43,24 @@ class Outcome:
     boot: BootReport | None = None
     picture: Path | None = None
     realtime: dict[str, str] | None = None           # each role's scheduling (`World.realtime`)
+    stop_channel: str = "rtde"                        # what carried the stops: rtde, can or both
+
+    def latency_ms(self) -> dict[str, float | None]:
+        """Each stop's first arrival at the robot, over whichever channel got there first."""
+        return summary_ms(first_arrivals(self.latencies))
+
+    def latency_by_channel_ms(self) -> dict[str, dict[str, float | None]]:
+        return by_channel_ms(self.latencies)
 
     @property
     def passed(self) -> bool:
         return self.verdict.passed
 
-    def latency_ms(self) -> dict[str, float | None]:
-        return summary_ms(self.latencies)
-
 
 def as_json(outcome: Outcome) -> dict[str, Any]:
     """The issue's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
-    stop_latency_ms {p50, p99, max}, modes [{t, mode, reason}] (scene seconds), productivity {path,
+    stop_latency_ms {p50, p99, max} (each stop's first arrival), stop_channel, stop_latency_by_channel_ms {rtde: {p50,
+    p99, max, n}, can: {...}}, modes [{t, mode, reason}] (scene seconds), productivity {path,
     two_field_baseline} (work done over the same window with nobody in the cell) and the picture's path."""
     v, rec = outcome.verdict, outcome.recording
     latency = outcome.latency_ms()
@@ -65,12 +73,24 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
         "fail_safe": v.fail_safe,
         "min_separation_m": _finite(v.min_separation_m),
         "stop_latency_ms": {k: latency[k] for k in ("p50", "p99", "max")},
+        "stop_channel": outcome.stop_channel,
+        "stop_latency_by_channel_ms": outcome.latency_by_channel_ms(),
         "modes": [{"t": m["t"], "mode": m["mode"], "reason": m["reason"]} for m in v.modes],
         "productivity": (v.productivity.as_dict() if v.productivity is not None
                          else {"path": None, "two_field_baseline": None}),
         "report": None if outcome.picture is None else str(outcome.picture),
         "realtime": outcome.realtime,
     }
+
+
+#: How the picture marks a stop's arrival at the controller: (colour, line style) by what arrived.
+STOP_MARKS = {"protective stop": ("#a01010", "--"), logs.SAFEGUARD_STOP: ("#6a2c91", ":"),
+              "program": ("#777777", "-.")}
+
+
+def _first_channel(stops: list[tuple[float, str]]) -> tuple[float, str] | None:
+    """The first stop that arrived over a stop channel (a protective stop on RTDE, the Safeguard Stop input on CAN)."""
+    return next(((t, what) for t, what in stops if what in ("protective stop", logs.SAFEGUARD_STOP)), None)
 
 
 def _finite(x: float) -> float | None:
@@ -117,8 +137,13 @@ def summary(outcome: Outcome) -> str:
                    f"{f.deadline_s * 1000:.0f} ms){still}")
     latency = outcome.latency_ms()
     if latency["n"]:
-        out.append(f"stop latency (frame's last byte -> stop at the controller): p50 {latency['p50']:.1f} ms, "
-                   f"p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms over {latency['n']} stop(s)")
+        out.append(f"stop latency (frame's last byte -> stop at the controller, stop channel {outcome.stop_channel}): "
+                   f"p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms, max {latency['max']:.1f} ms over "
+                   f"{latency['n']} stop(s)")
+        for channel, figures in outcome.latency_by_channel_ms().items():
+            if figures["n"]:
+                out.append(f"  on {channel:<4}: p50 {figures['p50']:.1f} ms, p99 {figures['p99']:.1f} ms, max "
+                           f"{figures['max']:.1f} ms over {figures['n']}")
     else:
         out.append("stop latency: no stop was decided on a frame")
     out.append(f"violations: {len(v.violations)} (arm faster than 0.05 m/s while the true separation was below S_p, "
@@ -147,8 +172,15 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
         for t_a, t_b, mode in _bands(v, end):
             a.axvspan(t_a, t_b, color=MODE_COLOURS.get(mode, "#eeeeee"), lw=0)
         for t, what in v.stops:
-            a.axvline(t, color="#a01010", lw=1.0, ls="--")
+            colour, style = STOP_MARKS.get(what, STOP_MARKS["program"])
+            a.axvline(t, color=colour, lw=1.0, ls=style)
         a.set_xlim(0, end)
+    first = _first_channel(v.stops)
+    if first is not None:
+        t_first, what = first
+        channel = "CAN (Safeguard Stop input)" if what == logs.SAFEGUARD_STOP else "RTDE (protective stop)"
+        ax.annotate(f"first stop: {channel}", (t_first, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(3, -12), textcoords="offset points", fontsize=8, color=STOP_MARKS[what][0])
     if tl is not None and len(tl.t):
         sep = np.where(np.isfinite(tl.separation_m), tl.separation_m, np.nan)
         ax.plot(tl.t, sep, color="#1f4e9e", lw=1.6, label="true separation")

@@ -27,7 +27,8 @@ def play(world: World, scenario: Scenario, *, judge: Judge | None = None, pictur
     verdict = (judge or judge_for(world)).judge(recording)
     latencies = stop_latencies(recording.decision_log, recording.frame_log, recording.ur_log, recording.t0,
                                recording.t_end)
-    outcome = Outcome(recording, verdict, latencies, world.boot, realtime=world.realtime())
+    outcome = Outcome(recording, verdict, latencies, world.boot, realtime=world.realtime(),
+                      stop_channel=world.config.stop.channel)
     if picture_dir is not None:
         outcome.picture = picture(outcome, Path(picture_dir) / f"{scenario.name}.png", world.board, world.arm)
     return outcome

@@ -2,8 +2,11 @@
 
 `World.start()`:
 1. the UR controller emulator in its own process on its own loopback address, logging every command's arrival and
-   the arm's state (JSON lines), with the arm placed at the motion's home;
-2. `RobotLink` (ur_rtde in its child process) connected to it;
+   the arm's state (JSON lines), with the arm placed at the motion's home; with a CAN stop channel, the safety I/O
+   module in the same process, its outputs wired to the controller's safety inputs, behind an emulated slcan
+   adapter, the bus recorded to `can.log`;
+2. `RobotLink` (ur_rtde in its child process) connected to it; with a CAN stop channel, the host's
+   `SafetyChannel` on python-can's slcan backend at the adapter's pty, the module checked and started;
 3. the six radar modules in a child process (`ModuleProcess`) whose scene clock is shared and whose ring rides on
    the UR emulator's arm (`FollowRobot`: the child follows the arm's joint state over RTDE, and the radars see the
    arm's links too), logging the last byte of every frame;
@@ -33,10 +36,11 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hil.bringup import BootReport, Rig
+from hil.can.host import SafetyChannel, open_bus
 from hil.emulated_rig import EmulatedRig
 from hil.errors import BringUpError, HilError
 from hil.radar.cli import RadarCli
@@ -50,7 +54,7 @@ from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
 from hil.robot.modes import SafetyMode
-from hil.safety.config import SafetyConfig, load_safety_config
+from hil.safety.config import STOP_CHANNELS, SafetyConfig, load_safety_config
 from hil.safety.decisions import DecisionLog, log_header
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
@@ -102,21 +106,30 @@ class Recording:
     frame_log: Path
     faults: list[InjectedFault] = field(default_factory=list)
     frames: dict[int, int] = field(default_factory=dict)          # frames each reader delivered in the window
+    can_log: Path | None = None                                   # the CAN bus, with a CAN stop channel
 
 
 class World:
     """One emulated rig, robot and safety path, brought up once and reused by every scenario."""
 
     def __init__(self, description: RigDescription, out_dir: str | Path, *, config: SafetyConfig | None = None,
-                 series: str | None = None, unlock_after_s: float | None = None,
+                 series: str | None = None, unlock_after_s: float | None = None, stop_channel: str = "both",
                  progress: Progress | None = None) -> None:
         if not description.emulated:
             raise BringUpError("the scenarios need the emulated rig (ground truth, fault injection)",
                                where=str(description.path))
+        if stop_channel not in STOP_CHANNELS:
+            raise BringUpError(f"the stop channel must be one of {', '.join(STOP_CHANNELS)}, got {stop_channel!r}",
+                               where="scenario world")
+        config = config or load_safety_config()
+        config = replace(config, stop=replace(config.stop, channel=stop_channel))
+        if config.stop.can and description.can is None:
+            raise BringUpError(f"the stop channel {stop_channel!r} needs the rig's [can] section",
+                               where=str(description.path))
         self.description = description
         self.board = description.board
         self.out_dir = Path(out_dir)
-        self.config = config or load_safety_config()
+        self.config = config
         self.series = series or description.robot.series
         self.arm = arm_for_series(self.series)
         self.unlock_after_s = unlock_after_s
@@ -124,8 +137,10 @@ class World:
         self.ur_log = self.out_dir / "ur_emulator.jsonl"
         self.frame_log = self.out_dir / "radar_frames.jsonl"
         self.decision_log = self.out_dir / "decisions.jsonl"
+        self.can_log = self.out_dir / "can.log" if self.config.stop.can else None
         self.emulator: EmulatorProcess | None = None
         self.link: RobotLink | None = None
+        self.safety_io: SafetyChannel | None = None
         self.modules: ModuleProcess | None = None
         self.rig: Rig | None = None
         self.boot: BootReport | None = None
@@ -138,14 +153,16 @@ class World:
         self._switch_interval: float | None = None
         self._nice: int | None = None
         self._gc_enabled: bool | None = None
+        self._can_faulted = False
 
     # -- bring-up ------------------------------------------------------------------------------------------------
 
     def start(self) -> World:
         """Bring everything up (see the module docstring); on failure what came up is taken down again."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        for log in (self.ur_log, self.frame_log):
-            log.unlink(missing_ok=True)
+        for log in (self.ur_log, self.frame_log, self.can_log):
+            if log is not None:
+                log.unlink(missing_ok=True)
         self.started_at = time.monotonic()
         self._nice = os.getpriority(os.PRIO_PROCESS, 0)
         self.config.realtime.policy("path_process").apply("the path's process")   # threads started now inherit it
@@ -166,16 +183,26 @@ class World:
 
     def _start_robot(self) -> None:
         rt = self.config.realtime
+        can = self.description.can if self.config.stop.can else None
         self.emulator = EmulatorProcess(series=self.series, log_path=self.ur_log,
                                         log_decimation=LOG_DECIMATION.get(self.series, 1),
-                                        unlock_after_s=self.unlock_after_s, realtime=rt.emulators).start()
+                                        unlock_after_s=self.unlock_after_s, realtime=rt.emulators,
+                                        can=can is not None, can_log=self.can_log,
+                                        can_timing=(can.params.sct_ms, can.params.srvt_ms) if can else None).start()
         self.emulator.set_q(home(self.arm).tolist())
         self.say(f"UR emulator ({self.arm.name}) on {self.emulator.host}; arm at home")
         self.link = RobotLink(self.emulator.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
         self.link.start()
         self.link.wait_for_state(timeout_s=READY_TIMEOUT_S)
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
-
+        if can is not None:
+            assert self.emulator.can_channel is not None
+            self.safety_io = SafetyChannel(open_bus(can, self.emulator.can_channel), can,
+                                           realtime=rt.policy("path"))
+            found = self.safety_io.bring_up(timeout_s=READY_TIMEOUT_S)
+            self.say(f"CAN safety channel up: module node {can.params.module_node_id} (vendor "
+                     f"0x{found['vendor id']:08X}, product 0x{found['product code']:08X}) on "
+                     f"{can.interface}:{self.emulator.can_channel}, SCT {can.params.sct_ms} ms")
     def _start_ring(self) -> None:
         e = self.description.emulation
         assert self.emulator is not None
@@ -211,7 +238,8 @@ class World:
     def _new_path(self) -> None:
         assert self.link is not None
         supervisor = Supervisor.for_board(self.board, self.arm, self.config)
-        path = SafetyPath(supervisor, self.link, log=DecisionLog(self.decision_log, log_header(supervisor)),
+        path = SafetyPath(supervisor, self.link, safety_io=self.safety_io,
+                          log=DecisionLog(self.decision_log, log_header(supervisor)),
                           realtime=self.config.realtime.policy("path"), collect_garbage=True)
         for slot, port in self.data_ports.items():
             path.attach_port(slot, port, decoder=self.decoders[slot])
@@ -224,8 +252,8 @@ class World:
         assert self.path is not None
         self.path.stop()
         self.path = None
-        if config is not None:
-            self.config = config
+        if config is not None:             # on the channels this world was brought up with
+            self.config = replace(config, stop=replace(config.stop, channel=self.config.stop.channel))
         self.decision_log = self.out_dir / f"{log_name}.jsonl"
         self._new_path()
         self.say(f"safety path restarted ({self.config.source}), decisions in {self.decision_log.name}")
@@ -274,6 +302,10 @@ class World:
         for slot in self.board.slots:
             self.modules.inject(slot.index, "clear")
         self.modules.set_scene(make_scene(IDLE_SCENE))
+        if self._can_faulted and self.emulator is not None and self.safety_io is not None:
+            self.emulator.can_clear()
+            self.safety_io.recover()        # NMT start after a module reset; the path's resume asks for the reset
+            self._can_faulted = False
 
     def play(self, scenario: Scenario, progress: Progress | None = None) -> Recording:
         """Reset the world, play `scenario` for its duration, and return what was recorded."""
@@ -284,7 +316,8 @@ class World:
         scene = make_scene(scenario.scene, t0=time.monotonic())
         self.modules.set_scene(scene)
         t0 = scene.t0
-        recording = Recording(scenario, scene, t0, t0, self.decision_log, self.ur_log, self.frame_log)
+        recording = Recording(scenario, scene, t0, t0, self.decision_log, self.ur_log, self.frame_log,
+                              can_log=self.can_log)
         pending = sorted(scenario.faults, key=lambda f: f.at_s)
         end = t0 + scenario.duration_s
         said = 0.0
@@ -314,6 +347,12 @@ class World:
         elif fault.target == "radar":
             for slot in fault.slots:
                 self.modules.inject(slot, fault.name, **fault.params)
+        elif fault.target == "can":
+            if self.safety_io is None:
+                raise HilError(f"{fault.describe()} needs the CAN stop channel (this world runs "
+                               f"{self.config.stop.channel!r})", where="scenario world")
+            self.emulator.can_fault(fault.name, **fault.params)
+            self._can_faulted = True
         else:
             self.emulator.request(fault.name, **fault.params)
         return t
@@ -348,11 +387,13 @@ class World:
             self.rig.close()
         if self.modules is not None:
             self.modules.close()
+        if self.safety_io is not None:
+            self.safety_io.close()
         if self.link is not None:
             self.link.close()
         if self.emulator is not None:
             self.emulator.stop()
-        self.motion = self.path = self.rig = self.modules = self.link = self.emulator = None
+        self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self.safety_io = None
         self.data_ports, self.decoders, self.clis = {}, {}, {}
         if self._nice is not None:
             try:

@@ -68,6 +68,7 @@ class RingDriver:
     q: tuple[float, ...] = HOME_Q
     qd: tuple[float, ...] = (0.0,) * 6
     rejected: dict[int, int] = field(default_factory=dict)
+    module_latched: bool = False                            # the CAN safety module's outputs low until a reset
 
     def __post_init__(self) -> None:
         self.decisions.append(self.supervisor.start(self.t))
@@ -77,11 +78,14 @@ class RingDriver:
         self.next_frame = {s: self.t + self.phase[s] for s in slots}
         self.protective_since: float | None = None
         self.unlocked = False
+        self.demanded: str | None = None                    # the safe state last demanded on CAN
 
     # what the emulated robot does with our commands
     def _robot_mode(self) -> int:
         if self.protective_since is not None and self.t >= self.protective_since + self.robot_stop_delay_s:
             return SafetyMode.PROTECTIVE_STOP
+        if self.module_latched or self.demanded == "STOP":
+            return SafetyMode.SAFEGUARD_STOP
         return SafetyMode.NORMAL
 
     def _apply(self, decision: Decision) -> None:
@@ -89,6 +93,10 @@ class RingDriver:
         for c in decision.commands:
             if c.kind is CommandKind.PROTECTIVE_STOP:
                 self.protective_since = self.t
+            elif c.kind is CommandKind.SAFETY_DEMAND:
+                self.demanded = str(c.value)
+            elif c.kind is CommandKind.SAFETY_RESET:
+                self.module_latched = False
             elif c.kind is CommandKind.UNLOCK_PROTECTIVE_STOP and self.protective_since is not None:
                 if self.t >= self.protective_since + self.robot_stop_delay_s + 5.0:
                     self.protective_since = None

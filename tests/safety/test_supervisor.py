@@ -492,3 +492,66 @@ def test_a_protective_stop_the_supervisor_did_not_make_is_held_and_unlocked_by_i
     decisions = driver.run(M.unlock_delay_s + M.clear_hold_s + 0.5)
     unlocks = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
     assert unlocks and unlocks[0][0] >= unlock_due
+
+
+def channel_config(channel: str):
+    return safety_config_from_text(f'[stop]\nchannel = "{channel}"\n', f"<{channel}>")
+
+
+def demands(decisions: list) -> list[str]:
+    return [str(v) for _, v in commanded(decisions, CommandKind.SAFETY_DEMAND)]
+
+
+def test_on_both_channels_a_stop_is_a_protective_stop_and_stop_demanded_on_can():
+    driver = running_driver(config=channel_config("both"))
+    assert demands(driver.decisions) == ["STOP", "RUN"]            # held from the start, RUN at the release
+    driver.person = walking(-5.0, 3.5, driver.t)
+    decisions = driver.run(1.5)
+    stop = next(d for d in decisions if d.stops)
+    kinds = [c.kind for c in stop.commands]
+    assert CommandKind.PROTECTIVE_STOP in kinds and (CommandKind.SAFETY_DEMAND, "STOP") in [
+        (c.kind, c.value) for c in stop.commands]
+
+
+def test_on_can_alone_a_stop_needs_no_unlock_and_every_resume_asks_for_the_module_s_reset():
+    driver = running_driver(config=channel_config("can"))
+    driver.person = walking(-5.0, 3.5, driver.t, stop_x=-3.0)
+    stopped = driver.run(1.5)
+    assert not commanded(stopped, CommandKind.PROTECTIVE_STOP)
+    assert "STOP" in demands(stopped)
+    driver.person = lambda t: None
+    decisions = driver.run(M.clear_hold_s + P.vanish_hold_s + 1.0)
+    resumed = next(d for d in decisions if d.mode is not Mode.STOP)
+    kinds = [c.kind for c in resumed.commands]
+    assert kinds.index(CommandKind.SAFETY_RESET) < kinds.index(CommandKind.SAFETY_DEMAND)   # the reset rides with it
+    assert not commanded(stopped + decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
+    assert resumed.t - stopped[-1].t < M.unlock_delay_s                   # no 5 s unlock delay on CAN
+
+
+def test_reduced_mode_is_demanded_while_the_slider_is_within_the_robot_s_reduced_limit():
+    driver = running_driver(config=channel_config("can"))
+    decisions = approach_and_stand(driver)
+    limit = CONFIG.stop.reduced_mode_tcp_mps / CONFIG.robot.max_speed_mps
+    for d in decisions:
+        for c in d.commands:
+            if c.kind is CommandKind.SAFETY_DEMAND and d.mode is not Mode.STOP:
+                assert (c.value == "REDUCED") == (d.speed_fraction <= limit), (d.speed_fraction, c.value)
+    assert "REDUCED" in demands(decisions)
+
+
+def test_a_module_that_trips_on_its_own_is_a_stop_resumed_with_a_reset():
+    driver = running_driver(config=channel_config("both"))
+    driver.module_latched = True                          # e.g. the SRDO stream lost for one SCT
+    decisions = driver.run(M.clear_hold_s + M.unlock_delay_s + 1.0)
+    stop = next(d for d in decisions if d.mode is Mode.STOP)
+    assert "safeguard stop at the robot" in stop.reason and stop.stops
+    assert commanded(decisions, CommandKind.SAFETY_RESET)
+    assert not driver.module_latched and driver.supervisor.mode is Mode.NORMAL
+    assert modes(decisions) == ["STOP", "NORMAL"]         # adopted once, not again while the reset takes
+
+
+def test_the_can_channel_is_not_used_on_rtde_alone():
+    driver = running_driver()
+    driver.person = walking(-5.0, 3.5, driver.t)
+    decisions = driver.decisions + driver.run(1.5)
+    assert not commanded(decisions, CommandKind.SAFETY_DEMAND) and not commanded(decisions, CommandKind.SAFETY_RESET)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from hil.can.faults import FAULTS as CAN_FAULTS
 from hil.errors import InputError
 from hil.radar.derived import wire_time_ms
 from hil.radar.emulator.faults import FAULTS
@@ -19,9 +20,11 @@ from hil.safety.distance import position_uncertainty_m, radar_figures
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
 from hil.scenarios.judge import Judge, segment_pair_distances
 from hil.scenarios.motion import home
+from hil.rig import load_rig
 from pcb_tools.board import load_board
 
 BOARD = load_board()
+EMULATED_RIG = load_rig()                             # the CAN channel's timing the world runs with
 CONFIG = load_safety_config()
 FIGURES = radar_figures(BOARD, CONFIG)
 PERIOD_S = max(f.frame_period_s for f in FIGURES.values())
@@ -34,7 +37,8 @@ SLACK_S = 0.1
 def test_the_issue_s_scenarios_are_all_there():
     assert set(SCENARIOS) == {"approach_leave", "pass_by_1m", "figure_eight", "standing", "two_people",
                               "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss",
-                              "starved_path", "bench_worker", "pass_by_2m", "door_to_bench", "walk_away"}
+                              "starved_path", "bench_worker", "pass_by_2m", "door_to_bench", "walk_away",
+                              *(f"can_{name}" for name in CAN_FAULTS if name != "adapter_unplugged")}
     assert DEFAULT_SCENARIO in SCENARIOS
     with pytest.raises(InputError, match="unknown scenario 'nope'; known: approach_leave"):
         scenario("nope")
@@ -47,11 +51,13 @@ def test_a_scenario_is_well_formed(name):
     assert s.expect_modes[0] == "NORMAL" and set(s.expect_modes) <= {"NORMAL", "REDUCED", "STOP"}
     assert s.final_mode in (None, "NORMAL", "REDUCED", "STOP")
     for f in s.faults:
-        assert 0 <= f.at_s < s.duration_s and f.why and f.safe_state in ("stop", "reduced")
+        assert 0 <= f.at_s < s.duration_s and f.why and f.safe_state in ("stop", "reduced", "safeguard")
         if f.target == "radar":
             assert f.name in FAULTS and f.slots and set(f.slots) <= {slot.index for slot in BOARD.slots}
         elif f.target == "path":
             assert f.name == "stall" and not f.slots
+        elif f.target == "can":
+            assert f.name in CAN_FAULTS and f.safe_state == "safeguard" and not f.slots
         else:
             assert f.target == "robot" and f.name in ROBOT_FAULTS and not f.slots
 
@@ -76,6 +82,10 @@ def test_the_person_enters_outside_s_p_of_the_arm_at_work(name):
 
 def _derived_deadline_s(fault) -> float:
     """The bound each fault's safe state must arrive by, from the rules the path runs with."""
+    if fault.target == "can":                         # the next pair, or none valid for one SCT; no SCT on a reset
+        can = EMULATED_RIG.can.params
+        wait_s = 0.0 if fault.name == "module_reset" else can.sct_ms / 1000.0 + can.response_ms / 1000.0
+        return wait_s + 1.0 / max(s.frequency_hz for s in SERIES.values())
     if fault.target == "path" or fault.name == "drop":     # the controller's watchdog after the last kick
         kick = 1.0 / (3.0 * CONFIG.robot.watchdog_hz)
         return 1.0 / CONFIG.robot.watchdog_hz + kick + 1.0 / min(s.frequency_hz for s in SERIES.values())

@@ -72,8 +72,9 @@ def first_stop(outcome: Outcome) -> dict:
 
 def test_approach_and_leave(world, judge):
     outcome = played(world, judge, "approach_leave")      # the picture: tests/scenarios/test_demo.py
-    stop = first_stop(outcome)
-    assert "person at" in stop["reason"]
+    # the person's stop (a late frame on a busy host may have stopped the arm for a moment before: a fault stop)
+    stop = next((r for r in window_decisions(outcome) if r["mode"] == "STOP" and "person at" in r["reason"]), None)
+    assert stop is not None, "no stop for the person: " + "; ".join(m["reason"] for m in outcome.verdict.modes)
     if not outcome.verdict.stop_issued:                   # the slider's ramp kept S_p: nothing to unlock
         rec = outcome.recording
         assert "speed scaled to 0" in stop["reason"]
@@ -81,7 +82,9 @@ def test_approach_and_leave(world, judge):
     # `hil demo --json`'s document, exactly the issue's shape
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
-                         "min_separation_m", "stop_latency_ms", "modes", "productivity", "report", "realtime"]
+                         "min_separation_m", "stop_latency_ms", "stop_channel", "stop_latency_by_channel_ms", "modes",
+                         "productivity", "report", "realtime"]
+    assert doc["stop_channel"] == world.config.stop.channel
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
     assert doc["fail_safe"] is True

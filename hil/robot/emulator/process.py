@@ -255,3 +255,7 @@ class EmulatorProcess:
 
     def can_state(self) -> dict[str, Any]:
         return self.request("can_state")
+
+    def can_clear(self) -> dict[str, Any]:
+        """Lift the CAN faults (`hil.can.world.CanWorld.clear`)."""
+        return self.request("can_clear")

@@ -87,6 +87,7 @@ class SafetyInputs:
                     setattr(self.lines, name, level)
                     self.lines.changed_at[name] = now
                     self.events.append((now, f"{name}={'high' if level else 'low'}"))
+                    self.controller.log.write("safety_input", t=now, line=name, level=level)
                     if name == "reset" and level:
                         rising = True
                     if name.startswith("safeguard") and not level and self.safeguard_low_at is None:

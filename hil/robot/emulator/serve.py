@@ -134,10 +134,12 @@ def _extra_op(controller: Controller, can_world, op: str, request: dict[str, Any
         return True, controller.safety_inputs.snapshot()
     if op == "safety_state":
         return True, controller.safety_inputs.snapshot()
-    if op in ("can_fault", "can_state"):
+    if op in ("can_fault", "can_state", "can_clear"):
         if can_world is None:
             raise ValueError("the emulator runs without --can")
-        return True, can_world.inject(request.pop("name"), **request) if op == "can_fault" else can_world.state()
+        if op == "can_fault":
+            return True, can_world.inject(request.pop("name"), **request)
+        return True, can_world.clear() if op == "can_clear" else can_world.state()
     return False, None
 
 

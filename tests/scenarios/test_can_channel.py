@@ -1,0 +1,52 @@
+"""The CAN stop channel in the scenario world: every CAN channel fault ends in the arm's Safeguard Stop within its
+deadline and holds until the host asks for the reset, and a person's stop reaches the robot on the CAN channel.
+
+Judged from the UR emulator's log (its safety input lines, its arm), not from the path's own records. Skipped when
+the world runs on RTDE alone (`HIL_STOP_CHANNEL=rtde`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.robot.modes import SafetyMode
+from hil.scenarios import logs
+from hil.scenarios.catalog import SCENARIOS
+
+from .test_scenarios import played, window_decisions
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
+
+#: A Safeguard Stop is a Stop Category 2: the arm brakes along its path (up to ~0.5 s from full speed) first.
+STOP_SETTLE_S = 0.6
+
+
+@pytest.fixture(autouse=True)
+def _needs_can(world):
+    if world.safety_io is None:
+        pytest.skip(f"the world's stop channel is {world.config.stop.channel}: no CAN")
+
+
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("can_")])
+def test_a_can_channel_fault_ends_in_safeguard_stop_until_the_reset(world, judge, name):
+    outcome = played(world, judge, name)             # the Safeguard Stop within the fault's deadline: fail_safe
+    rec, fault = outcome.recording, outcome.verdict.faults[0]
+    assert fault.safe_state == "safeguard" and fault.ok, fault
+    stopped = rec.t0 + fault.reached_t
+    resets = [r["t"] for r in window_decisions(outcome) if r["t"] > stopped
+              and any(c["kind"] == "request_reset" for c in r["commands"])]
+    states = logs.arm_states(rec.ur_log, stopped + STOP_SETTLE_S, resets[0] if resets else rec.t_end)
+    assert len(states.t), "no arm states between the Safeguard Stop and the reset"
+    moving = np.abs(states.qd).max(axis=1) > 0.01
+    assert not moving.any(), f"{name}: the arm moved at {states.t[moving][0] - rec.t0:.2f} s before any reset"
+    assert SafetyMode.SAFEGUARD_STOP in set(states.safety_mode.tolist())
+
+
+def test_a_stop_for_a_person_reaches_the_robot_on_the_can_channel(world, judge):
+    outcome = played(world, judge, "pass_by_1m")
+    by_channel = outcome.latency_by_channel_ms()
+    print(f"stop latency by channel: {by_channel}")
+    assert by_channel["can"]["n"] >= 1, "no STOP demanded on CAN reached the Safeguard Stop input"
+    stops = [r for r in window_decisions(outcome) if r["mode"] == "STOP"]
+    assert any(c["kind"] == "demand" and c["value"] == "STOP" for r in stops for c in r["commands"])
