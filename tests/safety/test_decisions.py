@@ -119,6 +119,10 @@ HEADER = ('{"kind":"header","version":1,"board":"b","arm":"UR10","data_baud":921
     ('{"kind": "decision", "t": 1, "event": "tick", "mode": "STOP", "speed_fraction": 2}', ":2: speed_fraction"),
     ('{"kind": "decision", "t": 1, "event": "tick", "mode": "STOP", "speed_fraction": 0, "commands": [{"kind": '
      '"jump"}]}', ":2: commands: each must be"),
+    ('{"kind": "decision", "t": 1, "event": "tick", "mode": "STOP", "speed_fraction": 0, "commands": [{"kind": '
+     '"demand", "value": "GO"}]}', ":2: commands: a demand's value must be one of RUN, REDUCED, STOP, got 'GO'"),
+    ('{"kind": "decision", "t": 1, "event": "tick", "mode": "STOP", "speed_fraction": 0, "commands": [{"kind": '
+     '"set_speed_fraction", "value": "STOP"}]}', ":2: commands: value must be a number or null, got 'STOP'"),
     ('{"kind": "decision", "t": 1, "event": "tick", "mode": "STOP", "speed_fraction": true}',
      ":2: speed_fraction: must be a number, got True"),
     ('{"kind": "decision", "t": NaN}', ":2: not a JSON line"),

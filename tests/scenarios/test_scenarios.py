@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from fixtures.robot import wait_for
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import SCENARIOS
@@ -168,8 +169,10 @@ def test_robot_link_loss(world, judge):
     rec, v = outcome.recording, outcome.verdict
     assert "robot state stale" in next(m for m in v.modes if m["mode"] == "STOP")["reason"]
     dropped = rec.faults[0].t
-    back = [e for e in world.link.events() if e.t > dropped and e.kind in ("connected", "reconnected")]
-    assert back, "the link connected again after the drop"
+    # On RTDE alone the link is back within the scenario; with a CAN stop the arm is in Safeguard Stop meanwhile,
+    # and ur_rtde's own reconnect of the control interface first waits out its 5 s for a script that cannot start
+    wait_for(lambda: any(e.t > dropped and e.kind in ("connected", "reconnected") for e in world.link.events()),
+             20.0, "the link to connect again after the drop")
 
 
 @pytest.mark.parametrize("name", ["bench_worker", "pass_by_2m", "door_to_bench", "walk_away"])
