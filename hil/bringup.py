@@ -148,7 +148,10 @@ class Rig:
 
     @classmethod
     def open(cls, description: RigDescription, **emulation_options: Any) -> "Rig":
-        """The rig the description points at: the emulated devices for an emulated rig, the host's on a bench."""
+        """The rig the description points at: a labgrid place's devices when it came from one, the emulated devices
+        for an emulated rig, the host's on a bench."""
+        if description.remote is not None:
+            return cls(description, description.remote.devices())
         if description.emulated:
             from hil.emulated_rig import EmulatedRig
             emulated = EmulatedRig(description, **emulation_options)

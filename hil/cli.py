@@ -32,6 +32,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "emulate ur": ("hil.commands.robot", "run the UR controller emulator (RTDE, dashboard, script ports)"),
     "demo": ("hil.commands.demo", "the main job: the emulated ring, a person and the arm, judged from ground truth"),
     "can log": ("hil.commands.can", "decode a CAN log into SRDOs, NMT, heartbeats, SDOs and the faults it shows"),
+    "lab export": ("hil.commands.lab", "write a rig's labgrid exporter configuration: one place, a resource per device"),
+    "lab serve": ("hil.commands.lab", "serve a rig's devices for its labgrid place (RFC 2217, hidtcp, portlist)"),
 }
 
 

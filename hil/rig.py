@@ -10,13 +10,19 @@ no settle time); an optional `[can]` table names the safety channel's bus (`hil.
 from __future__ import annotations
 
 import ipaddress
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 from hil.can.resource import CanResource, parse_can
 from hil.errors import InputError
 from hil.tomlfile import TomlTable, load_toml
 from pcb_tools.board import POWER_SWITCHING, Board, Timing, load_board
+
+if TYPE_CHECKING:
+    from hil.bringup import RigDevices
 
 RIGS_DIR = Path(__file__).resolve().parent.parent / "rigs"
 DEFAULT_RIG = RIGS_DIR / "emulated.toml"
@@ -62,6 +68,14 @@ class Emulation:
     sequencer: str = "model"             # "model": hil.sequencer.emulator; "firmware": the C firmware under simavr
 
 
+class RemoteRig(Protocol):
+    """How the drivers reach a rig whose devices are served elsewhere (a labgrid place: `hil.lab.place`)."""
+
+    where: str
+
+    def devices(self) -> "RigDevices": ...
+
+
 @dataclass(frozen=True)
 class RigDescription:
     path: Path
@@ -76,6 +90,7 @@ class RigDescription:
     emulation: Emulation
     timing: Timing | None = None     # the board's timing with this rig's overrides (None: the board's)
     can: CanResource | None = None   # the safety channel on CAN (`[can]`); None: the rig has none
+    remote: RemoteRig | None = None  # a labgrid place's devices (`hil.lab.place`); None: this host's or emulators
 
     def __post_init__(self) -> None:
         if self.timing is None:
@@ -186,6 +201,19 @@ def _is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+@contextmanager
+def held_rig(spec: str | Path | None) -> Iterator[RigDescription]:
+    """The rig `--rig` names for as long as a command runs: a rig file, or a labgrid place (`labgrid://HOST:PORT/
+    PLACE`, `place:NAME`; `hil.lab.spec`) acquired for the duration and released after, also on failure or Ctrl-C."""
+    from hil.lab.spec import is_place
+    if is_place(spec):
+        from hil.lab.place import held_place
+        with held_place(str(spec)) as rig:
+            yield rig
+    else:
+        yield load_rig(spec)
 
 
 def rig_from_option(path: str | None, hw: bool) -> RigDescription:

@@ -14,7 +14,7 @@ import json
 
 from hil.bringup import Rig
 from hil.errors import InputError
-from hil.rig import load_rig
+from hil.rig import RigDescription, held_rig
 
 
 def register(tree) -> None:
@@ -23,7 +23,9 @@ def register(tree) -> None:
                     "hub port, read the banner and version on its CLI, next slot. Works on the emulated rig by "
                     "default and on a bench with --rig.",
     )
-    parser.add_argument("--rig", metavar="PATH", help="rig description (default: rigs/emulated.toml)")
+    parser.add_argument("--rig", metavar="PATH|PLACE",
+                        help="rig description (default: rigs/emulated.toml) or a labgrid place (labgrid://HOST:PORT/"
+                             "PLACE, place:NAME), held while the ring boots")
     parser.add_argument("--json", action="store_true", help="print one JSON document instead of progress lines")
     parser.add_argument("--fail-slot", type=int, action="append", default=[], metavar="K",
                         help="emulated rigs only: module K is dead (enumerates, never banners); repeatable")
@@ -34,8 +36,12 @@ def register(tree) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.retries < 0:
         raise InputError(f"--retries: must be 0 or more, got {args.retries}")
-    description = load_rig(args.rig)
-    if args.fail_slot and not description.emulated:
+    with held_rig(args.rig) as description:
+        return _boot(args, description)
+
+
+def _boot(args: argparse.Namespace, description: RigDescription) -> int:
+    if args.fail_slot and (not description.emulated or description.remote is not None):
         raise InputError("--fail-slot needs an emulated rig: a bench module cannot be made dead on demand",
                          path=str(description.path))
     for k in args.fail_slot:
