@@ -1,5 +1,5 @@
 """`hil lab export RIG [--host H] [--base-port N] [--place NAME] [--serial served|usb] [-o FILE]`
-`hil lab serve RIG [--host H] [--base-port N]`
+`hil lab serve RIG [--host H] [--base-port N] [--world DIR]`
 
 The bench rigs as labgrid places (README "Many rigs: labgrid places"). `export` writes the labgrid exporter
 configuration of a rig (YAML, stdout or FILE): one group named for the place, a resource per slot port, the
@@ -35,6 +35,7 @@ def register(tree) -> None:
                         " location, served by labgrid's exporter with ser2net")
     p.add_argument("--coordinator", default="127.0.0.1:20408", metavar="HOST:PORT",
                    help="the coordinator, for the commands in the header")
+    p.add_argument("--robot-host", metavar="HOST", help="the controller's address (default: the rig file's)")
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")
     s = tree.add("lab serve", None, run_serve,
                  description="Serve a rig's devices from this bench host for its labgrid place: each slot's CLI "
@@ -43,13 +44,16 @@ def register(tree) -> None:
     s.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
     s.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, metavar="N",
                    help="first TCP port (default: %(default)s)")
+    s.add_argument("--world", metavar="DIR",
+                   help="emulated rigs: the scenario world's bench (a UR emulator the modules ride on, ground truth,"
+                        " the emulation service), its logs in DIR")
 
 
 def run_export(args: argparse.Namespace) -> int:
     from hil.lab.export import exporter_config
     from hil.rig import load_rig
     text = exporter_config(load_rig(args.rig), host=args.host, base_port=args.base_port, place=args.place,
-                           serial=args.serial, coordinator=args.coordinator)
+                           serial=args.serial, coordinator=args.coordinator, robot_host=args.robot_host)
     if args.output:
         try:
             Path(args.output).write_text(text)
@@ -73,10 +77,22 @@ def run_serve(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if args.world:
+        from hil.lab.world import EmulatedBench
+        bench = EmulatedBench(description, args.world, host=args.host, base_port=args.base_port).start()
+        try:
+            assert bench.server is not None
+            print(json.dumps({"rig": description.name, "serving": bench.server.urls(), "robot": bench.robot_host,
+                              "logs": {"ur": str(bench.ur_log), "frames": str(bench.frame_log)}}), flush=True)
+            stop.wait()
+        finally:
+            bench.close()
+        return 0
     with Rig.open(description) as rig:
         server = RigServer(description, rig.devices, host=args.host, base_port=args.base_port).start()
         try:
-            print(json.dumps({"rig": description.name, "serving": server.urls()}), flush=True)
+            print(json.dumps({"rig": description.name, "serving": server.urls(), "robot": description.robot.host}),
+                  flush=True)
             stop.wait()
         finally:
             server.close()

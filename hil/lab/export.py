@@ -11,6 +11,7 @@ the place (the rig's name unless given), and each resource's name says which slo
     robot                       NetworkService: the UR controller (RTDE, port 30004)
     hub-port<k>                 USBPowerPort: port k of the ring hub (bench rigs), for `labgrid-client power`
     can                         the CAN adapter: NetworkInterface (socketcan) or RawSerialPort (slcan); bench only
+    emulation                   NetworkService: an emulated bench's scene and faults (`hil lab serve --world`)
 
 `place_commands(...)` are the `labgrid-client` lines that create the place, match the group and set its tags
 (`rig`, `board`, `hil=ring`): the tags say which rig file and which board the place is.
@@ -44,8 +45,10 @@ def place_tags(rig: RigDescription) -> dict[str, str]:
 
 
 def exporter_config(rig: RigDescription, *, host: str, base_port: int, place: str | None = None,
-                    serial: str = "served", coordinator: str = "127.0.0.1:20408") -> str:
-    """The exporter's YAML for `rig` served from `host` (see the module docstring)."""
+                    serial: str = "served", coordinator: str = "127.0.0.1:20408",
+                    robot_host: str | None = None) -> str:
+    """The exporter's YAML for `rig` served from `host` (see the module docstring); `robot_host` overrides the
+    rig file's controller address (an emulated bench's UR emulator on a loopback address of its own)."""
     if serial not in SERIAL_MODES:
         raise InputError(f"--serial {serial}: must be one of {', '.join(SERIAL_MODES)}")
     if serial == "usb" and rig.emulated:
@@ -86,8 +89,10 @@ def exporter_config(rig: RigDescription, *, host: str, base_port: int, place: st
                 resource(name, "NetworkSerialPort", host=host, port=port, speed=baud, protocol="rfc2217")
     resource("sequencer", "NetworkService", address=host, port=layout.sequencer, username="hil")
     resource("ports", "NetworkService", address=host, port=layout.portlist, username="hil")
-    resource("robot", "NetworkService", address=rig.robot.host, port=RTDE_PORT, username="root")
-    if not rig.emulated:
+    resource("robot", "NetworkService", address=robot_host or rig.robot.host, port=RTDE_PORT, username="root")
+    if rig.emulated:
+        resource("emulation", "NetworkService", address=host, port=layout.emulation, username="hil")
+    else:
         for k in range(1, rig.board.hub.ports + 1):
             resource(f"hub-port{k}", "USBPowerPort", match={"sys_name": f"{rig.hub_location}:1.0"}, index=k)
         can = rig.can

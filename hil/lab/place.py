@@ -5,7 +5,8 @@ what is not a location (board, firmware, timing, the arm's speed cap, the CAN mo
 it as a radar ring for reservations; `motion=yes` reserves it for tests that move the arm. Its resources say where
 each device is (see `hil.lab.export`): `slot<k>-cli` and `slot<k>-data` (NetworkSerialPort: the rfc2217:// URL
 the drivers open), `sequencer` and `ports` (NetworkService: the bench host's hidtcp and portlist servers), `robot`
-(NetworkService: the controller's address), optionally `can` and `hub-port<k>` (USBPowerPort). The rig description
+(NetworkService: the controller's address), optionally `can`, `hub-port<k>` (USBPowerPort) and, on an emulated
+place, `emulation` (the scene and faults, `hil.lab.world`). The rig description
 built here is the rig file's with those locations, and `remote` set, so `Rig.open` reaches the devices through the
 place instead of the host's own.
 
@@ -37,6 +38,10 @@ CALL_TIMEOUT_S = 10.0
 POLL_S = 0.2
 RIG_TAG, KIND_TAG, MOTION_TAG = "rig", "hil", "motion"
 MOTION_RESERVED = "yes"
+#: labgrid's client channel options (keepalive as `ClientSession` sets them), on a subchannel pool of its own
+CHANNEL_OPTIONS = [("grpc.keepalive_time_ms", 7500), ("grpc.keepalive_timeout_ms", 10000),
+                   ("grpc.http2.ping_timeout_ms", 10000), ("grpc.http2.max_pings_without_data", 0),
+                   ("grpc.use_local_subchannel_pool", 1)]
 
 
 class PlaceSession:
@@ -66,6 +71,13 @@ class PlaceSession:
         from labgrid.util.proxy import proxymanager
         address = proxymanager.get_grpc_address(self.spec.coordinator, default_port=20408)
         session = ClientSession(address, self._loop)
+        # A channel of its own: grpc shares one connection among a process's channels to the same address, and
+        # the coordinator tells its clients apart by their connection (two sessions in one process would clash).
+        import grpc
+        from labgrid.remote.generated import labgrid_coordinator_pb2_grpc
+        await session.channel.close()
+        session.channel = grpc.aio.insecure_channel(address, options=CHANNEL_OPTIONS)
+        session.stub = labgrid_coordinator_pb2_grpc.CoordinatorStub(session.channel)
         await session.start()
         return session
 
@@ -214,6 +226,7 @@ class PlaceDevices:
     serial_urls: dict[int, str]      # served TCP port -> rfc2217 URL (the place's NetworkSerialPorts)
     serial_paths: dict[str, str]     # a bench host's device path -> rfc2217 URL (ser2net-served USBSerialPorts)
     tags: dict[str, str]
+    emulation: tuple[str, int] | None = None   # an emulated place's scene and fault service (`hil.lab.world`)
 
     def devices(self) -> RigDevices:
         from hil.lab.hidtcp import NetworkHidDevice
@@ -288,7 +301,8 @@ def rig_from_place(session: PlaceSession, place: Any) -> RigDescription:
                 by_path[str(path)] = url(entry)
         ports.append(RadarPorts(slot.index, url(cli), url(data), base.ports(slot.index).serial))
     robot_host, _ = address("robot")
-    remote = PlaceDevices(where, address("sequencer"), address("ports"), by_port, by_path, dict(place.tags))
+    remote = PlaceDevices(where, address("sequencer"), address("ports"), by_port, by_path, dict(place.tags),
+                          address("emulation") if "emulation" in resources else None)
     can = base.can
     if can is not None and "can" in resources:
         entry = resources["can"]

@@ -11,6 +11,7 @@ already take. This module knows Telnet and serial ports, nothing of radars.
 
 from __future__ import annotations
 
+import queue
 import socket
 import threading
 from collections.abc import Callable
@@ -78,7 +79,7 @@ class _Connection:
             while self.alive:
                 data = self.port.read(self.port.in_waiting or 1)
                 if data:
-                    self.write(b"".join(self.manager.escape(data)))
+                    self.write(data.replace(serial.rfc2217.IAC, serial.rfc2217.IAC * 2))   # PortManager.escape
         except (*PORT_ERRORS, ValueError):
             pass
         self.stop()
@@ -171,3 +172,114 @@ class Rfc2217Port:
             for conn in list(self._connections):
                 conn.stop()
         self._thread.join(1.0)
+
+
+class Rfc2217Client(serial.rfc2217.Serial):
+    """pyserial's `rfc2217://` client, its socket read in chunks: pyserial's own queues every received byte on its
+    own, which at a data port's 921600 baud costs the reading process more than the frames' decoding."""
+
+    def open(self) -> None:
+        self._pending = bytearray()
+        self._buffered = 0
+        self._count = threading.Lock()
+        super().open()
+
+    def _put(self, chunk: bytes) -> None:
+        with self._count:
+            self._buffered += len(chunk)
+        self._read_buffer.put(chunk)
+
+    def _telnet_read_loop(self) -> None:
+        IAC, SB, SE = serial.rfc2217.IAC, serial.rfc2217.SB, serial.rfc2217.SE
+        negotiate = (serial.rfc2217.DO, serial.rfc2217.DONT, serial.rfc2217.WILL, serial.rfc2217.WONT)
+        mode, suboption, command = "normal", None, None
+        while self.is_open:
+            try:
+                data = self._socket.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._read_buffer.put(None)
+                return
+            i = 0
+            while i < len(data):
+                if mode == "normal":
+                    j = data.find(IAC, i)
+                    end = len(data) if j < 0 else j
+                    if end > i:
+                        if suboption is not None:
+                            suboption += data[i:end]
+                        else:
+                            self._put(data[i:end])
+                    if j < 0:
+                        break
+                    mode, i = "iac", j + 1
+                    continue
+                byte = data[i:i + 1]
+                i += 1
+                if mode == "iac":
+                    mode = "normal"
+                    if byte == IAC:
+                        if suboption is not None:
+                            suboption += IAC
+                        else:
+                            self._put(IAC)
+                    elif byte == SB:
+                        suboption = bytearray()
+                    elif byte == SE:
+                        self._telnet_process_subnegotiation(bytes(suboption or b""))
+                        suboption = None
+                    elif byte in negotiate:
+                        command, mode = byte, "negotiate"
+                    else:
+                        self._telnet_process_command(byte)
+                else:                                   # the option after DO, DONT, WILL or WONT
+                    self._telnet_negotiate_option(command, byte)
+                    mode = "normal"
+
+    @property
+    def in_waiting(self) -> int:
+        if not self.is_open:
+            raise serial.PortNotOpenError()
+        return self._buffered
+
+    def read(self, size: int = 1) -> bytes:
+        if not self.is_open:
+            raise serial.PortNotOpenError()
+        timeout = serial.Timeout(self._timeout)
+        while len(self._pending) < size:
+            if self._thread is None or not self._thread.is_alive():
+                if self._pending:
+                    break
+                raise serial.SerialException("connection failed (reader thread died)")
+            left = timeout.time_left()
+            try:
+                chunk = self._read_buffer.get(True, left) if left is None or left > 0 else self._read_buffer.get_nowait()
+            except queue.Empty:
+                break
+            if chunk is None:
+                break
+            self._pending += chunk
+            if timeout.expired():
+                break
+        out = bytes(self._pending[:size])
+        del self._pending[:size]
+        with self._count:
+            self._buffered -= len(out)
+        return out
+
+    def reset_input_buffer(self) -> None:
+        super().reset_input_buffer()        # purges the server's buffer and empties the queue
+        with self._count:
+            self._pending.clear()
+            self._buffered = 0
+
+
+def open_client(url: str, **options: object) -> Rfc2217Client:
+    """Open `url` (rfc2217://HOST:PORT[?options]) with the chunked client; pyserial's options and errors."""
+    port = Rfc2217Client(None, **options)
+    port.port = url
+    port.open()
+    return port

@@ -31,10 +31,11 @@ def port_label(label: str, port: str | serial.SerialBase) -> str:
 
 def open_serial(url: str, baud: int, *, timeout_s: float | None, name: str) -> serial.SerialBase:
     """Open `url` at `baud` (8N1, no flow control) with read timeout `timeout_s`, exclusively where the OS can."""
-    # pyserial's rfc2217:// handler refuses a write timeout (its writes wait on the socket, which has its own)
-    write_timeout = {} if url.startswith("rfc2217://") else {"write_timeout": 5.0}
     try:
-        return serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, exclusive=True, **write_timeout)
+        if url.startswith("rfc2217://"):        # a labgrid place's port: pyserial's client, read in chunks
+            from hil.lab.rfc2217 import open_client
+            return open_client(url, baudrate=baud, timeout=timeout_s)
+        return serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, write_timeout=5.0, exclusive=True)
     except ValueError as err:
         raise InputError(f"not a serial port path or pyserial URL: {err}", path=url) from None
     except PORT_ERRORS as err:   # serial.SerialException is an OSError

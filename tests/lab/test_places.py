@@ -1,0 +1,120 @@
+"""A rig as a labgrid place, for real: acquired from another process, booted through its resources, a scenario
+played through it and judged from ground truth, a second client refused while it is held, bad places refused.
+
+One lab (coordinator, bench host, exporter) serves the whole module (`tests/lab/conftest.py`). The module is
+`slow` and keeps to its own xdist group.
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+import socket
+
+import pytest
+
+from hil.lab.place import PlaceSession, held_place
+from hil.lab.spec import parse_place
+from hil.lab.world import PlaceWorld
+from hil.radar.frames import FrameDecoder
+from hil.radar.port import DATA_BAUD, open_serial
+from hil.scenarios.catalog import SCENARIOS
+from hil.scenarios.run import play
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("lab")]
+
+#: The shortest scenario of the catalog: a worker comes in through the door and the stop at the bench holds.
+SCENARIO = "door_to_bench"
+
+
+def holder(lab) -> str | None:
+    session = PlaceSession(parse_place(lab.url))
+    try:
+        return session.place().acquired
+    finally:
+        session.close(release=False)
+
+
+def test_hil_rig_boot_takes_the_ring_from_the_place_and_gives_it_back(lab):
+    done = lab.hil("rig", "boot", "--rig", lab.url, "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert [s["state"] for s in report["slots"]] == ["ok"] * 6, report["slots"]
+    for s in report["slots"]:
+        assert s["cli"].startswith("rfc2217://127.0.0.1:") and s["data"].startswith("rfc2217://127.0.0.1:")
+        assert s["banner"] == "xWR64xx MMW Demo 03.05.00.04"
+    assert holder(lab) is None, "hil rig boot left the place acquired"
+
+
+def test_a_scenario_plays_through_the_place_while_a_second_client_is_refused(lab, tmp_path):
+    with held_place(lab.url) as rig:
+        me = f"{socket.gethostname()}/{getpass.getuser()}"
+        assert holder(lab) == me
+        assert rig.remote is not None and rig.ports(3).cli.startswith("rfc2217://")
+        refused = lab.hil("rig", "boot", "--rig", lab.url, LG_USERNAME="ci-job-2")
+        assert refused.returncode == 1
+        assert f"place {lab.place} is held by {me}" in refused.stderr, refused.stderr
+        assert "Traceback" not in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+
+        world = PlaceWorld(rig, tmp_path, progress=print)
+        try:
+            world.start()
+            assert world.boot is not None and world.boot.ok
+            outcome = play(world, SCENARIOS[SCENARIO])
+        finally:
+            world.close()
+        v = outcome.verdict
+        assert min(outcome.recording.frames.values()) > 20, outcome.recording.frames   # every slot, over RFC 2217
+        assert v.states > 100 and v.mode_at_start == "NORMAL"
+        assert not v.violations, "; ".join(v.problems())
+        seen = [v.mode_at_start] + [m["mode"] for m in v.modes]
+        assert "STOP" in seen and seen[-1] == "STOP", seen
+        assert v.fail_safe, "; ".join(v.problems())
+    assert holder(lab) is None
+
+
+def test_every_slot_streams_frames_over_its_rfc2217_url(lab):
+    with held_place(lab.url) as rig:
+        from hil.bringup import Rig
+        with Rig.open(rig) as ring:
+            assert ring.boot().ok
+            ports = {}
+            try:
+                for slot in rig.board.slots:
+                    with ring.cli(slot.index) as cli:
+                        cli.configure(slot.cfg)
+                    ports[slot.index] = open_serial(rig.ports(slot.index).data, DATA_BAUD, timeout_s=0.5,
+                                                    name=f"slot {slot.index} data")
+                for k, port in ports.items():
+                    decoder = FrameDecoder(name=f"slot {k}")
+                    frames = []
+                    for _ in range(20):
+                        frames += decoder.feed(port.read(8192))
+                        if len(frames) >= 3:
+                            break
+                    assert len(frames) >= 3, f"slot {k}: {decoder.counters}"
+            finally:
+                for port in ports.values():
+                    port.close()
+
+
+def test_a_place_without_its_resources_is_refused_naming_the_resource(lab):
+    lab.client("-p", "partial", "create")
+    lab.client("-p", "partial", "add-match", f"*/{lab.place}/NetworkSerialPort/slot0-cli")
+    lab.client("-p", "partial", "set-tags", "rig=lab-emulated")
+    done = lab.hil("rig", "boot", "--rig", f"place:partial")
+    assert done.returncode == 2
+    assert "place partial" in done.stderr and "no resource 'slot0-data'" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
+    assert lab.client("-p", "partial", "show").stdout.count("acquired: None") == 1
+
+
+def test_no_coordinator_and_no_place_are_one_line_each(lab):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]
+    for rig, words in ((f"labgrid://127.0.0.1:{closed}/{lab.place}", f"no labgrid coordinator answers at 127.0.0.1:{closed}"),
+                       ("place:nowhere", "has no place 'nowhere'")):
+        done = lab.hil("rig", "boot", "--rig", rig)
+        assert done.returncode == 2 and words in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
