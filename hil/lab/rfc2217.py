@@ -11,8 +11,12 @@ already take. This module knows Telnet and serial ports, nothing of radars.
 
 from __future__ import annotations
 
-import queue
+import fcntl
+import os
+import select
 import socket
+import struct
+import termios
 import threading
 from collections.abc import Callable
 
@@ -175,21 +179,34 @@ class Rfc2217Port:
 
 
 class Rfc2217Client(serial.rfc2217.Serial):
-    """pyserial's `rfc2217://` client, its socket read in chunks: pyserial's own queues every received byte on its
-    own, which at a data port's 921600 baud costs the reading process more than the frames' decoding."""
+    """pyserial's `rfc2217://` client with what it receives in a pipe: read in chunks (pyserial's own queues every
+    byte on its own, which at a data port's 921600 baud costs more than decoding the frames) and with a descriptor
+    (`fileno`), so a reader can poll it like a local port. The far end gone closes the pipe: the reader sees EOF."""
 
     def open(self) -> None:
-        self._pending = bytearray()
-        self._buffered = 0
-        self._count = threading.Lock()
-        super().open()
+        self._pipe_r, self._pipe_w = os.pipe()
+        os.set_blocking(self._pipe_r, False)
+        try:
+            super().open()
+        except BaseException:
+            self._close_pipe()
+            raise
 
     def _put(self, chunk: bytes) -> None:
-        with self._count:
-            self._buffered += len(chunk)
-        self._read_buffer.put(chunk)
+        try:
+            os.write(self._pipe_w, chunk)
+        except (OSError, TypeError):
+            pass
 
     def _telnet_read_loop(self) -> None:
+        try:
+            self._read_loop()
+        finally:
+            if self._pipe_w is not None:
+                os.close(self._pipe_w)
+                self._pipe_w = None
+
+    def _read_loop(self) -> None:
         IAC, SB, SE = serial.rfc2217.IAC, serial.rfc2217.SB, serial.rfc2217.SE
         negotiate = (serial.rfc2217.DO, serial.rfc2217.DONT, serial.rfc2217.WILL, serial.rfc2217.WONT)
         mode, suboption, command = "normal", None, None
@@ -198,10 +215,9 @@ class Rfc2217Client(serial.rfc2217.Serial):
                 data = self._socket.recv(65536)
             except socket.timeout:
                 continue
-            except OSError:
-                data = b""
+            except (OSError, AttributeError):
+                return
             if not data:
-                self._read_buffer.put(None)
                 return
             i = 0
             while i < len(data):
@@ -239,42 +255,61 @@ class Rfc2217Client(serial.rfc2217.Serial):
                     self._telnet_negotiate_option(command, byte)
                     mode = "normal"
 
+    def fileno(self) -> int:
+        if not self.is_open:
+            raise serial.PortNotOpenError()
+        return self._pipe_r
+
     @property
     def in_waiting(self) -> int:
         if not self.is_open:
             raise serial.PortNotOpenError()
-        return self._buffered
+        return struct.unpack("I", fcntl.ioctl(self._pipe_r, termios.FIONREAD, b"\0\0\0\0"))[0]
 
     def read(self, size: int = 1) -> bytes:
         if not self.is_open:
             raise serial.PortNotOpenError()
+        out = bytearray()
         timeout = serial.Timeout(self._timeout)
-        while len(self._pending) < size:
-            if self._thread is None or not self._thread.is_alive():
-                if self._pending:
-                    break
-                raise serial.SerialException("connection failed (reader thread died)")
-            left = timeout.time_left()
+        while len(out) < size:
             try:
-                chunk = self._read_buffer.get(True, left) if left is None or left > 0 else self._read_buffer.get_nowait()
-            except queue.Empty:
+                chunk = os.read(self._pipe_r, size - len(out))
+            except BlockingIOError:
+                chunk = None
+            if chunk == b"":                             # EOF: the connection is gone
+                if out:
+                    break
+                raise serial.SerialException("connection failed (the RFC 2217 server went away)")
+            if chunk:
+                out += chunk
+                continue
+            left = timeout.time_left()
+            if left is not None and left <= 0:
                 break
-            if chunk is None:
-                break
-            self._pending += chunk
-            if timeout.expired():
-                break
-        out = bytes(self._pending[:size])
-        del self._pending[:size]
-        with self._count:
-            self._buffered -= len(out)
-        return out
+            select.select([self._pipe_r], [], [], left)
+        return bytes(out)
 
     def reset_input_buffer(self) -> None:
-        super().reset_input_buffer()        # purges the server's buffer and empties the queue
-        with self._count:
-            self._pending.clear()
-            self._buffered = 0
+        super().reset_input_buffer()                     # purges the server's buffer
+        try:
+            while os.read(self._pipe_r, 65536):
+                pass
+        except BlockingIOError:
+            pass
+
+    def close(self) -> None:
+        super().close()
+        self._close_pipe()
+
+    def _close_pipe(self) -> None:
+        for name in ("_pipe_r", "_pipe_w"):
+            fd = getattr(self, name, None)
+            if fd is not None:
+                setattr(self, name, None)
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
 
 
 def open_client(url: str, **options: object) -> Rfc2217Client:

@@ -29,15 +29,11 @@ from hil.lab.server import RigServer
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
 from hil.radar.port import DATA_BAUD, open_serial
-from hil.radar.reader import FrameReader
 from hil.radar.scene import Scene, make_scene
 from hil.rig import RigDescription
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
-from hil.safety.decisions import DecisionLog, log_header
-from hil.safety.path import SafetyPath
-from hil.safety.supervisor import Supervisor
 from hil.scenarios.motion import home
 from hil.scenarios.world import IDLE_SCENE, LOG_DECIMATION, READY_TIMEOUT_S, STATE_HZ, World
 
@@ -190,7 +186,6 @@ class PlaceWorld(World):
             raise InputError("a place world needs a rig from a labgrid place", path=str(description.path))
         super().__init__(description, out_dir, **options)
         self.control: EmulationControl | None = None
-        self.readers: dict[int, FrameReader] = {}
 
     def _start_robot(self) -> None:
         remote = self.description.remote
@@ -225,26 +220,7 @@ class PlaceWorld(World):
             self.data_ports[slot.index] = open_serial(data, DATA_BAUD, timeout_s=0, name=name)
             self.decoders[slot.index] = FrameDecoder(name=name)
 
-    def _new_path(self) -> None:
-        """The world's path, its data ports read by `FrameReader`s: an rfc2217 port has no descriptor to select on."""
-        assert self.link is not None
-        self._stop_readers()
-        supervisor = Supervisor.for_board(self.board, self.arm, self.config)
-        path = SafetyPath(supervisor, self.link, log=DecisionLog(self.decision_log, log_header(supervisor)),
-                          realtime=self.config.realtime.policy("path"), collect_garbage=True)
-        for slot, port in self.data_ports.items():
-            reader = FrameReader(port, label=f"slot {slot} data", decoder=self.decoders[slot], on_frame=path.sink(slot))
-            path.attach_reader(slot, reader)
-            self.readers[slot] = reader.start()
-        self.path = path.start()
-
-    def _stop_readers(self) -> None:
-        for reader in self.readers.values():
-            reader.stop()
-        self.readers = {}
-
     def close(self) -> None:
-        self._stop_readers()
         super().close()
         if self.control is not None:
             self.control.close()
