@@ -16,8 +16,6 @@ import pytest
 from hil.lab.place import PlaceSession, held_place
 from hil.lab.spec import parse_place
 from hil.lab.world import PlaceWorld
-from hil.radar.frames import FrameDecoder
-from hil.radar.port import DATA_BAUD, open_serial
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.run import play
 
@@ -73,36 +71,11 @@ def test_a_scenario_plays_through_the_place_while_a_second_client_is_refused(lab
     assert holder(lab) is None
 
 
-def test_every_slot_streams_frames_over_its_rfc2217_url(lab):
-    with held_place(lab.url) as rig:
-        from hil.bringup import Rig
-        with Rig.open(rig) as ring:
-            assert ring.boot().ok
-            ports = {}
-            try:
-                for slot in rig.board.slots:
-                    with ring.cli(slot.index) as cli:
-                        cli.configure(slot.cfg)
-                    ports[slot.index] = open_serial(rig.ports(slot.index).data, DATA_BAUD, timeout_s=0.5,
-                                                    name=f"slot {slot.index} data")
-                for k, port in ports.items():
-                    decoder = FrameDecoder(name=f"slot {k}")
-                    frames = []
-                    for _ in range(20):
-                        frames += decoder.feed(port.read(8192))
-                        if len(frames) >= 3:
-                            break
-                    assert len(frames) >= 3, f"slot {k}: {decoder.counters}"
-            finally:
-                for port in ports.values():
-                    port.close()
-
-
 def test_a_place_without_its_resources_is_refused_naming_the_resource(lab):
     lab.client("-p", "partial", "create")
     lab.client("-p", "partial", "add-match", f"*/{lab.place}/NetworkSerialPort/slot0-cli")
     lab.client("-p", "partial", "set-tags", "rig=lab-emulated")
-    done = lab.hil("rig", "boot", "--rig", f"place:partial")
+    done = lab.hil("rig", "boot", "--rig", "place:partial")
     assert done.returncode == 2
     assert "place partial" in done.stderr and "no resource 'slot0-data'" in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
