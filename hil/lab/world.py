@@ -184,6 +184,8 @@ class PlaceWorld(World):
     def __init__(self, description: RigDescription, out_dir: str | Path, **options: Any) -> None:
         if description.remote is None:
             raise InputError("a place world needs a rig from a labgrid place", path=str(description.path))
+        # an emulated place's CAN module lives in the bench host's UR emulator, out of this process's reach: RTDE
+        options.setdefault("stop_channel", "rtde")
         super().__init__(description, out_dir, **options)
         self.control: EmulationControl | None = None
 
