@@ -10,9 +10,11 @@ so the path's memory of a vanished person, `person.vanish_hold_s`, is 0.3 s too)
 else differs from `hil demo`.
 
 Prints, with the machine's load beside them:
-- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md), a protective stop's or the slider's 0, whichever
-  the path commanded, and its two parts (last byte -> the path's
-  decision, decision -> arrival: the link's child process and RTDE);
+- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md): each stop's first arrival over the stop channels
+  the world runs (`--stop-channel`, default both), and its two parts (last byte -> the path's decision, decision ->
+  arrival); then each channel's own: on RTDE a protective stop's or the slider's 0 (the link's child process and
+  RTDE), on CAN the Safeguard Stop input going low (the sender thread, the SRDO on the emulated bus, the module and
+  its 5 ms response time), side by side over the same stops;
 - every frame's arrival -> commands handed (target p99 <= 5 ms), split where the time goes: the emulator's write
   -> the path reading it (the port, the scheduler, the interpreter lock), read -> decision started (frames and
   robot states ahead of it), the decision, the hand-over to the link; the path's overruns, kicks the link dropped as
@@ -23,7 +25,8 @@ Prints, with the machine's load beside them:
 `--hogs N` starts N CPU-bound processes at normal priority beside the world; `--no-realtime` runs every role at
 normal scheduling (the safety config's `[realtime]` policies set to `normal`).
 
-    .venv/bin/python bench/bench_stop_latency.py [--seconds S] [--hogs N] [--no-realtime] [--series e|cb3] [--out DIR]
+    .venv/bin/python bench/bench_stop_latency.py [--seconds S] [--hogs N] [--no-realtime] [--series e|cb3]
+        [--stop-channel rtde|can|both] [--out DIR]
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ from procstat import cpu_seconds, start_hogs
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import Scenario
-from hil.scenarios.latency import PROTECTIVE, SLIDER, stop_latencies, summary_ms
+from hil.scenarios.latency import (
+    PROTECTIVE, SAFEGUARD, SLIDER, by_channel_ms, first_arrivals, stop_latencies, summary_ms,
+)
 from hil.scenarios.run import play
 from hil.scenarios.world import World
 
@@ -97,12 +102,15 @@ def main() -> int:
     parser.add_argument("--hogs", type=int, default=0, help="CPU-bound processes beside the world (default 0)")
     parser.add_argument("--no-realtime", action="store_true", help="every role at normal scheduling")
     parser.add_argument("--series", choices=("e", "cb3"), default=None, help="the controller (default: the rig's)")
+    parser.add_argument("--stop-channel", choices=("rtde", "can", "both"), default="both",
+                        help="what carries the stops (default both)")
     parser.add_argument("--out", metavar="DIR", help="keep the logs there (default: a temporary directory)")
     args = parser.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="bench_stop_latency_")
     text = QUICK_UNLOCK + (NO_REALTIME if args.no_realtime else "")
     config = safety_config_from_text(text, "bench: unlock 0.3 s" + (", no real-time" if args.no_realtime else ""))
-    world = World(load_rig(), out, config=config, series=args.series, unlock_after_s=0.3)
+    world = World(load_rig(), out, config=config, series=args.series, unlock_after_s=0.3,
+                  stop_channel=args.stop_channel)
     scenario = Scenario("intrusions", "repeated intrusions", "cell_intrusions", args.seconds, ("NORMAL", "STOP"),
                         "a person stepping into view and out again every 2 s")
     gc_pauses = GcPauses()
@@ -132,7 +140,8 @@ def main() -> int:
             hog.kill()
         world.close()
     rec = outcome.recording
-    samples = stop_latencies(rec.decision_log, rec.frame_log, rec.ur_log, rec.t0, rec.t_end)
+    every_channel = stop_latencies(rec.decision_log, rec.frame_log, rec.ur_log, rec.t0, rec.t_end)
+    samples = first_arrivals(every_channel)
     summary = summary_ms(samples)
     frames = {(f["slot"], f["frame_number"]): f["last_byte_s"] for f in logs.frame_records(rec.frame_log, rec.t0,
                                                                                            rec.t_end)}
@@ -145,9 +154,15 @@ def main() -> int:
     print(f"world up in {boot_s:.1f} s ({world.series}-series), {args.seconds:.0f} s of intrusions, {args.hogs} hogs, "
           f"load average {load_before:.2f} before / {load_after:.2f} after (1 min), {os.cpu_count()} cores")
     print("scheduling: " + ", ".join(f"{role.replace('_', ' ')} {policy}" for role, policy in realtime.items()))
-    print(line("stop: frame's last byte -> stop at the UR", [s.latency_s * 1000 for s in samples]))
+    print(line(f"stop: frame's last byte -> stop at the UR (first of {args.stop_channel})",
+               [s.latency_s * 1000 for s in samples]))
     print(line("  last byte -> the path's decision", [(s.decided_t - s.last_byte_t) * 1000 for s in samples]))
-    print(line("  decision -> stop at the UR (link, RTDE)", [(s.arrived_t - s.decided_t) * 1000 for s in samples]))
+    print(line("  decision -> stop at the UR", [(s.arrived_t - s.decided_t) * 1000 for s in samples]))
+    for channel, what in (("rtde", "link, RTDE"), ("can", "SRDO, module, Safeguard Stop input")):
+        mine = [s for s in every_channel if s.channel == channel]
+        if mine:
+            print(line(f"  on {channel}: last byte -> stop", [s.latency_s * 1000 for s in mine]))
+            print(line(f"    decision -> stop ({what})", [(s.arrived_t - s.decided_t) * 1000 for s in mine]))
     print(line("every frame: arrival -> commands handed", path_ms))
     for name, values in breakdown(rec, frames).items():
         print(line(f"  {name}", values))
@@ -163,9 +178,9 @@ def main() -> int:
                                                                       "radar emulator"))
     print(f"  the emulated world (UR emulator + link child + radars): {100 * emulated:.0f} % of a core")
     v = outcome.verdict
-    kinds = {k: sum(s.kind == k for s in samples) for k in (PROTECTIVE, SLIDER)}
-    print(f"stops decided on a frame: {summary['n']} ({kinds[PROTECTIVE]} protective, {kinds[SLIDER]} by the slider "
-          f"to 0); violations against ground truth: {len(v.violations)}; "
+    kinds = {k: sum(s.kind == k for s in every_channel) for k in (PROTECTIVE, SLIDER, SAFEGUARD)}
+    print(f"stops decided on a frame: {summary['n']} (on RTDE {kinds[PROTECTIVE]} protective, {kinds[SLIDER]} by the "
+          f"slider to 0; on CAN {kinds[SAFEGUARD]} Safeguard Stops); violations against ground truth: {len(v.violations)}; "
           f"frames per radar: {sorted(rec.frames.values())}")
     for x in v.violations[:5]:
         print(f"  violation at {x.t:.3f} s: separation {x.separation_m:.2f} m < S_p {x.s_p_m:.2f} m, arm at "
@@ -174,7 +189,8 @@ def main() -> int:
     print(f"targets: stop p99 <= 10 ms {'met' if summary['p99'] is not None and summary['p99'] <= 10 else 'NOT met'}"
           f", every-frame p99 <= 5 ms {'met' if every <= 5 else 'NOT met'}; logs in {out}")
     with open(os.path.join(out, "bench.json"), "w") as f:
-        json.dump({"stop_ms": summary, "every_frame_p99_ms": every, "overruns": overruns, "cpu": cpu,
+        json.dump({"stop_ms": summary, "stop_ms_by_channel": by_channel_ms(every_channel),
+                   "stop_channel": args.stop_channel, "every_frame_p99_ms": every, "overruns": overruns, "cpu": cpu,
                    "realtime": realtime, "violations": [x.__dict__ for x in v.violations], "hogs": args.hogs,
                    "t0": rec.t0}, f, indent=2)
     return 0

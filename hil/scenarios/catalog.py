@@ -211,12 +211,13 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),
-    *(Scenario(f"can_{name}", f"CAN channel fault: {name.replace('_', ' ')}", "cell_far_walker", 2.5,
-               ("NORMAL", "STOP"), final_mode="STOP", faults=(
+    *(Scenario(f"can_{name}", f"CAN channel fault: {name.replace('_', ' ')}", "cell_far_walker", 2.0,
+               ("NORMAL", "STOP"), faults=(
                    Fault(0.3, "can", name, safe_state="safeguard", deadline_s=0.3 if why is _NEXT_PAIR else 0.1,
                          why=why),), shows=(
                    f"{what}: the safety I/O module takes its safe state and the arm its Safeguard Stop, and it "
-                   "stays there until the fault is gone and the host asks for the reset."))
+                   "stays there until the host asks for the reset, which the module takes only once the fault is "
+                   "gone."))
       for name, what, why in _CAN_FAULTS),
 )}
 

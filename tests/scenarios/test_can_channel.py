@@ -2,8 +2,8 @@
 deadline and holds until the host asks for the reset, and a person's stop reaches the robot on the CAN channel.
 
 Judged from the UR emulator's log (its safety input lines, its arm), not from the path's own records. The world
-here runs both channels (`hil demo`'s default); test_scenarios.py plays the catalog on RTDE alone, and `make
-test-channels` plays both modules on each channel. Skipped when the world runs on RTDE alone.
+here stops on CAN alone; test_scenarios.py plays the catalog on RTDE alone, test_demo.py runs `hil demo` on both
+(its default), and `make test-channels` plays both modules on each channel. Skipped on RTDE alone.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from .test_scenarios import played, window_decisions
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
 
-STOP_CHANNEL = "both"                                 # this module's world (conftest.py)
+STOP_CHANNEL = "can"                                  # this module's world (conftest.py)
 
 #: A Safeguard Stop is a Stop Category 2: the arm brakes along its path (up to ~0.5 s from full speed) first.
 STOP_SETTLE_S = 0.6
