@@ -40,7 +40,7 @@ from typing import Any
 
 from hil.errors import DeviceTimeout, HilError
 from hil.realtime import ThreadPolicy
-from hil.robot.modes import RobotMode, RobotStatusBits, SafetyMode
+from hil.robot.modes import RobotMode, RobotStatusBits, RuntimeState, SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
 
 DASHBOARD_PORT = 29999
@@ -609,7 +609,10 @@ class _Child:
                     self.report("command", id=ident, name=name, args=list(args), t_enqueued=enqueued,
                                 t_sent=None, t_done=time.monotonic(), ok=True, note="arm at standstill")
                     return True
-                control = self._control_ready(now)
+                if name == "kick_watchdog" and self.control is not None and self._paused():
+                    control = self.control    # a paused script (a Safeguard Stop) keeps its watchdog: feed it
+                else:
+                    control = self._control_ready(now)
                 if control is None:
                     restarting = self.restarting_since is not None and now - self.restarting_since < 5.0
                     connecting = (self.control is None and not self.link_down and self._robot_ready()
@@ -637,6 +640,10 @@ class _Child:
         self.report("command", id=ident, name=name, args=list(args), t_enqueued=enqueued, t_sent=sent,
                     t_done=time.monotonic(), ok=bool(ok))
         return True
+
+    def _paused(self) -> bool:
+        s = self.state
+        return s is not None and s["runtime_state"] in (RuntimeState.PAUSING, RuntimeState.PAUSED)
 
     def _robot_moving(self) -> bool:
         s = self.state

@@ -115,6 +115,27 @@ def test_watchdog_stops_the_program_without_kicks(ur_emulator, link):
     assert emulator_events(ur_emulator, "program", action="stopped", reason="watchdog")
 
 
+def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emulator, link):
+    wait_for(lambda: running(link), 15.0, "the control script")
+    link.set_watchdog(10.0)
+
+    def kick_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            link.kick_watchdog()
+            time.sleep(0.03)
+
+    kick_for(0.3)
+    ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)          # the safety I/O module's outputs low
+    wait_for(lambda: link.state().safety_mode == SafetyMode.SAFEGUARD_STOP, 5.0, "the Safeguard Stop")
+    kick_for(1.0)                                                           # ten watchdog periods, paused
+    ur_emulator.safety_inputs(safeguard_a=True, safeguard_b=True)           # automatic reset
+    wait_for(lambda: link.state().safety_mode == SafetyMode.NORMAL, 5.0, "the end of the Safeguard Stop")
+    kick_for(0.3)
+    assert link.state().program_running
+    assert not emulator_events(ur_emulator, "program", action="stopped", reason="watchdog")
+
+
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
     ur_emulator.stall(3.0)
     wait_for(link.is_stale, 5.0, "the link to go stale")
