@@ -46,10 +46,13 @@ def test_a_can_channel_fault_ends_in_safeguard_stop_until_the_reset(world, judge
     assert SafetyMode.SAFEGUARD_STOP in set(states.safety_mode.tolist())
 
 
-def test_a_stop_for_a_person_reaches_the_robot_on_the_can_channel(world, judge):
+def test_a_stop_reaches_the_robot_on_the_can_channel(world, judge):
     outcome = played(world, judge, "pass_by_1m")
-    by_channel = outcome.latency_by_channel_ms()
-    print(f"stop latency by channel: {by_channel}")
-    assert by_channel["can"]["n"] >= 1, "no STOP demanded on CAN reached the Safeguard Stop input"
-    stops = [r for r in window_decisions(outcome) if r["mode"] == "STOP"]
-    assert any(c["kind"] == "demand" and c["value"] == "STOP" for r in stops for c in r["commands"])
+    rec = outcome.recording
+    print(f"stop latency by channel: {outcome.latency_by_channel_ms()}")    # only stops decided on a frame count
+    demanded = [r["t"] for r in window_decisions(outcome)
+                if any(c["kind"] == "demand" and c["value"] == "STOP" for c in r["commands"])]
+    assert demanded, "the path never demanded STOP on CAN"
+    arrivals = [t for t, what in logs.stop_arrivals(rec.ur_log, rec.t0, rec.t_end) if what == logs.SAFEGUARD_STOP]
+    assert any(t >= demanded[0] for t in arrivals), "the STOP demanded on CAN never reached the Safeguard Stop input"
+    assert not any(c["kind"] == "protective_stop" for r in window_decisions(outcome) for c in r["commands"])
