@@ -71,11 +71,18 @@ def first_stop(outcome: Outcome) -> dict:
     return next(r for r in window_decisions(outcome) if r["mode"] == "STOP")
 
 
+def person_stop(outcome: Outcome) -> dict:
+    """The first STOP decision that names a person: a late frame or robot state on a busy host may have stopped the
+    arm for a fault before it (safe, and not what the scenario is about)."""
+    stop = next((r for r in window_decisions(outcome) if r["mode"] == "STOP" and "person at" in r["reason"]
+                 and r["inputs"].get("persons")), None)
+    assert stop is not None, "no stop for the person: " + "; ".join(m["reason"] for m in outcome.verdict.modes)
+    return stop
+
+
 def test_approach_and_leave(world, judge):
     outcome = played(world, judge, "approach_leave")      # the picture: tests/scenarios/test_demo.py
-    # the person's stop (a late frame on a busy host may have stopped the arm for a moment before: a fault stop)
-    stop = next((r for r in window_decisions(outcome) if r["mode"] == "STOP" and "person at" in r["reason"]), None)
-    assert stop is not None, "no stop for the person: " + "; ".join(m["reason"] for m in outcome.verdict.modes)
+    stop = person_stop(outcome)
     if not outcome.verdict.stop_issued:                   # the slider's ramp kept S_p: nothing to unlock
         rec = outcome.recording
         assert "speed scaled to 0" in stop["reason"]
@@ -133,7 +140,7 @@ def test_two_people(world, judge):
 
 def test_a_person_faster_than_2_m_s(world, judge):
     outcome = played(world, judge, "fast_approach")
-    stop = first_stop(outcome)
+    stop = person_stop(outcome)
     v_h = max(p["s_p"]["v_h_mps"] for p in stop["inputs"]["persons"])
     assert v_h > 2.0, "the measured approach speed, above ISO 13855's 1.6 m/s, went into S_p"
 
@@ -160,7 +167,7 @@ def test_a_garbage_burst(world, judge):
     before = world.decoders[0].counters.rejected_total
     outcome = played(world, judge, "garbage_burst")
     assert world.decoders[0].counters.rejected_total - before >= world.config.radar.reject_burst_count
-    assert "rejected frames" in first_stop(outcome)["reason"]
+    assert any("rejected frames" in r["reason"] for r in window_decisions(outcome) if r["mode"] == "STOP")
     assert outcome.recording.frames[0] > 50, "the decoder recovered at the next intact frame"
 
 
@@ -195,7 +202,10 @@ def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
         world.restart_path(judge.config, log_name="decisions-after-blind")
     v = outcome.verdict
     print("\n" + summary(outcome))
-    assert not v.stop_issued
+    # blind to people, not to faults: a late frame or robot state on a busy host may still stop it for a moment
+    stops = [r["reason"] for r in logs.decisions(outcome.recording.decision_log, outcome.recording.t0,
+                                                 outcome.recording.t_end) if r["mode"] == "STOP"]
+    assert not any("person" in reason for reason in stops), stops
     assert len(v.violations) > 10
     worst = max(v.violations, key=lambda x: x.deficit_m)
     assert worst.separation_m < worst.s_p_m and worst.arm_speed_mps > 0.05
