@@ -124,9 +124,11 @@ def test_stopj_stops_the_arm_inside_the_stopping_data(ur_emulator, clients, ur_s
     assert issued <= arrived
     after = [s for s in states(ur_emulator, arrived)]
     moving = [s for s in after if max(abs(v) for v in s["qd"]) > 0]
+    # the ramp runs on the controller's clock: a busy host logs its periods late, so host time would overstate it
+    braking_from = after[0]["timestamp"]
     for s in moving:
         for qd, limit in zip(s["qd"], arm.joint_max_speed_rad_s):
-            assert abs(qd) <= monitored_fraction(s["t"] - arrived) * limit + 1e-9
+            assert abs(qd) <= monitored_fraction(s["timestamp"] - braking_from) * limit + 1e-9
     end = next(s for s in after if max(abs(v) for v in s["qd"]) == 0)
     travelled = math.dist(end["tcp"][:3], after[0]["tcp"][:3])
     assert travelled <= stopping_distance_m(speed)
