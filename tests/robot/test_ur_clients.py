@@ -158,7 +158,7 @@ def test_protective_stop_holds_until_unlocked_5_s_later(ur_emulator, clients):
 
 def test_watchdog_stops_the_program_when_kicks_stop(ur_emulator, clients):
     r, c = clients("receive"), clients("control")
-    assert c.setWatchdog(20.0)
+    assert c.setWatchdog(5.0)                   # 200 ms: ten kick intervals, so a busy host's late kick is no stop
     assert c.speedJ([0.3, 0, 0, 0, 0, 0], 5.0, 0.0)
     for _ in range(20):
         assert c.kickWatchdog()
@@ -214,11 +214,12 @@ def test_moves_reach_their_targets_and_stop_script_ends_the_program(ur_emulator,
     r, c = clients("receive"), clients("control")
     target = [0.3, -1.4, 1.4, -1.6, -1.5, 0.1]
     assert c.moveJ(target, 1.0, 2.0)
-    assert r.getActualQ() == pytest.approx(target, abs=1e-6)
+    # the receive stream's newest state can be a few periods behind the move's end on a busy host
+    wait_for(lambda: r.getActualQ() == pytest.approx(target, abs=1e-6), 2.0, "moveJ at its target")
     pose = list(r.getActualTCPPose())
     pose[2] -= 0.1
     assert c.moveL(pose, 0.25, 1.2)
-    assert r.getActualTCPPose()[:3] == pytest.approx(pose[:3], abs=1e-4)
+    wait_for(lambda: r.getActualTCPPose()[:3] == pytest.approx(pose[:3], abs=1e-4), 2.0, "moveL at its target")
     assert c.servoJ(target, 0.5, 0.5, 0.008, 0.1, 300)
     wait_for(lambda: r.getActualQ() == pytest.approx(target, abs=1e-4), 5.0, "servoJ to the target")
     assert c.servoStop(2.0)

@@ -186,11 +186,17 @@ class RtdeSession:
             return []
         out = []
         for sub in list(self.outputs.values()):
-            if tick >= sub.next_tick:
-                out.append(rtde.encode_data(sub.recipe, values, with_recipe_id=self.protocol >= 2))
-                sub.next_tick += sub.every_ticks
-                if sub.next_tick <= tick:           # late, or just started: count on from now, never burst
-                    sub.next_tick = tick + sub.every_ticks
+            if tick < sub.next_tick:
+                continue
+            if sub.next_tick == -math.inf:          # just started: send now and count from here
+                sub.next_tick = tick
+            late = tick - sub.next_tick
+            if late >= 1.0:                         # its period was skipped (a busy host): the next one on the
+                sub.next_tick += math.ceil(late / sub.every_ticks) * sub.every_ticks    # grid, never off it
+                if tick < sub.next_tick:
+                    continue
+            out.append(rtde.encode_data(sub.recipe, values, with_recipe_id=self.protocol >= 2))
+            sub.next_tick += sub.every_ticks
         return out
 
 
