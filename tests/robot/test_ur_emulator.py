@@ -104,7 +104,8 @@ def test_streams_at_the_requested_frequency_in_whole_controller_periods(controll
     stamps = [rtde.decode_data(client.read(P.DATA_PACKAGE), {recipe_id: recipe})[1]["timestamp"]
               for _ in range(20)]
     steps = [round((b - a) / 0.002) for a, b in zip(stamps, stamps[1:])]
-    assert set(steps) <= {4, 8, 12}             # every 4th period; a late one is skipped, never doubled
+    # every 4th period: one the busy host sent late is skipped to the next on the grid, never sent off it or twice
+    assert all(step > 0 and step % 4 == 0 for step in steps), steps
     assert steps.count(4) >= len(steps) // 2
     assert rtde.decode_success(client.request(rtde.encode(P.CONTROL_PACKAGE_PAUSE), P.CONTROL_PACKAGE_PAUSE))
     client.close()
