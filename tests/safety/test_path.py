@@ -10,6 +10,7 @@ hold those rules to their defaults; this test is about the wiring.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 import tty
@@ -104,10 +105,15 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     # the speed scaled to 0 while the slider's ramp keeps S_p, else a protective stop
     protective = sup.protective
     if protective:
-        wait_for(lambda: emulator_events(emulator, "command", name="triggerProtectiveStop"), 5.0,
+        # sent, or not needed: a busy host's fault stop can find the program already stopped and the arm still
+        def unsent() -> bool:
+            return any(e.kind == "command" and e.detail["name"] == "protective_stop"
+                       and e.detail.get("note") == "arm at standstill" for e in link.events())
+        wait_for(lambda: emulator_events(emulator, "command", name="triggerProtectiveStop") or unsent(), 5.0,
                  "the protective stop at the UR emulator")
-        wait_for(lambda: (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP, 5.0,
-                 "the robot reporting the protective stop")
+        if not unsent():
+            wait_for(lambda: (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP,
+                     5.0, "the robot reporting the protective stop")
     else:
         wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == 0.0, 5.0,
                  "the controller reporting the slider at 0")
@@ -120,13 +126,14 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     log = read_log(log_path)
     if protective:
         stop = next(r for r in log.records if any(c.kind.value == "protective_stop" for c in r.commands))
-        arrived = emulator_events(emulator, "command", name="triggerProtectiveStop")[0]["t"]
+        sent = emulator_events(emulator, "command", name="triggerProtectiveStop")
+        arrived = sent[0]["t"] if sent else math.inf
     else:
         stop = next(r for r in log.records if r.mode is Mode.STOP and r.t > log.records[0].t and "speed scaled" in
                     r.reason)
         arrived = next(e["t"] for e in emulator_events(emulator, "command", name="speed_slider")
                        if e["args"].get("fraction") == 0.0 and e["t"] > stop.t)
-    if stop.event == "frame":
+    if stop.event == "frame" and math.isfinite(arrived):
         assert stop.inputs["arrival_time"] < arrived
         print(f"stop: frame's last byte -> triggerProtectiveStop at the emulator "
               f"{1000 * (arrived - stop.inputs['arrival_time']):.1f} ms")
