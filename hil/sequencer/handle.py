@@ -1,9 +1,9 @@
 """What a host's `hid.device` handle does over an emulated sequencer: hidapi's methods and its failure modes.
 
-`open` / `open_path` raise `OSError('open failed')` when nothing matches; `write` takes hidapi's report id 0 and the
-report and answers -1 with `error()` set when the device is gone or the id is wrong; `read` waits on the handle's
-inbox (or not, after `set_nonblocking(1)`) and raises `OSError('read error')` once the device is gone; every method
-of a closed handle raises `ValueError('not open')`. Whoever stands behind it (the Python model, the firmware under
+`open` / `open_path` raise `OSError('open failed')` when nothing matches. `write` takes hidapi's report id 0 and
+the report; it returns -1, with the reason in the handle's error string, when the device is gone or the id is wrong.
+`read` waits on the handle's inbox (it returns at once after `set_nonblocking(1)`) and raises
+`OSError('read error')` once the device is gone. Every method of a closed handle raises `ValueError('not open')`. Whoever stands behind it (the Python model, the firmware under
 simavr) supplies the four hooks: whether it is on the bus, whether it matches a VID/PID/serial, sending one report,
 and its three strings; it hands reports back with `_deliver` and says it went away with `_lost`.
 """
