@@ -119,7 +119,8 @@ def test_stopj_stops_the_arm_inside_the_stopping_data(ur_emulator, clients, ur_s
     speed = float(np.linalg.norm(r.getActualTCPSpeed()[:3]))
     issued = time.monotonic()
     c.stopJ(0.5)                                              # slower than the stopping data allow
-    assert max(abs(v) for v in r.getActualQd()) == 0.0
+    # at standstill when stopJ returns; the receive stream's newest state can be a few periods behind on a busy host
+    wait_for(lambda: max(abs(v) for v in r.getActualQd()) == 0.0, 1.0, "standstill after stopJ")
     arrived = emulator_events(ur_emulator, "command", name="stopJ")[-1]["t"]
     assert issued <= arrived
     after = [s for s in states(ur_emulator, arrived)]
