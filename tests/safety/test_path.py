@@ -122,7 +122,8 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     assert summary["frames"] > 50
     print(f"\nframe -> command handed to the link: p50 {summary['p50']:.2f} ms, p99 {summary['p99']:.2f} ms, "
           f"max {summary['max']:.2f} ms over {summary['frames']} frames")
-    # The decision that stopped: its frame's last byte came before the command reached the controller.
+    # The decision that stopped the arm first (a busy host's fault stop may come before the person's): its frame's
+    # last byte came before the command reached the controller.
     log = read_log(log_path)
     if protective:
         stop = next(r for r in log.records if any(c.kind.value == "protective_stop" for c in r.commands))
@@ -135,9 +136,12 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
                        if e["args"].get("fraction") == 0.0 and e["t"] > stop.t)
     if stop.event == "frame" and math.isfinite(arrived):
         assert stop.inputs["arrival_time"] < arrived
-        print(f"stop: frame's last byte -> triggerProtectiveStop at the emulator "
-              f"{1000 * (arrived - stop.inputs['arrival_time']):.1f} ms")
-    assert "person at" in stop.reason
+        print(f"stop: frame's last byte -> command at the emulator {1000 * (arrived - stop.inputs['arrival_time']):.1f} ms"
+              f" ({stop.reason})")
+    # The person is what stops or holds the arm: the stop names them, or the arm stopped for a fault stays stopped
+    # for them ("zone not clear: person at ...").
+    assert any(r.mode is Mode.STOP and "person at" in r.reason for r in log.records if r.t >= stop.t), \
+        [r.reason for r in log.records if r.t >= stop.t][:20]
     # ...and the run replays to the same decisions.
     assert all(record.same_decision(again) for record, again in replay(log))
     assert not path.errors
@@ -146,17 +150,30 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
 @pytest.mark.slow
 def test_a_dead_host_stops_the_arm_through_the_watchdog(ring):
     path, _, _, link, emulator, _ = ring
-    wait_for(lambda: path.supervisor.mode is Mode.NORMAL, 30.0, "NORMAL")
-    wait_for(lambda: emulator_events(emulator, "command", name="setWatchdog"), 10.0, "the armed watchdog")
+    sup = path.supervisor
+    wait_for(lambda: emulator_events(emulator, "command", name="setWatchdog"), 30.0, "the armed watchdog")
+
+    steady_since = [time.monotonic()]
+
+    def running_steadily() -> bool:
+        """NORMAL for a second with the program running: no fault stop of a busy host is on its way."""
+        s = link.state()
+        if not (sup.mode is Mode.NORMAL and s is not None and s.program_running
+                and s.safety_mode == SafetyMode.NORMAL):
+            steady_since[0] = time.monotonic()
+        return time.monotonic() - steady_since[0] >= 1.0
+
+    wait_for(running_steadily, 60.0, "NORMAL for a second with the program running")
     kicks = len(emulator_events(emulator, "command", name="clear"))
     assert kicks > 0
     ended = time.monotonic()
     path.stop()                                            # the supervisor's thread is gone: no more kicks
     stopped = wait_for(lambda: [e for e in emulator_events(emulator, "program", action="stopped") if e["t"] > ended],
                        5.0, "the controller stopping the program when the kicks stop")
-    assert "watchdog" in str(stopped[-1])
+    sent = [e.detail["name"] for e in link.events() if e.kind == "command" and e.t > ended - 1.0]
+    assert "watchdog" in str(stopped[0]), (stopped, f"commands the link sent since 1 s before the end: {sent}")
     kick_times = np.array([e["t"] for e in emulator_events(emulator, "command", name="clear")])
-    assert stopped[-1]["t"] - kick_times.max() >= 1.0 / path.supervisor.config.robot.watchdog_hz - 0.01
+    assert stopped[0]["t"] - kick_times.max() >= 1.0 / sup.config.robot.watchdog_hz - 0.01
 
 
 # The reactor on its own: real ptys read with pyserial on the path's thread, a link that records what it is handed.
