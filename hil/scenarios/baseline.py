@@ -11,7 +11,10 @@ The baseline (`TwoFieldScanner`) is what an integrator fits today (`shared/refer
 laser scanner whose fields are fixed shapes around the arm's working area (the floor footprint of every capsule
 of the arm over its whole programmed path), measuring the person's legs in its scan plane, with
 
-- a warning field at S_p(full speed): inside it the arm runs at a fixed reduced speed;
+- a warning field at S_p(full speed), and at least so far beyond the protective field that a person crossing it at
+  K has not reached the protective field before the arm has slowed to the reduced speed (T_r plus the controller's
+  ramp from full to reduced speed: the reference's rule for the warning field): inside it the arm runs at a fixed
+  reduced speed;
 - a protective field at S_p(reduced speed): inside it a protective stop, held until the field is clear and the UR
   allows the unlock (5 s after the stop), then the arm restarts at the speed the warning field allows.
 
@@ -36,7 +39,7 @@ from hil.radar.scene import Scene
 from hil.robot.emulator.arm import Arm
 from hil.robot.kinematics import ArmModel
 from hil.robot.modes import SafetyMode
-from hil.robot.stopping import stopping_distance_m, stopping_time_s
+from hil.robot.stopping import slider_ramp_time_s, stopping_distance_m, stopping_time_s
 from hil.safety.config import SafetyConfig
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
@@ -74,7 +77,8 @@ class Fields:
 
 
 def size_fields(config: SafetyConfig, t_r_s: float, scanner: TwoFieldScanner = TwoFieldScanner()) -> Fields:
-    """S = K (T_r + T_s) + v T_r + B + C + Z + Z_r at full speed (warning) and at the reduced speed (protective)."""
+    """S = K (T_r + T_s) + v T_r + B + C + Z + Z_r at the reduced speed (protective) and at full speed (warning),
+    the warning field widened where needed to protective + K (T_r + the ramp from full to reduced speed)."""
     full = config.robot.max_speed_mps
     reduced = min(scanner.reduced_speed_mps, full)
     category = config.distance.stop_category
@@ -84,7 +88,9 @@ def size_fields(config: SafetyConfig, t_r_s: float, scanner: TwoFieldScanner = T
                 + stopping_distance_m(v, category=category, speed_limit_mps=full) + config.distance.intrusion_m
                 + scanner.tolerance_m + config.distance.robot_uncertainty_m)
 
-    return Fields(s(full), s(reduced), reduced / full, t_r_s)
+    protective = s(reduced)
+    slowing_s = t_r_s + slider_ramp_time_s(1.0, reduced / full)
+    return Fields(max(s(full), protective + scanner.approach_mps * slowing_s), protective, reduced / full, t_r_s)
 
 
 @dataclass

@@ -230,11 +230,14 @@ def standing_at(tmp_path, distance_m: float | None, duration_s: float = 4.0, *, 
                      tmp_path / "ur.jsonl", tmp_path / "frames.jsonl")
 
 
-def test_the_scanner_fields_are_s_p_at_full_and_at_reduced_speed_by_hand():
+def test_the_scanner_fields_are_s_p_at_reduced_speed_and_the_slowdown_before_it_by_hand():
     f = size_fields(CONFIG, 0.1)
-    # B(1 m/s) = 1 x (0.524 - 0.5) + 0.5 x 1 x 0.5 = 0.274 m; B(0.25 m/s) = 0.25 x 0.399 + 0.5 x 0.25 x 0.125
-    assert f.warning_m == pytest.approx(1.6 * 0.624 + 1.0 * 0.1 + 0.274 + 0.85 + 0.1 + 0.05)
+    # B(0.25 m/s) = 0.25 x 0.399 + 0.5 x 0.25 x 0.125
     assert f.protective_m == pytest.approx(1.6 * 0.624 + 0.25 * 0.1 + 0.115375 + 0.85 + 0.1 + 0.05)
+    # S_p(full) = 1.6 x 0.624 + 1.0 x 0.1 + B(1 m/s) 0.274 + 0.85 + 0.1 + 0.05 = 2.3724 m is not enough: a person at
+    # 1.6 m/s crosses it in T_r 0.1 s + the ramp from 1.0 to 0.25 (0.375 s) before the arm is at the reduced speed
+    assert f.warning_m == pytest.approx(f.protective_m + 1.6 * (0.1 + 0.375))
+    assert f.warning_m > 1.6 * 0.624 + 1.0 * 0.1 + 0.274 + 0.85 + 0.1 + 0.05
     assert f.reduced_fraction == pytest.approx(0.25)
 
 

@@ -191,9 +191,12 @@ def test_a_working_cell(world, judge, name):
 
 
 def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
-    """Blind the path on purpose (it ignores every point beyond 1 cm): the arm keeps working while the person walks
-    up to it, and the ground truth must say so."""
-    blind = safety_config_from_text("[radar]\nmax_range_m = 0.01\n", "blind.toml")
+    """Blind the path on purpose (it ignores every point beyond 1 cm, and a busy host's late frames and robot states
+    stay within limits ten times the defaults): the arm keeps working while the person walks up to it, and the
+    ground truth must say so."""
+    blind = safety_config_from_text("[radar]\nmax_range_m = 0.01\nlost_after_periods = 15\n\n"
+                                    "[robot]\nstate_max_age_s = 1.0\n\n[reaction]\ndeadline_ms = 1000\n\n"
+                                    "[speed]\ndetection_range_m = 12.0\n", "blind.toml")
     world.restart_path(blind, log_name="blinded")
     try:
         walk_in = dataclasses.replace(SCENARIOS["approach_leave"], duration_s=3.0)
@@ -202,7 +205,6 @@ def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
         world.restart_path(judge.config, log_name="decisions-after-blind")
     v = outcome.verdict
     print("\n" + summary(outcome))
-    # blind to people, not to faults: a late frame or robot state on a busy host may still stop it for a moment
     stops = [r["reason"] for r in logs.decisions(outcome.recording.decision_log, outcome.recording.t0,
                                                  outcome.recording.t_end) if r["mode"] == "STOP"]
     assert not any("person" in reason for reason in stops), stops
