@@ -17,7 +17,9 @@ stop, a reconnect) and re-arms the watchdog it was given.
 
 Dead links: when no new state has come for `reconnect_after_s`, or ur_rtde's receive thread died (it does after
 2.5 s without data), the child reconnects. If a control interface it dropped comes back by itself and keeps the
-RTDE input registers (the controller then refuses a new one), the child exits so that they are freed. A supervisor
+RTDE input registers (the controller then refuses a new one), the child exits so that they are freed. The IO
+interface is connected afresh after a dead link (its writes into a dead socket report success), and slider writes
+wait for it. A supervisor
 thread in the parent restarts the child when it exits or stops beating for `hang_after_s` (a ur_rtde call that
 never returns); commands not yet sent move to the new child, except speedJ and watchdog kicks, which must never be
 replayed late.
@@ -453,7 +455,7 @@ class _Child:
                 self.report("connected", interface="dashboard")
             except RuntimeError as err:
                 self._failed("dashboard", now, err)
-        if self.io is None and self._due("io", now):
+        if self.io is None and not self.link_down and self._due("io", now):
             try:
                 self.io = rtde_io.RTDEIOInterface(self.host)
                 self.report("connected", interface="io")
@@ -500,6 +502,7 @@ class _Child:
                         reason="receive thread ended" if not connected else
                         f"no new state for {now - self.last_new_state:.2f} s")
             self._drop_control()
+            self._drop_io()
         # ur_rtde's getters and reconnect() are touched again only once a pure-Python probe sees the stream: its
         # reconnect() waits for data without a deadline, and reading a receive thread that is tearing down is unsafe
         if not self._due("probe", now) or not _stream_alive(self.host):
@@ -534,6 +537,17 @@ class _Child:
         self.retired.append(control)             # ur_rtde's destructor is slow: left for the process's exit
         self.restarting_since = None
         self.report("disconnected", interface="control", reason="the state stream is down")
+
+    def _drop_io(self) -> None:
+        """The state stream is gone: the IO interface's connection to the same controller is presumed gone too.
+        ur_rtde's IO writes into a dead socket report success (printing "write: Broken pipe"), so slider writes
+        would be lost without a word; it is connected afresh once the link is back, and slider writes wait for it."""
+        io, self.io = self.io, None
+        if io is None:
+            return
+        threading.Thread(target=_quietly_disconnect, args=(io,), daemon=True).start()
+        self.retired.append(io)
+        self.report("disconnected", interface="io", reason="the state stream is down")
 
     def _publish(self, r: Any) -> None:
         timestamp = r.getTimestamp()
@@ -596,6 +610,8 @@ class _Child:
             return True
         try:
             if name == "set_speed_fraction":
+                if self.io is None and now - enqueued < 10.0:
+                    return False                  # kept: sent once the IO interface is (back) up
                 ok = self._io().setSpeedSlider(args[0])
             elif name == "unlock_protective_stop":
                 self._dashboard().unlockProtectiveStop()

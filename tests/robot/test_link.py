@@ -166,6 +166,25 @@ def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emul
     link.stop(10.0)
 
 
+def test_slider_writes_reach_the_controller_after_its_rtde_connections_closed(ur_emulator, link):
+    """A closed RTDE connection leaves ur_rtde's IO interface writing into a dead socket while it reports success:
+    the link connects it afresh with the state stream, and a slider write made meanwhile is sent then."""
+    link.wait_for_state()
+    link.set_speed_fraction(0.5)
+    wait_for(lambda: emulator_events(ur_emulator, "command", name="speed_slider"), 10.0, "the first slider write")
+    ur_emulator.drop("rtde")
+    ur_emulator.stall(0.5)                    # down long enough for the child to see it (a pulled cable)
+    wait_for(link.is_stale, 5.0, "the link to go stale")
+    link.set_speed_fraction(0.3)
+    wait_for(lambda: not link.is_stale(), 15.0, "fresh state after the drop")
+    wait_for(lambda: [e for e in emulator_events(ur_emulator, "command", name="speed_slider")
+                      if e["args"].get("fraction") == pytest.approx(0.3)], 15.0,
+             lambda: f"the slider write made while the link was down; the link said {link.events()}")
+    link.set_speed_fraction(0.7)
+    wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == pytest.approx(0.7), 10.0,
+             lambda: f"the controller at the slider 0.7; the link said {link.events()}")
+
+
 def test_a_dead_child_is_replaced(ur_emulator, link):
     old = link.child_pid
     os.kill(old, signal.SIGKILL)
