@@ -6,6 +6,7 @@ what is wrong with it, so every command reports unreadable input the same way (e
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from hil.errors import InputError
@@ -27,3 +28,14 @@ def read_text(path: str | Path, kind: str = "text") -> str:
     except UnicodeDecodeError as err:
         raise InputError(f"not UTF-8 text (byte 0x{raw[err.start]:02x} at offset {err.start})",
                          path=str(path)) from None
+
+
+def write_output(text: str, path: str | None) -> None:
+    """`text` to the file at `path` (a command's `-o FILE`), or to stdout when there is none."""
+    if not path:
+        sys.stdout.write(text)
+        return
+    try:
+        Path(path).write_text(text)
+    except OSError as err:
+        raise InputError(f"cannot write: {err.strerror or err}", path=path) from None

@@ -14,10 +14,10 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from hil.cli import CommandTree
 from hil.errors import InputError
+from hil.textfile import write_output
 
 MARKS = {"pass": "ok  ", "warn": "WARN", "fail": "FAIL"}
 
@@ -51,13 +51,7 @@ def _udev(args: argparse.Namespace) -> int:
     from pcb_tools.udev import udev_rules
 
     text = udev_rules(load_board(args.board), hub_location=args.hub_location, group=args.group)
-    if args.output:
-        try:
-            Path(args.output).write_text(text)
-        except OSError as err:
-            raise InputError(f"cannot write: {err.strerror or err}", path=args.output) from None
-    else:
-        sys.stdout.write(text)
+    write_output(text, args.output)
     return 0
 
 

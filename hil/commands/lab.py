@@ -13,12 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import sys
 import threading
-from pathlib import Path
 
 from hil.errors import InputError
 from hil.lab.layout import DEFAULT_BASE_PORT
+from hil.textfile import write_output
 
 
 def register(tree) -> None:
@@ -54,13 +53,7 @@ def run_export(args: argparse.Namespace) -> int:
     from hil.rig import load_rig
     text = exporter_config(load_rig(args.rig), host=args.host, base_port=args.base_port, place=args.place,
                            serial=args.serial, coordinator=args.coordinator, robot_host=args.robot_host)
-    if args.output:
-        try:
-            Path(args.output).write_text(text)
-        except OSError as err:
-            raise InputError(f"cannot write it: {err.strerror}", path=args.output) from None
-    else:
-        sys.stdout.write(text)
+    write_output(text, args.output)
     return 0
 
 
