@@ -55,4 +55,5 @@ def test_a_stop_reaches_the_robot_on_the_can_channel(world, judge):
     assert demanded, "the path never demanded STOP on CAN"
     arrivals = [t for t, what in logs.stop_arrivals(rec.ur_log, rec.t0, rec.t_end) if what == logs.SAFEGUARD_STOP]
     assert any(t >= demanded[0] for t in arrivals), "the STOP demanded on CAN never reached the Safeguard Stop input"
-    assert not any(c["kind"] == "protective_stop" for r in window_decisions(outcome) for c in r["commands"])
+    if world.config.stop.channel == "can":       # on both, RTDE's protective stop goes out beside it
+        assert not any(c["kind"] == "protective_stop" for r in window_decisions(outcome) for c in r["commands"])
