@@ -142,7 +142,7 @@ def inject(world: CanWorld, name: str, **args: Any) -> dict[str, Any]:
         bus.add_tap(lambda msg, source: Verdict(error=True) if source == host else None)
         return {}
     if name == "adapter_unplugged":
-        world.adapter.unplug()
+        world.unplug()
         return {}
     if name == "module_reset":
         world.module.power_cycle()

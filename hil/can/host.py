@@ -9,13 +9,17 @@ every change, with the reset request until the module reports its latch cleared.
 
 `demand(state)` only stores the state and wakes the sender: the supervisor's thread never waits on the bus. The
 module's status SRDO (checked as a pair: inversion, SRVT) and heartbeat are tracked in `module` (a `ModuleView`).
-A bus that fails under the sender (a port that vanished) is reported once in `error` and retried every refresh.
+A bus that fails under the sender (a port that vanished) is reported once in `error` and retried every refresh;
+with `reopen` (a function that opens the bus again, e.g. `open_bus` on the adapter's stable by-id path) the sender
+opens it afresh every `REOPEN_S` until it works (an adapter plugged back in), then clears `error`. The module has
+latched its safe state meanwhile (its SCT ran out): only the host's reset request releases it.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -30,6 +34,8 @@ from hil.errors import BringUpError, DeviceDisconnected, DeviceError
 from hil.realtime import ThreadPolicy
 
 SDO_TIMEOUT_S = 0.5
+#: How often a sender whose bus failed tries to open it again.
+REOPEN_S = 0.5
 NMT_STATES = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
 
 
@@ -73,8 +79,10 @@ class SafetyChannel:
     """The demand SRDO producer and the module's consumer, on one python-can bus."""
 
     def __init__(self, bus: can.BusABC, resource: CanResource, *, sdo_timeout_s: float = SDO_TIMEOUT_S,
-                 realtime: ThreadPolicy | None = None) -> None:
+                 realtime: ThreadPolicy | None = None, reopen: Callable[[], can.BusABC] | None = None) -> None:
         self.bus = bus
+        self.reopen = reopen
+        self.reopened = 0                   # how often the bus was opened afresh after it failed
         self.resource = resource
         self.params: ChannelParams = resource.params
         self.where = f"{resource.describe()} node {self.params.module_node_id}"
@@ -101,9 +109,28 @@ class SafetyChannel:
         for cob in self.params.status_cob_ids:
             self.network.subscribe(cob, self._on_status)
         self.network.subscribe(0x700 + self.params.module_node_id, self._on_heartbeat)
+        self._connect()
+
+    def _connect(self) -> None:
         self.network.connect()
         assert self.network.notifier is not None
         self.network.notifier.add_listener(_BusErrors(self))
+
+    def _reopen(self) -> None:
+        """The bus failed: open it afresh (`reopen`) and carry on on the new one; on failure, try again later."""
+        assert self.reopen is not None
+        try:
+            bus = self.reopen()
+        except (BringUpError, DeviceError, can.CanError, OSError, ValueError):
+            return
+        try:
+            self.network.disconnect()       # the notifier stopped, the dead bus shut down
+        except Exception:  # noqa: BLE001 - canopen re-raises the receive thread's error (the vanished port) here
+            pass
+        self.network.bus = self.bus = bus
+        self._connect()
+        self.reopened += 1
+        self.error = None
 
     # ---- bring-up ------------------------------------------------------------------------------------------------
 
@@ -212,7 +239,11 @@ class SafetyChannel:
             self.realtime.apply("the CAN safety channel's sender")
         refresh = self.params.refresh_ms / 1000.0
         last_sent: State | None = None
+        reopen_at = 0.0
         while not self._stop.is_set():
+            if self.error is not None and self.reopen is not None and time.monotonic() >= reopen_at:
+                reopen_at = time.monotonic() + REOPEN_S
+                self._reopen()
             self._wake.clear()              # before reading the state: a change after this wakes the next round
             with self._lock:
                 state = self._state

@@ -73,8 +73,8 @@ _ALL = (0, 1, 2, 3, 4, 5)
 _NEXT_PAIR = ("the module sees it in the next demand pair, or trips when no valid one comes for one SCT (200 ms on "
               "the emulated rig, rigs/emulated.toml), then its output response (5 ms) and the controller's next "
               "period (2 ms): 207 ms, 0.3 s with scheduling slack.")
-#: (fault, what it is, how its deadline follows): `hil.can.faults`. An unplugged adapter is not played here (the
-#: world cannot plug it back in); tests/can/test_can_faults.py covers it.
+#: (fault, what it is, how its deadline follows): `hil.can.faults`. An unplugged adapter is plugged back in between
+#: scenarios, and the host's channel opens it again by its stable path (`hil.can.world`).
 _CAN_FAULTS = (
     ("corruption", "A bit flips in a demand frame where the CRC misses it", _NEXT_PAIR),
     ("repetition", "A stuck producer repeats one demand pair", _NEXT_PAIR),
@@ -85,6 +85,7 @@ _CAN_FAULTS = (
     ("masquerade", "Another node sends well-formed demands as the host", _NEXT_PAIR),
     ("addressing", "A demand meant for another module reaches this one", _NEXT_PAIR),
     ("bus_off", "The host's adapter goes bus-off", _NEXT_PAIR),
+    ("adapter_unplugged", "The host's USB-CAN adapter is pulled out", _NEXT_PAIR),
     ("module_reset", "The safety I/O module resets", "its outputs drop at once on the reset (no response time), the "
      "controller's next period (2 ms): 0.1 s with scheduling slack."),
 )

@@ -83,6 +83,8 @@ STATE_HZ = 125.0
 #: What the radars see between scenarios: someone walking beyond the guarded range.
 IDLE_SCENE = "cell_far_walker"
 READY_TIMEOUT_S = 30.0
+#: How long the CAN channel may take to open an adapter plugged back in (its version query takes up to 1 s).
+CAN_REOPEN_TIMEOUT_S = 5.0
 
 
 @dataclass
@@ -197,8 +199,9 @@ class World:
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
         if can is not None:
             assert self.emulator.can_channel is not None
-            self.safety_io = SafetyChannel(open_bus(can, self.emulator.can_channel), can,
-                                           realtime=rt.policy("path"))
+            channel = self.emulator.can_channel
+            self.safety_io = SafetyChannel(open_bus(can, channel), can, realtime=rt.policy("path"),
+                                           reopen=lambda: open_bus(can, channel))
             found = self.safety_io.bring_up(timeout_s=READY_TIMEOUT_S)
             self.say(f"CAN safety channel up: module node {can.params.module_node_id} (vendor "
                      f"0x{found['vendor id']:08X}, product 0x{found['product code']:08X}) on "
@@ -303,7 +306,10 @@ class World:
             self.modules.inject(slot.index, "clear")
         self.modules.set_scene(make_scene(IDLE_SCENE))
         if self._can_faulted and self.emulator is not None and self.safety_io is not None:
-            self.emulator.can_clear()
+            self.emulator.can_clear()       # an unplugged adapter plugged back in: the channel reopens its port
+            end = time.monotonic() + CAN_REOPEN_TIMEOUT_S
+            while self.safety_io.error is not None and time.monotonic() < end:
+                time.sleep(0.02)
             self.safety_io.recover()        # NMT start after a module reset; the path's resume asks for the reset
             self._can_faulted = False
 

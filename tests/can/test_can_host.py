@@ -17,6 +17,7 @@ from hil.can.module import SafetyModule
 from hil.can.resource import CanResource
 from hil.can.slcan import SlcanAdapter, wait_closed
 from hil.can.srdo import State
+from hil.can.world import CanWorld
 from hil.errors import BringUpError, InputError
 from hil.rig import parse_rig
 from hil.tomlfile import parse_toml
@@ -143,6 +144,36 @@ def test_demand_never_blocks_even_on_a_dead_port(cell):
     assert time.monotonic() - t < 5.0          # generous: 1000 calls that only store a value
     wait_for(lambda: channel.error is not None, 5.0, "the channel's error")
     assert "CAN slcan:emulated node 16" in str(channel.error)
+
+
+def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path, resource):
+    """Pulled out, the adapter's port vanishes and the module latches its safe state; plugged back in (a new pty
+    behind the same link, as udev's by-id link), the channel opens it again, and only the host's reset releases the
+    module."""
+    world = CanWorld(resource.params, link_path=tmp_path / "usb-slcan")
+    first = world.adapter.path
+    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
+                            reopen=lambda: open_bus(resource, world.channel))
+    try:
+        channel.bring_up(timeout_s=10.0)
+        channel.demand(State.RUN)
+        wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after RUN")
+        world.unplug()
+        assert not os.path.lexists(world.channel)
+        wait_for(lambda: channel.error is not None, 5.0, "the channel's error on the vanished port")
+        wait_for(lambda: world.module.latched and world.module.outputs == 0, 5.0, "the module's safe state")
+        world.clear()                                       # plugged back in
+        assert world.adapter.path != first and os.path.realpath(world.channel) == world.adapter.path
+        wait_for(lambda: channel.error is None, 5.0, "the channel to open the adapter again")
+        assert channel.reopened == 1
+        time.sleep(0.5)                                      # a valid stream again, but no reset asked for
+        assert world.module.latched and world.module.outputs == 0
+        channel.request_reset()
+        wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after the reset")
+    finally:
+        channel.close()
+        world.close()
+    assert not (tmp_path / "usb-slcan").exists()
 
 
 def test_a_bad_eds_names_the_file_and_the_object(tmp_path):

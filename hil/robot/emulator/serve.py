@@ -13,8 +13,10 @@ import argparse
 import os
 import ipaddress
 import json
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 from typing import Any
 
@@ -109,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
             params = ChannelParams(**timing)
         except HilError as err:
             raise InputError(f"--can-sct-ms/--can-srvt-ms: {err}") from None
-        can_world = CanWorld(params, on_outputs=controller.safety_inputs.from_module, log_path=args.can_log)
+        # the host opens the adapter by a link that follows it to a new pty when it is plugged back in
+        link_dir = tempfile.mkdtemp(prefix="hil-can-")
+        can_world = CanWorld(params, on_outputs=controller.safety_inputs.from_module, log_path=args.can_log,
+                             link_path=os.path.join(link_dir, "usb-hil-slcan"))
     emit({"event": "listening", "host": config.host, "series": config.series, "pid": os.getpid(),
           "frequency_hz": controller.frequency_hz,
           "ports": {"rtde": config.rtde_port, "dashboard": config.dashboard_port, "script": config.script_port,
@@ -123,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if can_world is not None:
             can_world.close()
+            shutil.rmtree(link_dir, ignore_errors=True)
         controller.close()
     return 0
 
