@@ -19,10 +19,9 @@ Dead links: when no new state has come for `reconnect_after_s`, or ur_rtde's rec
 2.5 s without data), the child reconnects. If a control interface it dropped comes back by itself and keeps the
 RTDE input registers (the controller then refuses a new one), the child exits so that they are freed. The IO
 interface is connected afresh after a dead link (its writes into a dead socket report success), and slider writes
-wait for it. A supervisor
-thread in the parent restarts the child when it exits or stops beating for `hang_after_s` (a ur_rtde call that
-never returns); commands not yet sent move to the new child, except speedJ and watchdog kicks, which must never be
-replayed late.
+wait for it. A supervisor thread in the parent restarts the child when it exits or stops beating for
+`hang_after_s` (a ur_rtde call that never returns); commands not yet sent move to the new child, except speedJ and
+watchdog kicks, which must never be replayed late.
 """
 
 from __future__ import annotations

@@ -34,10 +34,10 @@ PRODUCTIVITY: list = []
 NOMINAL_TOLERANCE = 0.05
 
 
-def _protective_for_a_person(modes: list[dict]) -> str | None:
-    """The reason of a first stop that was a protective stop for a person (the slider's ramp could not keep S_p)."""
-    first = next((m for m in modes if m["mode"] == "STOP"), None)
-    return first["reason"] if first is not None and "the slider's ramp cannot keep S_p" in first["reason"] else None
+def _stopped_at_once_for_a_person(modes: list[dict]) -> str | None:
+    """The reason of a first mode change that went from NORMAL straight to a stop for a person, else None."""
+    first = modes[0] if modes else None
+    return first["reason"] if first is not None and first["mode"] == "STOP" and "person" in first["reason"] else None
 
 
 def played(world, judge, name: str, **options) -> Outcome:
@@ -53,12 +53,12 @@ def played(world, judge, name: str, **options) -> Outcome:
     # back up is the speed choice's, whose timing varies from run to run, and is printed, not asserted.
     seen = [v.mode_at_start] + [m["mode"] for m in v.modes]
     for mode in set(v.expected_modes) - {"NORMAL"}:
-        if mode == "REDUCED" and mode not in seen and (harder := _protective_for_a_person(v.modes)):
-            # Stopping harder than the scenario expects is safe, and the estimate may call for it: a person the
-            # ring lost for a few frames at 4-5 m comes back with a track whose velocity uncertainty grew
-            # meanwhile (v_h 2.8-3.6 m/s seen for a 1.3 m/s walk), and a protective stop is then the only way to
-            # keep S_p. Printed; any other path without the slowdown fails.
-            print(f"{name}: no REDUCED: the path stopped harder at once ({harder})")
+        if mode == "REDUCED" and mode not in seen and (at_once := _stopped_at_once_for_a_person(v.modes)):
+            # Stopping at once is safe, and the estimate may call for it: a person the ring lost for a few frames
+            # at 4-5 m comes back with a track whose velocity uncertainty grew meanwhile (v_h 2.8-3.6 m/s seen for
+            # a 1.3 m/s walk), and from full speed no slower fraction keeps S_p then. A productivity matter
+            # (issue 10), printed; a path that skips the slowdown for anything else fails.
+            print(f"{name}: no REDUCED: the path stopped at once for a person ({at_once})")
             continue
         assert mode in seen, f"{name}: no {mode} in {' -> '.join(seen)}; " + "; ".join(v.problems())
     if v.final_mode == "STOP":
