@@ -147,8 +147,10 @@ def test_protective_stop_holds_until_unlocked_5_s_later(ur_emulator, clients):
     assert not c.speedJ([0.5, 0, 0, 0, 0, 0], 5.0, 0.0)
     with pytest.raises(RuntimeError, match="5s after occurrence"):
         d.unlockProtectiveStop()
-    stopped_at = emulator_events(ur_emulator, "safety", safety_mode=SafetyMode.PROTECTIVE_STOP)[-1]["t"]
-    time.sleep(max(0.0, stopped_at + 5.05 - time.monotonic()))
+    # The 5 s are the controller's: its clock, as the receive stream gives it, passed the stop before this was read
+    # (a busy host's emulator, more than 25 periods behind, drops the backlog, so its clock may lag the host's)
+    stopped_at = r.getTimestamp()
+    wait_for(lambda: r.getTimestamp() >= stopped_at + 5.01, 15.0, "5 s of controller time after the stop")
     d.unlockProtectiveStop()
     wait_for(lambda: r.getSafetyMode() == SafetyMode.NORMAL, 5.0, "normal mode after the unlock")
     assert c.reuploadScript()
