@@ -123,7 +123,12 @@ def test_stopj_stops_the_arm_inside_the_stopping_data(ur_emulator, clients, ur_s
     wait_for(lambda: max(abs(v) for v in r.getActualQd()) == 0.0, 1.0, "standstill after stopJ")
     arrived = emulator_events(ur_emulator, "command", name="stopJ")[-1]["t"]
     assert issued <= arrived
-    after = [s for s in states(ur_emulator, arrived)]
+
+    def logged_to_standstill() -> list | None:        # the emulator's log may trail the stream on a busy host
+        after = states(ur_emulator, arrived)
+        return after if any(max(abs(v) for v in s["qd"]) == 0 for s in after) else None
+
+    after = wait_for(logged_to_standstill, 5.0, "the emulator's log to show the standstill", interval_s=0.05)
     moving = [s for s in after if max(abs(v) for v in s["qd"]) > 0]
     # the ramp runs on the controller's clock: a busy host logs its periods late, so host time would overstate it
     braking_from = after[0]["timestamp"]
