@@ -117,6 +117,9 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     else:
         wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == 0.0, 5.0,
                  "the controller reporting the slider at 0")
+    # a stop for a starved path's overrun comes first on a busy host: the person holds the arm once it clears
+    wait_for(lambda: sup.mode is Mode.STOP and "person at" in sup.reason, 20.0,
+             lambda: f"the person stopping or holding the arm (the path says: {sup.reason})")
     path.stop()
     summary = path.latency_summary_ms()
     assert summary["frames"] > 50
