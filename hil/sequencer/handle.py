@@ -10,13 +10,14 @@ and its three strings; it hands reports back with `_deliver` and says it went aw
 
 from __future__ import annotations
 
+import abc
 import queue
 from typing import Any
 
 from hil.sequencer import protocol as p
 
 
-class HidHandle:
+class HidHandle(abc.ABC):
     """One open handle; `mcu` has `_lock`, `_handles` (the open handles it delivers to) and `path`."""
 
     def __init__(self, mcu: Any) -> None:
@@ -29,21 +30,21 @@ class HidHandle:
 
     # the device behind the handle -----------------------------------------------------------------------------
 
+    @abc.abstractmethod
     def _present(self) -> bool:
         """On the bus: enumerated, so that a host could open it."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _matches(self, vendor_id: int, product_id: int, serial_number: str | None) -> bool:
         """Whether `open(vendor_id, product_id, serial_number)` finds this device (0 and None match anything)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _send(self, report: bytes) -> bool:
         """Hand one report (without hidapi's id byte) to the device; False when the transfer fails."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _strings(self) -> tuple[str, str, str]:
         """Manufacturer, product, serial number."""
-        raise NotImplementedError
 
     # hid.device ---------------------------------------------------------------------------------------------------
 
