@@ -1,8 +1,10 @@
 """People tracked over frames: position, velocity and their uncertainty, and the approach speed v_h they give.
 
 One constant-velocity Kalman filter per person on the floor plane (x, y of the cluster's centroid in the base
-frame): white-noise acceleration `acceleration_noise_mps2`, centroid noise `measurement_noise_m` (`[tracking]` of the
-safety config). A cluster updates the track whose prediction lies nearest, within `gate_m`; otherwise it starts a
+frame): continuous white-noise acceleration of spectral density `acceleration_noise_m2ps3`, centroid noise
+`measurement_noise_m` (`[tracking]` of the safety config). The process noise is per unit time, not per update: a
+track updated three times in half a second is as uncertain as one updated ninety times, where noise added per update
+(q² dt²) would make the sparse one far less certain and the dense one overconfident. A cluster updates the track whose prediction lies nearest, within `gate_m`; otherwise it starts a
 track with zero velocity and a velocity uncertainty of half ISO 13855's walking speed. Tracks not updated for
 `forget_s` are dropped (a person who drops out of every frame is the person memory's, `PersonMemory`).
 
@@ -51,12 +53,12 @@ class Track:
     updates: int = 1
 
     def predicted(self, t: float, q: float) -> tuple[np.ndarray, np.ndarray, float, float, float]:
-        """(position, velocity, pp, pv, vv) predicted to `t` with white-noise acceleration `q` (m/s²)."""
+        """(position, velocity, pp, pv, vv) predicted to `t` with white-noise acceleration of spectral density `q`
+        (m²/s³)."""
         dt = max(t - self.updated_at, 0.0)
-        q2 = q * q
-        pp = self.pp + 2 * dt * self.pv + dt * dt * self.vv + q2 * dt ** 4 / 4
-        pv = self.pv + dt * self.vv + q2 * dt ** 3 / 2
-        vv = self.vv + q2 * dt * dt
+        pp = self.pp + 2 * dt * self.pv + dt * dt * self.vv + q * dt ** 3 / 3
+        pv = self.pv + dt * self.vv + q * dt * dt / 2
+        vv = self.vv + q * dt
         return self.position + self.velocity * dt, self.velocity, pp, pv, vv
 
 
@@ -91,7 +93,7 @@ class Tracker:
         """An estimate per person in `persons` (None for one remembered but unseen); `measured`: the persons come
         from a cloud that changed since the last update."""
         cfg = self.config
-        q = cfg.acceleration_noise_mps2
+        q = cfg.acceleration_noise_m2ps3
         self.tracks = [t for t in self.tracks if now - t.updated_at <= cfg.forget_s]
         out: list[Estimate | None] = []
         free = list(self.tracks)
@@ -124,7 +126,7 @@ class Tracker:
         return track
 
     def _correct(self, track: Track, z: np.ndarray, now: float) -> None:
-        x, v, pp, pv, vv = track.predicted(now, self.config.acceleration_noise_mps2)
+        x, v, pp, pv, vv = track.predicted(now, self.config.acceleration_noise_m2ps3)
         s = pp + self.config.measurement_noise_m ** 2
         k_p, k_v = pp / s, pv / s
         innovation = z - x
@@ -135,7 +137,7 @@ class Tracker:
         track.updates += 1
 
     def _estimate(self, track: Track, person: Person, pose: ArmPose, now: float) -> Estimate:
-        x, v, _, _, vv = track.predicted(now, self.config.acceleration_noise_mps2)
+        x, v, _, _, vv = track.predicted(now, self.config.acceleration_noise_m2ps3)
         toward = (nearest_arm_point(pose, person) - person.closest_point)[:2]
         norm = float(math.hypot(*toward))
         directed = float(v @ toward) / norm if norm > 1e-9 else float(math.hypot(*v))

@@ -75,3 +75,15 @@ def test_two_people_keep_their_own_tracks():
         a, b = tracker.update(t, (person(5.0 - t), person(2.0, y=3.0 + t)), POSE, measured=True)
     assert a.track != b.track and a.velocity[0] == pytest.approx(-1.0, abs=0.1)
     assert b.velocity[1] == pytest.approx(1.0, abs=0.1)
+
+
+def test_the_velocity_uncertainty_grows_with_time_not_with_the_number_of_updates():
+    sigmas = []
+    for rate in (90.0, 6.0):                       # the last half second seen at 90 frames/s or at 6
+        tracker = Tracker(CONFIG.tracking)
+        walk(tracker, -1.3, seconds=1.5)
+        for k in range(1, int(0.5 * rate) + 1):
+            t = 1.5 + k / rate
+            est = tracker.update(t, (person(5.0 - 1.3 * t),), POSE, measured=True)[0]
+        sigmas.append(est.velocity_sigma_mps)
+    assert sigmas[1] == pytest.approx(sigmas[0], abs=0.1) and sigmas[1] < 0.6
