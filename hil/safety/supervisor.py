@@ -252,16 +252,21 @@ class Supervisor:
         return Decision(now, "start", self.mode, self.speed_fraction, tuple(commands), self.reason, {})
 
     def on_robot_state(self, state: RobotStateLike, now: float) -> Decision | None:
-        """Take the latest robot state; a decision only when it changes something (the robot reports our stop)."""
+        """Take the latest robot state; a decision only when it changes something (the robot reports our stop).
+        A state older than one already taken (a replay feeds a frame's sample state late) only joins the history:
+        what the robot reported since then stands."""
         self._require_started()
-        self.robot = state
         history = self._history
-        if not history or state.received_at >= history[-1].received_at:
-            history.append(state)
-        else:                                    # a late one (a replay feeds them): keep the time order
+        late = bool(history) and state.received_at < history[-1].received_at
+        if late:
             history.insert(next(i for i, s in enumerate(history) if s.received_at > state.received_at), state)
+        else:
+            history.append(state)
         if len(history) > STATE_HISTORY:
             del history[0]
+        if late:
+            return None
+        self.robot = state
         if state.safety_mode == SafetyMode.PROTECTIVE_STOP and self.protective and self.stop_seen_at is None:
             self.stop_seen_at = state.received_at
             return self._decide(now, "robot", {"robot": _state_inputs(state)})

@@ -207,6 +207,16 @@ def test_resume_waits_for_the_clear_hold_and_the_robots_unlock_delay():
     assert "resume" in resume.reason
 
 
+def test_a_late_robot_state_joins_the_history_but_does_not_undo_what_the_robot_reported_since():
+    driver = running_driver()
+    sup, t = driver.supervisor, driver.t
+    # a frame's sample state logged from a protective stop the robot has left since (a replay feeds it late)
+    assert sup.on_robot_state(robot_state(t + 0.02), t + 0.03) is None
+    assert sup.on_robot_state(robot_state(t + 0.01, safety_mode=SafetyMode.PROTECTIVE_STOP), t + 0.03) is None
+    assert sup.mode is Mode.NORMAL and not sup.protective and sup.robot.received_at == t + 0.02
+    assert [s.received_at for s in sup._history[-2:]] == [t + 0.01, t + 0.02]
+
+
 def test_no_resume_while_the_person_stays():
     driver = stopped_driver()
     decisions = driver.run(7.0)
