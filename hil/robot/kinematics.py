@@ -98,6 +98,26 @@ def joint_frames(arm: ArmModel, q: Sequence[float]) -> np.ndarray:
     return frames
 
 
+
+def joint_frames_along(arm: ArmModel, q: np.ndarray) -> np.ndarray:
+    """(N, 7, 4, 4): `joint_frames` at each row of the joint trajectory `q` (N, 6), all rows at once."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != JOINTS:
+        raise ValueError(f"expected (N, {JOINTS}) joint values, got shape {q.shape}")
+    n = len(q)
+    frames = np.empty((n, JOINTS + 1, 4, 4))
+    frames[:, 0] = np.eye(4)
+    link = np.zeros((n, 4, 4))
+    link[:, 3, 3] = 1.0
+    for i in range(JOINTS):
+        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
+        ca, sa = math.cos(arm.alpha[i]), math.sin(arm.alpha[i])
+        link[:, 0, 0], link[:, 0, 1], link[:, 0, 2], link[:, 0, 3] = ct, -st * ca, st * sa, arm.a[i] * ct
+        link[:, 1, 0], link[:, 1, 1], link[:, 1, 2], link[:, 1, 3] = st, ct * ca, -ct * sa, arm.a[i] * st
+        link[:, 2, 1], link[:, 2, 2], link[:, 2, 3] = sa, ca, arm.d[i]
+        frames[:, i + 1] = frames[:, i] @ link
+    return frames
+
 def forward(arm: ArmModel, q: Sequence[float]) -> np.ndarray:
     """4x4 pose of the tool flange in the base frame."""
     return joint_frames(arm, q)[-1]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.robot.kinematics import ArmModel, joint_frames
+from hil.robot.kinematics import ArmModel, joint_frames, joint_frames_along
 from hil.safety.config import ArmConfig, ToolConfig
 
 #: Lateral offsets (m) of the upper arm and the forearm from the DH plane, along the shoulder/elbow axes, from
@@ -152,8 +152,16 @@ class ArmCapsules:
         start_v, end_v = self._points(rates)
         return ArmPose(frames, rates, start, end, self.radius, start_v, end_v, self.names, self._end_frame)
 
+    def along(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The capsule segments along a joint trajectory `q` (N, 6), all states at once: start (N, M, 3),
+        end (N, M, 3) and the frames (N, 7, 4, 4), as `pose` gives them one state at a time."""
+        frames = joint_frames_along(self.arm, q)
+        start, end = self._points(frames)
+        return start, end, frames
+
     def _points(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Endpoints o_i + c z_i; linear in the frame, so it maps frame rates to endpoint velocities too."""
-        start = frames[self._start_frame, :3, 3] + self._start_z[:, None] * frames[self._start_frame, :3, 2]
-        end = frames[self._end_frame, :3, 3] + self._end_z[:, None] * frames[self._end_frame, :3, 2]
-        return start, end
+        """Endpoints o_i + c z_i (over any leading axes of `frames`); linear in the frame, so it maps frame rates
+        to endpoint velocities too."""
+        a, b = frames[..., self._start_frame, :, :], frames[..., self._end_frame, :, :]      # (..., M, 4, 4)
+        return (a[..., :3, 3] + self._start_z[:, None] * a[..., :3, 2],
+                b[..., :3, 3] + self._end_z[:, None] * b[..., :3, 2])

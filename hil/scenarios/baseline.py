@@ -182,12 +182,11 @@ def leg_distances(scene: Scene, tau: np.ndarray, area: tuple[np.ndarray, np.ndar
     """(N,) the nearest leg of anyone in `scene` to the footprint `area`, on the floor plane (inf: nobody)."""
     from hil.scenarios.judge import segment_pair_distances
 
-    fa, fb, fr = area
+    fa, fb, fr = area[0][:, :2], area[1][:, :2], area[2]
     out = np.full(len(tau), np.inf)
     for person in scene.people:
         a, b, r, _ = person.skeletons(tau)
-        a, b, r = a[:, LEG_PARTS].copy(), b[:, LEG_PARTS].copy(), r[:, LEG_PARTS]
-        a[..., 2] = b[..., 2] = 0.0
+        a, b, r = a[:, LEG_PARTS, :2], b[:, LEG_PARTS, :2], r[:, LEG_PARTS]      # on the floor plane
         d, _, _ = segment_pair_distances(a[:, :, None], b[:, :, None], fa[None, None], fb[None, None])
         gap = d - r[:, :, None] - fr[None, None, :]
         out = np.minimum(out, np.maximum(gap.reshape(len(tau), -1).min(axis=1), 0.0))

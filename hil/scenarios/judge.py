@@ -208,8 +208,8 @@ class Judge:
 
     def arm_speeds(self, q: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
         """(N,) the fastest capsule point's speed along the joint trajectory `q` (N, 6)."""
-        poses = [self.capsules.pose(x) for x in q]
-        return arm_point_speeds(np.stack([p.start for p in poses]), np.stack([p.end for p in poses]), timestamps)
+        start, end, _ = self.capsules.along(q)
+        return arm_point_speeds(start, end, timestamps)
 
     def reaction_budget_s(self, records: list[dict[str, Any]]) -> float:
         """The path's stated T_r: the largest its decisions gave, or (none logged) the configured chain."""
@@ -231,12 +231,10 @@ class Judge:
                   arrivals: list[float]) -> tuple[Timeline, list[Violation]]:
         """Truth and S_p at every logged state, vectorised over states (and over body parts x arm capsules)."""
         n = len(states)
-        poses = [self.capsules.pose(q) for q in states.q]
-        start = np.stack([p.start for p in poses])                  # (N, M, 3)
-        end = np.stack([p.end for p in poses])
+        start, end, frames = self.capsules.along(states.q)          # (N, M, 3) twice, (N, 7, 4, 4)
         radius = self.capsules.radius                               # (M,)
         speed = arm_point_speeds(start, end, states.timestamp)
-        flanges = np.stack([p.flange for p in poses])
+        flanges = frames[:, -1]
         modules = np.einsum("nij,sjk->nsik", flanges, self.mounts)[:, :, :3, 3]   # (N, S, 3)
         tau = states.t - t0
         sep = np.full(n, np.inf)
@@ -365,9 +363,10 @@ def _episode_start(arrivals: list[float], t: float, duration) -> float | None:
 
 def segment_pair_distances(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray,
                            q2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest points of segments p1-q1 and p2-q2 (broadcast over leading axes, last axis xyz): (distance, s, t)
-    with the closest points p1 + s (q1 - p1) and p2 + t (q2 - p2); a zero-length segment is its point. The clamped
-    closest-point construction of Ericson's Real-Time Collision Detection (5.1.9), every case at once."""
+    """Closest points of segments p1-q1 and p2-q2 (broadcast over leading axes, last axis the coordinates):
+    (distance, s, t) with the closest points p1 + s (q1 - p1) and p2 + t (q2 - p2); a zero-length segment is its
+    point. The clamped closest-point construction of Ericson's Real-Time Collision Detection (5.1.9), every case
+    at once."""
     p1, q1, p2, q2 = np.broadcast_arrays(*(np.asarray(x, float) for x in (p1, q1, p2, q2)))
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
     a = np.einsum("...i,...i", d1, d1)
