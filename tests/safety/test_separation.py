@@ -168,3 +168,16 @@ def test_frame_rates_match_a_finite_difference_of_the_frames():
         h = 1e-6
         numeric = (joint_frames(arm, q + qd * h) - joint_frames(arm, q - qd * h)) / (2 * h)
         np.testing.assert_allclose(frame_rates(joint_frames(arm, q), qd), numeric, atol=1e-6)
+
+
+@pytest.mark.parametrize("arm", [UR10, UR10E], ids=lambda a: a.name)
+def test_the_capsules_along_a_trajectory_are_each_states_capsules(arm):
+    caps = ArmCapsules(arm, CONFIG.arm, CONFIG.tool)
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (50, 6))
+    start, end, frames = caps.along(q)
+    for k in (0, 17, 49):
+        pose = caps.pose(q[k])
+        assert np.allclose(start[k], pose.start) and np.allclose(end[k], pose.end)
+        assert np.allclose(frames[k, -1], pose.flange)
+    with pytest.raises(ValueError, match="joint values"):
+        caps.along(q[:, :5])
