@@ -130,7 +130,7 @@ class SafetyPath:
         name = label or f"slot {slot} data"
         decoder = decoder if decoder is not None else FrameDecoder(name=name)
         self._ports[slot] = _Port(slot, port, decoder, name)
-        self._counters[slot] = lambda: decoder.counters
+        self.watch_counters(slot, lambda: decoder.counters)
         return decoder
 
     def sink(self, slot: int) -> Callable[[Frame], None]:
@@ -143,8 +143,9 @@ class SafetyPath:
         return deliver
 
     def watch_counters(self, slot: int, counters: Callable[[], DecoderCounters]) -> None:
-        """Let the path read slot `slot`'s decoder counters (rejections) on every wake."""
-        self._counters[slot] = counters
+        """Let the path read slot `slot`'s decoder counters (rejections) on every wake. Callable while the path
+        runs: the table is replaced, never changed in place, so the path's thread iterates a whole one."""
+        self._counters = {**self._counters, slot: counters}
 
     def attach_reader(self, slot: int, reader: Any) -> None:
         """Watch a `FrameReader`'s decoder counters (build the reader with `on_frame=path.sink(slot)`)."""
