@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from fixtures.robot import emulator_events, wait_for
+from fixtures.robot import emulator_events, machine_load, wait_for
 from hil.robot.link import RobotLink, _collapse
 from hil.robot.modes import SafetyMode
 
@@ -117,24 +117,35 @@ def test_watchdog_stops_the_program_without_kicks(ur_emulator, link):
 
 def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emulator, link):
     wait_for(lambda: running(link), 15.0, "the control script")
-    link.set_watchdog(10.0)
+    period_s = 0.25               # eight kick intervals: at 100 ms a suite at load 6.5 starved the kicks past it
+    link.set_watchdog(1.0 / period_s)
+    kicks = [time.monotonic()]
+
+    def kick() -> None:
+        link.kick_watchdog()
+        kicks.append(time.monotonic())
 
     def kick_for(seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            link.kick_watchdog()
+            kick()
             time.sleep(0.03)
+
+    def kicking_until(mode: SafetyMode, what: str) -> None:
+        wait_for(lambda: kick() or link.state().safety_mode == mode, 5.0, what, interval_s=0.03)
 
     kick_for(0.3)
     ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)          # the safety I/O module's outputs low
-    wait_for(lambda: link.state().safety_mode == SafetyMode.SAFEGUARD_STOP, 5.0, "the Safeguard Stop")
-    kick_for(1.0)                                                           # ten watchdog periods, paused
+    kicking_until(SafetyMode.SAFEGUARD_STOP, "the Safeguard Stop")
+    kick_for(10 * period_s)                                                 # ten watchdog periods, paused
     ur_emulator.safety_inputs(safeguard_a=True, safeguard_b=True)           # automatic reset
-    wait_for(lambda: link.state().safety_mode == SafetyMode.NORMAL, 5.0, "the end of the Safeguard Stop")
+    kicking_until(SafetyMode.NORMAL, "the end of the Safeguard Stop")
     kick_for(0.3)
-    assert link.state().program_running
-    assert not emulator_events(ur_emulator, "program", action="stopped", reason="watchdog")
-
+    stopped = emulator_events(ur_emulator, "program", action="stopped")
+    gap_ms = 1000 * max(b - a for a, b in zip(kicks, kicks[1:]))
+    assert link.state().program_running and not [e for e in stopped if e.get("reason") == "watchdog"], (
+        f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
+        f"{1000 * period_s:.0f} ms ({machine_load()})")
 
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
     ur_emulator.stall(3.0)
