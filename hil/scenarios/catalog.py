@@ -110,10 +110,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "and away from the arm: the arm is held while the loop brings them close and runs slowly while the far "
             "end of the loop allows it.")),
     Scenario(
-        "standing", "a person standing still near the arm", "cell_standing", 6.5,
+        "standing", "a person standing still near the arm", "cell_standing", 9.0,
         ("NORMAL", "STOP"), final_mode="STOP", shows=(
-            "A person walks in and stands still 1.5 m in front of slot 0, past the robot's 5 s unlock delay: a still "
-            "person next to a still ring gives the radars little Doppler, yet the stop holds.")),
+            "A person walks in and stands still 1.5 m in front of slot 0 (there from 3.3 s), past the robot's 5 s "
+            "unlock delay after the latest stop that keeps S_p: a still person next to a still ring gives the radars "
+            "little Doppler, yet the stop holds.")),
     Scenario(
         "two_people", "two people", "cell_two_people", 11.5,
         ("NORMAL", "STOP", "NORMAL"),
