@@ -2,11 +2,12 @@
 
 One constant-velocity Kalman filter per person on the floor plane (x, y of the cluster's centroid in the base
 frame): continuous white-noise acceleration of spectral density `acceleration_noise_m2ps3`, centroid noise
-`measurement_noise_m` (`[tracking]` of the safety config). The process noise is per unit time, not per update: a
-track updated three times in half a second is as uncertain as one updated ninety times, where noise added per update
-(q² dt²) would make the sparse one far less certain and the dense one overconfident. A cluster updates the track whose prediction lies nearest, within `gate_m`; otherwise it starts a
-track with zero velocity and a velocity uncertainty of half ISO 13855's walking speed. Tracks not updated for
-`forget_s` are dropped (a person who drops out of every frame is the person memory's, `PersonMemory`).
+`measurement_noise_m` (`[tracking]` of the safety config). The process noise is per unit time, not per update: half
+a second adds the same velocity variance to a track updated three times as to one updated ninety times, where noise
+added per update (q² dt²) would give the sparse track thirty times more and leave the dense one overconfident.
+A cluster updates the track whose prediction lies nearest, within `gate_m`; otherwise it starts a track with zero
+velocity and a velocity uncertainty of half ISO 13855's walking speed. Tracks not updated for `forget_s` are dropped
+(a person who drops out of every frame is the person memory's, `PersonMemory`).
 
 The tracker is updated only when the fused cloud changed (a frame arrived): a tick re-judging the same cloud must
 not count as a second measurement of a person standing still. Pure arithmetic on the caller's `now`; no I/O.
