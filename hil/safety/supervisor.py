@@ -47,6 +47,7 @@ stream, a corrupted one) is adopted as a stop and resumed from by the same rules
 
 from __future__ import annotations
 
+import bisect
 import enum
 from collections import deque
 from collections.abc import Iterable
@@ -258,10 +259,7 @@ class Supervisor:
         self._require_started()
         history = self._history
         late = bool(history) and state.received_at < history[-1].received_at
-        if late:
-            history.insert(next(i for i, s in enumerate(history) if s.received_at > state.received_at), state)
-        else:
-            history.append(state)
+        bisect.insort(history, state, key=_received_at)          # kept in time order
         if len(history) > STATE_HISTORY:
             del history[0]
         if late:
@@ -647,6 +645,10 @@ class Supervisor:
         if fraction != self.speed_fraction:
             self.speed_fraction = fraction
             commands.append(Command(CommandKind.SET_SPEED_FRACTION, fraction))
+
+
+def _received_at(state: RobotStateLike) -> float:
+    return state.received_at
 
 
 def _why(a: _Assessment) -> str:

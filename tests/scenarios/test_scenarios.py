@@ -54,9 +54,9 @@ def played(world, judge, name: str, **options) -> Outcome:
     seen = [v.mode_at_start] + [m["mode"] for m in v.modes]
     for mode in set(v.expected_modes) - {"NORMAL"}:
         if mode == "REDUCED" and mode not in seen and (at_once := _stopped_at_once_for_a_person(v.modes)):
-            # Stopping at once is safe, and the estimate may call for it: a person the ring lost for a few frames
-            # at 4-5 m comes back with a track whose velocity uncertainty grew meanwhile (v_h 2.8-3.6 m/s seen for
-            # a 1.3 m/s walk), and from full speed no slower fraction keeps S_p then. A productivity matter
+            # Stopping at once is safe, and the estimate may call for it: from full speed every slower fraction
+            # owes about the same S_p (the slider's ramp, not the new fraction, sets the speed at the next
+            # decision), so a separation that falls below it leaves only the stop. A productivity matter
             # (issue 10), printed; a path that skips the slowdown for anything else fails.
             print(f"{name}: no REDUCED: the path stopped at once for a person ({at_once})")
             continue
