@@ -222,6 +222,7 @@ class Reject(str, enum.Enum):
     MAGIC_INSIDE = "magic_inside"    # a magic word inside the claimed frame: bytes were lost
     TLV_TYPE = "tlv_type"            # unknown TLV type
     TLV_DUPLICATE = "tlv_duplicate"  # a TLV type twice (or both azimuth heatmaps)
+    TLV_ORDER = "tlv_order"          # TLVs not in the order the firmware writes them
     TLV_LENGTH = "tlv_length"        # a TLV overruns the frame or has a size its type cannot have
     POINT_COUNT = "point_count"      # points or side info disagree with numDetectedObj
     PADDING = "padding"              # what follows the TLVs is not the firmware's padding (< 32 bytes, to align)
@@ -400,6 +401,7 @@ class StreamDecoder(abc.ABC, Generic[F]):
 
 
 _KNOWN_TYPES = frozenset(TLV_ORDER)
+_TLV_RANK = {t: rank for rank, t in enumerate(TLV_ORDER)}
 _AZIMUTH_BITS = 1 << 4 | 1 << 8   # TLV 4 and 8 are one heatmap in two builds: at most one of them
 
 
@@ -437,6 +439,7 @@ class FrameDecoder(StreamDecoder[Frame]):
         frame = Frame(number, subframe, cycles, version, platform, num_detected_obj=n_obj)
         nr, nd = self.range_bins, self.doppler_bins
         seen = 0   # bit t set: TLV type t was in the frame
+        rank = -1  # of the last TLV in TLV_ORDER: a TLV out of order is a corrupted type, not another layout
         profile_bytes = 0
         off = HEADER_BYTES
         for _ in range(n_tlvs):
@@ -449,6 +452,9 @@ class FrameDecoder(StreamDecoder[Frame]):
             bit = _AZIMUTH_BITS if t == 4 or t == 8 else 1 << t
             if seen & bit:
                 return Reject.TLV_DUPLICATE
+            if _TLV_RANK[t] < rank:
+                return Reject.TLV_ORDER
+            rank = _TLV_RANK[t]
             if length > total - off:
                 return Reject.TLV_LENGTH
             seen |= 1 << t

@@ -163,6 +163,8 @@ GOOD = hand_built([(1, points_payload(PTS)), (7, SIDE)], n_obj=2, number=100)
     (hand_built([(1, points_payload(PTS)), (12, b"\0" * 8)], n_obj=2), "tlv_type"),
     (hand_built([(1, points_payload(PTS)), (1, points_payload(PTS))], n_obj=2), "tlv_duplicate"),
     (hand_built([(4, b"\0" * 16), (8, b"\0" * 16)], n_obj=0), "tlv_duplicate"),
+    (hand_built([(7, SIDE), (1, points_payload(PTS))], n_obj=2), "tlv_order"),
+    (hand_built([(2, b"\0" * 32), (1, points_payload(PTS))], n_obj=2), "tlv_order"),
     (hand_built([(6, b"\0" * 20)], n_obj=0), "tlv_length"),
     (hand_built([(9, b"\0" * 24)], n_obj=0), "tlv_length"),
     (hand_built([(2, b"\0" * 3)], n_obj=0), "tlv_length"),

@@ -9,7 +9,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, example, given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from hil.radar.frames import (
@@ -128,6 +128,10 @@ def test_chunking_at_arbitrary_points_gives_the_same_frames(frame_list, cuts):
 @settings(max_examples=120, deadline=None)
 @given(st.lists(frames(), min_size=2, max_size=7), st.lists(corruption_ops, min_size=1, max_size=6),
        st.lists(st.integers(0, 20000), max_size=8))
+@example(   # a flipped type bit turns the noise profile into the points of numDetectedObj = 2, after the range profile
+    [Frame(7, num_detected_obj=2, range_profile=np.arange(16, dtype=np.uint16),
+           noise_profile=np.arange(16, dtype=np.uint16)), Frame(8, points=np.zeros((1, 4), np.float32))],
+    [("flip", 80.5 / 192, 1)], [])
 def test_corruption_never_raises_never_yields_inconsistent_frames_and_keeps_untouched_ones(frame_list, ops, cuts):
     parts = [encoded(f) for f in frame_list]
     stream = b"".join(parts)
