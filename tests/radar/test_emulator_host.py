@@ -28,6 +28,15 @@ def wait_ports(host: ModuleHost, slot: int) -> tuple[str, str]:
     return ports
 
 
+def wait_sent(host: ModuleHost, slot: int, count: int) -> list:
+    """The module's frame log once it holds `count` frames: a frame is logged after its last byte is written, so the
+    reader can have the frame before the log does."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while len(sent := host.sent_frames(slot)) < count and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return sent
+
+
 def test_modules_start_off_and_power_makes_fresh_ptys():
     with LocalModules([0, 3], boot_delay_s=0.05) as host:
         assert host.ports(0) is None and host.ports(3) is None
@@ -108,7 +117,7 @@ def test_a_child_process_hosts_the_same_modules(tmp_path):
                 FrameReader(data_path) as reader:
             cli.configure(RING_CFG)
             frames = [reader.get(TIMEOUT_S) for _ in range(4)]
-            sent = host.sent_frames(0)
+            sent = wait_sent(host, 0, len(frames))
             host.inject(0, "halt", line=77)
             with pytest.raises(FirmwareHalted, match="line 77"):
                 cli.command("queryDemoStatus")
