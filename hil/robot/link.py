@@ -686,7 +686,9 @@ class _Child:
                     control.setWatchdog(self.watchdog_hz)
                 self.report("script_restarted")
             return control
-        if not self._robot_ready():
+        if not self._robot_ready() or self.state["runtime_state"] != RuntimeState.STOPPED:
+            # ur_rtde sees a pause before the state polled here does: a paused script resumes by itself, and a new
+            # upload would end it, so only a script that the polled state shows stopped is uploaded again
             return None
         if self.restarting_since is None or now - self.restarting_since >= 5.0:
             self.restarting_since = now

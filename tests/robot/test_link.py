@@ -147,6 +147,23 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
         f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
         f"{1000 * period_s:.0f} ms ({machine_load()})")
 
+def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_still_holds_an_older_state(
+        ur_emulator, robot_host, ur_series):
+    """ur_rtde's control interface sees the pause at once; at 4 states a second the link's own state says NORMAL and
+    PLAYING for up to 250 ms after. A command in that window must not upload the script afresh: the paused one
+    resumes by itself when the Safeguard Stop ends, a new one would end it."""
+    with RobotLink(robot_host, series=ur_series, remote_control_check=False, state_hz=4.0) as slow:
+        slow.wait_for_state(30.0)
+        wait_for(lambda: (slow.kick_watchdog() or True) and slow.state().program_running, 15.0, "the control script")
+        ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)
+        wait_for(lambda: slow.kick_watchdog() or slow.state().safety_mode == SafetyMode.SAFEGUARD_STOP, 5.0,
+                 "the Safeguard Stop", interval_s=0.01)
+        ur_emulator.safety_inputs(safeguard_a=True, safeguard_b=True)
+        wait_for(lambda: slow.kick_watchdog() or slow.state().program_running, 5.0, "the program to resume",
+                 interval_s=0.01)
+    assert not emulator_events(ur_emulator, "program", action="stopped")
+
+
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
     ur_emulator.stall(3.0)
     wait_for(link.is_stale, 5.0, "the link to go stale")
