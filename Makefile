@@ -39,13 +39,16 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/hil demo
 
-# Two workers on the reference 2-core machine; tests that share one emulated world stay on one worker (loadgroup).
+# Tests that share one emulated world stay on one worker, in order (loadgroup); that worker's ~250 s is the floor.
+# Three workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU (the suite
+# uses about 1.3 cores on average), and the other ~320 s of tests then fit beside the world.
+WORKERS ?= 3
 test: setup firmware
-	$(BIN)/python -m pytest -q -n auto --dist loadgroup
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
 
 # The inner loop: everything not marked slow (no scenario world, no path run with six emulated radars).
 test-fast: setup firmware
-	$(BIN)/python -m pytest -q -n auto --dist loadgroup -m "not slow"
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup -m "not slow"
 
 # Every scenario with the stops on each channel alone and on both (make test plays them on both); ~4 min each.
 test-channels: setup firmware
