@@ -10,6 +10,9 @@ from hil.bringup import STATES, Rig
 from hil.errors import BringUpError, FirmwareHalted, InputError
 from hil.rig import DEFAULT_RIG, load_rig
 
+#: Each test boots an emulated ring (one module at a time, as the sequencer does): seconds each, so not in test-fast
+pytestmark = pytest.mark.slow
+
 FAST = """
 [emulation]
 scene = "default"

@@ -10,6 +10,9 @@ import pytest
 from hil.cli import main
 from hil.rig import BENCH_RIG, DEFAULT_RIG
 
+#: Each test boots the emulated ring through the command: not in test-fast
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

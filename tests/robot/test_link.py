@@ -11,6 +11,9 @@ from fixtures.robot import emulator_events, machine_load, wait_for
 from hil.robot.link import RobotLink, _collapse
 from hil.robot.modes import SafetyMode
 
+#: Each test waits on the UR emulator's real time (a reconnect, an unlock, a replaced child): not in test-fast
+pytestmark = pytest.mark.slow
+
 #: A call that does not wait on the robot returns in microseconds; one that waited on the stalled controller would
 #: take seconds. The bound sits between, far from both, so a busy machine's scheduling cannot fail the test.
 NOT_BLOCKING_S = 0.5

@@ -16,6 +16,9 @@ from hil.robot.kinematics import arm_for_series
 from hil.robot.modes import RobotMode, RuntimeState, SafetyMode, SafetyStatusBits
 from hil.robot.stopping import monitored_fraction, stopping_distance_m
 
+#: Each test waits on the UR emulator's real time (moves, a 5 s unlock, a stall): not in test-fast
+pytestmark = pytest.mark.slow
+
 BOTH = pytest.mark.parametrize("ur_series", ["e", "cb3"], indirect=True)
 RATE = {"e": 500.0, "cb3": 125.0}
 
