@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from hil.radar.scene import Person, Route, Scene, make_scene
 from hil.robot.kinematics import UR10E
@@ -167,6 +167,8 @@ _vec = st.lists(st.floats(-2, 2, allow_nan=False), min_size=3, max_size=3).map(n
 
 @settings(max_examples=80, deadline=None)
 @given(_vec, _vec, _vec, _vec, st.sampled_from(["segments", "point", "points", "parallel"]))
+@example(np.array([0.0, 1.0, 0.0]), np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 3e-32]), "segments")  # 3e-32 m long
+@example(np.zeros(3), np.array([0.0, 0.0, 3e-32]), np.array([0.0, 1.0, 0.0]), np.zeros(3), "segments")
 def test_segment_pair_distance_is_the_closest_approach(p1, q1, p2, q2, kind):
     if kind == "point":
         q1 = p1.copy()
