@@ -196,9 +196,11 @@ def test_a_stall_shows_as_missing_frame_numbers(emulated_radar):
     with FrameReader(emulated_radar.data) as reader:
         cli = _stream(emulated_radar, reader)
         try:
-            before = reader.get(10).frame_number
+            numbers = [reader.get(10).frame_number]
             emulated_radar.emulator.inject("stall", seconds=0.5)
-            after = reader.get(10).frame_number
+            # frames already sent before the stall may still be queued: the gap shows among the next ones
+            numbers += [reader.get(10).frame_number for _ in range(10)]
         finally:
             cli.close()
-        assert after - before > 2   # 15 frames/s: about 7 frames were due during the stall
+        gaps = [b - a for a, b in zip(numbers, numbers[1:])]
+        assert min(gaps) >= 1 and max(gaps) > 2, numbers   # 15 frames/s: about 7 frames were due during the stall

@@ -106,8 +106,11 @@ def test_a_module_process_rides_on_the_ur_emulators_arm_and_switches_scenes(ur_e
             facing = points()
             q[0] += np.pi                                   # the arm turns around: slot 0 now looks along -x
             ur_emulator.set_q(q.tolist())
-            time.sleep(0.2)
-            away = points()
+            # the child follows the arm through its own RTDE reader: on a loaded machine some frames still show the
+            # old pose, so the turn has until the deadline to show
+            deadline = time.monotonic() + 5.0
+            while (away := points()) >= facing / 4 and time.monotonic() < deadline:
+                pass
             host.set_scene(make_scene("cell_far_walker"))   # someone 7 m out along -x
             behind = points()
         with pytest.raises(InputError, match="unknown scene 'nowhere'"):
