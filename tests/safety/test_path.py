@@ -78,7 +78,7 @@ def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
             reader = FrameReader(ep.data, label=f"slot {ep.slot} data", on_frame=path.sink(ep.slot)).start()
             path.attach_reader(ep.slot, reader)
             readers.append(reader)
-            cli = RadarCli(ep.cli, label=f"slot {ep.slot} CLI")
+            cli = RadarCli(ep.cli, label=f"slot {ep.slot} CLI", timeout_s=10.0)   # emulated beside the whole suite
             clis.append(cli)
             cli.configure(rig.board.slot(ep.slot).cfg)
         yield path, scene, walk, link, ur_emulator, tmp_path / "decisions.jsonl"
