@@ -396,7 +396,8 @@ def segment_pair_distances(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray,
 
 def _ends_closest(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray, s: np.ndarray,
                   t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(s, t) of the closest among the given pair and each segment end against the other segment ((n, k) rows)."""
+    """(s, t) of the closest among the given pair and each segment end against the other segment, for n pairs
+    (arrays (n, k) of k coordinates, (n,) for s and t)."""
     a, e = np.einsum("ni,ni->n", d1, d1), np.einsum("ni,ni->n", d2, d2)
     cand_s, cand_t = [s], [t]
     for end in (0.0, 1.0):

@@ -150,6 +150,7 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
         f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
         f"{1000 * period_s:.0f} ms ({machine_load()})")
 
+
 def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_still_holds_an_older_state(
         ur_emulator, robot_host, ur_series):
     """ur_rtde's control interface sees the pause at once; at 4 states a second the link's own state says NORMAL and

@@ -167,10 +167,11 @@ _vec = st.lists(st.floats(-2, 2, allow_nan=False), min_size=3, max_size=3).map(n
 
 @settings(max_examples=80, deadline=None)
 @given(_vec, _vec, _vec, _vec, st.sampled_from(["segments", "point", "points", "parallel"]))
-@example(np.array([0.0, 1.0, 0.0]), np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 3e-32]), "segments")  # 3e-32 m long
+# a segment 3e-32 m long touching the other, either way round; nearly parallel segments sharing an end
+@example(np.array([0.0, 1.0, 0.0]), np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 3e-32]), "segments")
 @example(np.zeros(3), np.array([0.0, 0.0, 3e-32]), np.array([0.0, 1.0, 0.0]), np.zeros(3), "segments")
-@example(np.array([0.0, 0.0, 6.103515625e-05]), np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),  # nearly
-         np.array([0.015625, 0.0, 6.103515625e-05]), "segments")                                       # parallel
+@example(np.array([0.0, 0.0, 6.103515625e-05]), np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),
+         np.array([0.015625, 0.0, 6.103515625e-05]), "segments")
 def test_segment_pair_distance_is_the_closest_approach(p1, q1, p2, q2, kind):
     if kind == "point":
         q1 = p1.copy()
