@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from fixtures.robot import wait_for
 from hil.cli import COMMANDS, main
 from hil.radar.cli import RadarCli
 from hil.radar.reader import FrameReader
@@ -82,7 +83,8 @@ def test_control_commands_drive_power_faults_and_the_frame_log():
             cli.configure(RING_CFG)
             reader.get(10.0)
             assert ask(cmd="inject", slot=4, fault="stall", params={"seconds": 0.1}) == {"ok": True}
-            frames = ask(cmd="frames", slot=4, last=1)["frames"]
+            # a frame is logged once its last byte is written: the reader may have it first
+            frames = wait_for(lambda: ask(cmd="frames", slot=4, last=1)["frames"], TIMEOUT_S, "the frame log")
             assert len(frames) == 1 and frames[0]["slot"] == 4 and frames[0]["last_byte_s"] > 0
         assert ask(cmd="inject", slot=4, fault="explode")["kind"] == "input"
         assert ask(cmd="power", slot=7, on=True)["ok"] is False

@@ -41,7 +41,16 @@ def run(emulator: RadarEmulator, cfg: str, n_frames: int, *, stop: bool = True) 
         frames = [reader.get(TIMEOUT_S) for _ in range(n_frames)]
         if stop:
             cli.stop()
+    # a frame is logged once its last byte is written: the reader can have it before the log does
+    deadline = time.monotonic() + TIMEOUT_S
+    while not _logged(emulator, frames[-1].frame_number) and time.monotonic() < deadline:
+        time.sleep(0.005)
     return frames
+
+
+def _logged(emulator: RadarEmulator, frame_number: int) -> bool:
+    newest = emulator.frame_log.records(1)
+    return bool(newest) and newest[-1].frame_number >= frame_number
 
 
 @pytest.fixture
