@@ -32,6 +32,7 @@ normal scheduling (the safety config's `[realtime]` policies set to `normal`).
 from __future__ import annotations
 
 import argparse
+import bisect
 import gc
 import json
 import os
@@ -96,6 +97,24 @@ def breakdown(rec, frames_by_key: dict) -> dict[str, list[float]]:
     return out
 
 
+def rtde_split(samples, events) -> dict[str, list[float]]:
+    """Per stop on RTDE (ms): from the decision to the link's child calling ur_rtde with its stop (the hand-over,
+    the command queue, the child's wake-up), and from that call to the UR emulator logging the stop's arrival."""
+    wanted = {PROTECTIVE: "protective_stop", SLIDER: "set_speed_fraction"}
+    sends = {kind: sorted((e.detail["t_enqueued"], e.detail["t_sent"]) for e in events
+                          if e.kind == "command" and e.detail.get("t_sent") is not None and e.detail["name"] == name
+                          and (kind == PROTECTIVE or e.detail["args"] == [0.0]))
+             for kind, name in wanted.items()}
+    out: dict[str, list[float]] = {"decision -> the link's child sends it": [], "sent -> arrival at the UR": []}
+    for s in samples:
+        mine = sends.get(s.kind, [])
+        i = bisect.bisect_left(mine, (s.decided_t,))     # the stop the path handed on with this decision
+        if i < len(mine) and mine[i][1] <= s.arrived_t:
+            out["decision -> the link's child sends it"].append((mine[i][1] - s.decided_t) * 1000)
+            out["sent -> arrival at the UR"].append((s.arrived_t - mine[i][1]) * 1000)
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=120.0, help="how long the intrusions go on (default 120 s)")
@@ -134,7 +153,8 @@ def main() -> int:
         cpu = {name: (cpu_seconds(pid) - cpu_before[name]) / (time.monotonic() - t_cpu) for name, pid in pids.items()}
         gc.callbacks.remove(gc_pauses)
         load_after = os.getloadavg()[0]
-        expired = sum(1 for e in world.link.events() if e.kind == "command" and e.detail.get("note") == "expired")
+        link_events = world.link.events()
+        expired = sum(1 for e in link_events if e.kind == "command" and e.detail.get("note") == "expired")
     finally:
         for hog in hogs:
             hog.kill()
@@ -163,6 +183,9 @@ def main() -> int:
         if mine:
             print(line(f"  on {channel}: last byte -> stop", [s.latency_s * 1000 for s in mine]))
             print(line(f"    decision -> stop ({what})", [(s.arrived_t - s.decided_t) * 1000 for s in mine]))
+            if channel == "rtde":
+                for name, values in rtde_split(mine, link_events).items():
+                    print(line(f"      {name}", values))
     print(line("every frame: arrival -> commands handed", path_ms))
     for name, values in breakdown(rec, frames).items():
         print(line(f"  {name}", values))
