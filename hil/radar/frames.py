@@ -400,8 +400,7 @@ class StreamDecoder(abc.ABC, Generic[F]):
         """The frame of `header` at `buf[start:]` (all its bytes are there), or why it is refused."""
 
 
-_KNOWN_TYPES = frozenset(TLV_ORDER)
-_TLV_RANK = {t: rank for rank, t in enumerate(TLV_ORDER)}
+_TLV_RANK = {t: rank for rank, t in enumerate(TLV_ORDER)}   # the known types, by their place in the firmware's order
 _AZIMUTH_BITS = 1 << 4 | 1 << 8   # TLV 4 and 8 are one heatmap in two builds: at most one of them
 
 
@@ -447,14 +446,15 @@ class FrameDecoder(StreamDecoder[Frame]):
                 return Reject.TLV_LENGTH
             t, length = _TLV.unpack_from(raw, off)
             off += TLV_HEADER_BYTES
-            if t not in _KNOWN_TYPES:
+            t_rank = _TLV_RANK.get(t)
+            if t_rank is None:
                 return Reject.TLV_TYPE
             bit = _AZIMUTH_BITS if t == 4 or t == 8 else 1 << t
             if seen & bit:
                 return Reject.TLV_DUPLICATE
-            if _TLV_RANK[t] < rank:
+            if t_rank < rank:
                 return Reject.TLV_ORDER
-            rank = _TLV_RANK[t]
+            rank = t_rank
             if length > total - off:
                 return Reject.TLV_LENGTH
             seen |= 1 << t

@@ -389,16 +389,15 @@ def segment_pair_distances(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray,
     t = np.where(point2, 0.0, np.where(point1, np.clip(f / safe_e, 0.0, 1.0), t))
     near = np.flatnonzero(~point1 & ~point2 & (denom <= 1e-6 * a * e))       # within 0.06 deg of parallel
     if len(near):
-        s[near], t[near] = _ends_closest(p1[near], d1[near], p2[near], d2[near], s[near], t[near])
+        s[near], t[near] = _ends_closest(p1[near], d1[near], a[near], p2[near], d2[near], e[near], s[near], t[near])
     gap = p1 + s[:, None] * d1 - (p2 + t[:, None] * d2)
     return np.sqrt(np.einsum("ni,ni->n", gap, gap)).reshape(shape), s.reshape(shape), t.reshape(shape)
 
 
-def _ends_closest(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray, s: np.ndarray,
-                  t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _ends_closest(p1: np.ndarray, d1: np.ndarray, a: np.ndarray, p2: np.ndarray, d2: np.ndarray, e: np.ndarray,
+                  s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(s, t) of the closest among the given pair and each segment end against the other segment, for n pairs
-    (arrays (n, k) of k coordinates, (n,) for s and t)."""
-    a, e = np.einsum("ni,ni->n", d1, d1), np.einsum("ni,ni->n", d2, d2)
+    (arrays (n, k) of k coordinates; a, e, s, t (n,): the squared lengths and the given pair)."""
     cand_s, cand_t = [s], [t]
     for end in (0.0, 1.0):
         cand_s.append(np.full_like(s, end))          # an end of the first against the second

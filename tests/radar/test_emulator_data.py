@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import serial
 
+from fixtures.robot import wait_for
 from hil.radar.capture import CaptureWriter
 from hil.radar.cli import RadarCli
 from hil.radar.emulator.host import LocalModules
@@ -41,16 +42,16 @@ def run(emulator: RadarEmulator, cfg: str, n_frames: int, *, stop: bool = True) 
         frames = [reader.get(TIMEOUT_S) for _ in range(n_frames)]
         if stop:
             cli.stop()
-    # a frame is logged once its last byte is written: the reader can have it before the log does
-    deadline = time.monotonic() + TIMEOUT_S
-    while not _logged(emulator, frames[-1].frame_number) and time.monotonic() < deadline:
-        time.sleep(0.005)
     return frames
 
 
-def _logged(emulator: RadarEmulator, frame_number: int) -> bool:
-    newest = emulator.frame_log.records(1)
-    return bool(newest) and newest[-1].frame_number >= frame_number
+def logged(emulator: RadarEmulator, frames: list[Frame]):
+    """The emulator's frame log once it holds the last of `frames`: a frame is logged once its last byte is written,
+    so the reader can have it first."""
+    last = frames[-1].frame_number
+    wait_for(lambda: (newest := emulator.frame_log.records(1)) and newest[-1].frame_number >= last, TIMEOUT_S,
+             "the frame log to hold the last frame read")
+    return emulator.frame_log.records()
 
 
 @pytest.fixture
@@ -76,7 +77,7 @@ def test_frames_follow_a_drift_free_schedule_with_the_firmwares_header(module):
     numbers = [f.frame_number for f in frames]
     assert numbers == list(range(1, 13))                               # from 1 at the start
     assert all(f.version == SDK_VERSION and f.platform == PLATFORM and f.subframe_number == 0 for f in frames)
-    log = emulator.frame_log.records()[:12]
+    log = logged(emulator, frames)[:12]
     period = 66.667e-3
     starts = np.array([r.frame_start_s for r in log])
     assert np.allclose(starts - starts[0], period * np.arange(12), atol=1e-9)      # absolute deadlines
@@ -179,7 +180,7 @@ def test_bytes_leave_at_the_baud_rate_unless_pacing_is_off(module):
 def test_every_frame_of_slot_0_sees_the_default_walker(module):
     emulator = module("default")
     frames = run(emulator, cfg_text(), 16)
-    log = {r.frame_number: r for r in emulator.frame_log.records()}
+    log = {r.frame_number: r for r in logged(emulator, frames)}
     pose = emulator.module_pose(0.0)
     for f in frames:
         truth = emulator.scene.people_at(emulator.scene.time(log[f.frame_number].frame_start_s))[0]
@@ -235,7 +236,7 @@ def test_frames_longer_than_the_period_queue_rather_than_vanish(module):
     # A 16 KiB heatmap takes 180 ms on the wire, against a 100 ms period: each frame leaves later than the last.
     frames = run(emulator, cfg_text(guiMonitor="-1 1 0 0 0 1 0", frameCfg="0 2 64 0 100 1 0"), 6)
     assert [f.frame_number for f in frames] == [1, 2, 3, 4, 5, 6]
-    log = emulator.frame_log.records()[:6]
+    log = logged(emulator, frames)[:6]
     delay = [r.last_byte_s - r.frame_start_s for r in log]
     assert all(b > a for a, b in zip(delay, delay[1:]))
 

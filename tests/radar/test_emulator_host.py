@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import serial
 
+from fixtures.robot import wait_for
 from hil.errors import FirmwareHalted, InputError
 from hil.radar.cli import RadarCli
 from hil.radar.emulator.host import LocalModules, ModuleHost, ModuleProcess
@@ -26,15 +27,6 @@ def wait_ports(host: ModuleHost, slot: int) -> tuple[str, str]:
         time.sleep(0.02)
     assert ports is not None
     return ports
-
-
-def wait_sent(host: ModuleHost, slot: int, count: int) -> list:
-    """The module's frame log once it holds `count` frames: a frame is logged after its last byte is written, so the
-    reader can have the frame before the log does."""
-    deadline = time.monotonic() + TIMEOUT_S
-    while len(sent := host.sent_frames(slot)) < count and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return sent
 
 
 def test_modules_start_off_and_power_makes_fresh_ptys():
@@ -117,7 +109,9 @@ def test_a_child_process_hosts_the_same_modules(tmp_path):
                 FrameReader(data_path) as reader:
             cli.configure(RING_CFG)
             frames = [reader.get(TIMEOUT_S) for _ in range(4)]
-            sent = wait_sent(host, 0, len(frames))
+            # a frame is logged once its last byte is written: the reader can have it before the log does
+            wait_for(lambda: len(host.sent_frames(0)) >= len(frames), TIMEOUT_S, "the log to hold the frames read")
+            sent = host.sent_frames(0)
             host.inject(0, "halt", line=77)
             with pytest.raises(FirmwareHalted, match="line 77"):
                 cli.command("queryDemoStatus")
