@@ -7,7 +7,11 @@ signatures (0x13FF) and SRDO timing (0x1301/0x1302) over SDO with canopen, raise
 mismatch, starts the module (NMT), and starts its sender thread: the demand SRDO every refresh time and at once on
 every change, with the reset request until the module reports its latch cleared.
 
-`demand(state)` only stores the state and wakes the sender: the supervisor's thread never waits on the bus. The
+`demand(state)` only stores the state and wakes the sender: the supervisor's thread never waits on the bus.
+`vouch(valid_until)` (the safety path's watchdog kick) bounds how long a demand other than STOP may still be sent:
+past it the sender withholds the stream, the module's SCT runs out and it latches its safe state, as the
+controller's RTDE watchdog stops the arm when the kicks stop. A host too starved to send at all ends the same way.
+The
 module's status SRDO (checked as a pair: inversion, SRVT) and heartbeat are tracked in `module` (a `ModuleView`).
 A bus that fails under the sender (a port that vanished) is reported once in `error` and retried every refresh;
 with `reopen` (a function that opens the bus again, e.g. `open_bus` on the adapter's stable by-id path) the sender
@@ -97,7 +101,10 @@ class SafetyChannel:
         self.error: DeviceError | None = None
         self.sent_pairs = 0
         self.changes: list[tuple[float, State]] = []       # when each new state's first pair was written
+        self.withheld: list[float] = []     # when the sender began to withhold a demand its vouch no longer covered
         self._state = State.STOP
+        self._valid_until: float | None = None
+        self._withholding = False
         self._reset = False
         self._reset_at = 0.0
         self._counter = 0
@@ -217,6 +224,13 @@ class SafetyChannel:
         if changed:
             self._wake.set()
 
+    def vouch(self, valid_until: float | None) -> None:
+        """Until when (`time.monotonic()` s) the current demand may still be sent, unless it is STOP; None: always.
+        Never blocks; a sender withholding a lapsed demand sends it again at once."""
+        self._valid_until = valid_until
+        if self._withholding:
+            self._wake.set()
+
     def recover(self) -> None:
         """After a module reset or an NMT fault: start the module again (NMT) and ask for the reset. One frame on
         the bus: call it from a thread that may wait on the bus, not the supervisor's."""
@@ -247,6 +261,14 @@ class SafetyChannel:
             self._wake.clear()              # before reading the state: a change after this wakes the next round
             with self._lock:
                 state = self._state
+            until = self._valid_until
+            if state is not State.STOP and until is not None and time.monotonic() > until:
+                if not self._withholding:
+                    self._withholding = True
+                    self.withheld.append(time.monotonic())
+                self._wake.wait(refresh)
+                continue
+            self._withholding = False
             if self._reset and self.reset_done():
                 self._reset = False
             self._counter = (self._counter + 1) & 0xFF

@@ -128,6 +128,7 @@ class RobotLink:
         self._unsent: dict[int, tuple[str, tuple, float]] = {}
         self._ids = 0
         self._last: RobotState | None = None
+        self._vouched_until: float | None = None     # the last kick's valid_until: motion is sent only until then
         self._lock = threading.Lock()
         self._closing = threading.Event()
         self._supervisor: threading.Thread | None = None
@@ -309,10 +310,13 @@ class RobotLink:
         self._send("stop", float(deceleration_rad_s2))
 
     def speed_j(self, qd: Sequence[float], acceleration: float, time_s: float = 0.0) -> None:
+        """speedJ, sent only while the last kick's `valid_until` holds: every command feeds the controller's
+        watchdog, so motion sent after the kicks' information expired would keep the arm moving for a safety path
+        that has stopped vouching for it (a stalled path must be stopped by the watchdog)."""
         qd = [float(v) for v in qd]
         if len(qd) != 6 or not all(math.isfinite(v) for v in qd):
             raise ValueError(f"speed_j needs 6 finite joint speeds, got {qd}")
-        self._send("speed_j", qd, float(acceleration), float(time_s))
+        self._send("speed_j", qd, float(acceleration), float(time_s), self._vouched_until)
 
     def set_watchdog(self, min_frequency_hz: float) -> None:
         """Arm the controller's RTDE watchdog: the script stops if no command comes for 1/min_frequency_hz."""
@@ -321,7 +325,8 @@ class RobotLink:
     def kick_watchdog(self, valid_until: float | None = None) -> None:
         """Kick the RTDE watchdog; with `valid_until` (a `time.monotonic()` value) the child sends the kick only
         if it can before then, and drops it otherwise (a late kick would vouch for information older than the caller
-        allowed: the watchdog must stop the arm instead)."""
+        allowed: the watchdog must stop the arm instead). speedJ commands are held to the same `valid_until`."""
+        self._vouched_until = valid_until
         self._send("kick_watchdog", valid_until)
 
     def unlock_protective_stop(self) -> None:
@@ -603,9 +608,10 @@ class _Child:
         """Run one command; False if it must wait (the control script is restarting)."""
         name, ident, args, enqueued = command
         sent = time.monotonic()
-        if name == "kick_watchdog" and args and args[0] is not None and sent > args[0]:
+        valid_until = args[0] if name == "kick_watchdog" else args[3] if name == "speed_j" else None
+        if valid_until is not None and sent > valid_until:
             self.report("command", id=ident, name=name, args=list(args), t_enqueued=enqueued, t_sent=None,
-                        t_done=sent, ok=False, note="expired")
+                        t_done=sent, ok=False, note="expired" if name == "kick_watchdog" else "no valid kick")
             return True
         try:
             if name == "set_speed_fraction":
@@ -641,7 +647,7 @@ class _Child:
                     control.stopJ(args[0], True)
                     ok = True
                 elif name == "speed_j":
-                    ok = control.speedJ(*args)
+                    ok = control.speedJ(*args[:3])
                 elif name == "set_watchdog":
                     ok = control.setWatchdog(args[0])
                 elif name == "kick_watchdog":

@@ -13,7 +13,8 @@ serialises them.
 Instrumented: for every frame, the time from its `arrival_time` (its last byte) to the moment its decision's commands
 were handed to the link is kept (`latencies_s()`). T_r does not rest on that figure: a frame handed over later than
 the supervisor's deadline is an overrun (`Supervisor.on_overrun`), which stops the arm, and a path that stops
-deciding is stopped by the controller's watchdog (see `hil.safety.supervisor`). `stall(seconds)` makes the thread
+deciding is stopped by the controller's watchdog (see `hil.safety.supervisor`) and, on CAN, by the module's SCT
+(each kick's `valid_until` also bounds the demand stream: `SafetyChannel.vouch`). `stall(seconds)` makes the thread
 stop deciding for a while, as a starved host does, to show that. `realtime` (a `hil.realtime.ThreadPolicy`) is
 applied to the thread when it starts. With `collect_garbage`, the caller has turned the interpreter's automatic
 garbage collection off (`gc.disable()`) and the path runs the young generations itself, on its own thread, once
@@ -43,7 +44,7 @@ from hil.radar.port import PORT_ERRORS
 from hil.radar.reader import LINE_IDLE_S
 from hil.realtime import ThreadPolicy
 from hil.safety.decisions import DecisionLog
-from hil.safety.supervisor import Decision, RobotStateLike, Supervisor
+from hil.safety.supervisor import CommandKind, Decision, RobotStateLike, Supervisor
 
 #: With `collect_garbage`: the young generations are collected once this many objects are pending (a collection
 #: then takes about a millisecond).
@@ -65,10 +66,12 @@ class Link(Protocol):
 
 
 class SafetyIo(Protocol):
-    """What the path needs of `hil.can.host.SafetyChannel`: a demanded state and a reset request, never blocking."""
+    """What the path needs of `hil.can.host.SafetyChannel`: a demanded state, a reset request and how long the
+    demand holds (each watchdog kick's `valid_until`), never blocking."""
 
     def demand(self, state: str) -> None: ...
     def request_reset(self) -> None: ...
+    def vouch(self, valid_until: float | None) -> None: ...
 
 
 @dataclass
@@ -363,6 +366,8 @@ class SafetyPath:
                 method() if command.value is None else method(command.value)
             except HilError as err:
                 self.errors.append(err)
+            if command.kind is CommandKind.KICK_WATCHDOG and self.safety_io is not None:
+                self.safety_io.vouch(command.value)          # a kick vouches for the CAN demand too
         handed_at = time.monotonic()
         extra: dict[str, float] = {"handed_at": handed_at}
         if decided_at is not None:

@@ -183,10 +183,12 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "starved_path", "a starved safety path", "cell_far_walker", 8.0,
         ("NORMAL", "STOP", "NORMAL"), faults=(
             Fault(0.3, "path", "stall", {"seconds": 0.5}, deadline_s=0.2, why=(
-                "the path's thread stops deciding, as on a host starved of CPU: no more kicks, so the RTDE "
-                "watchdog (10 Hz) stops the program 100 ms after the last one, kicks come at least every 33 ms, "
-                "plus a controller period: 141 ms, 0.2 s with slack. When the thread runs again, every frame it "
-                "finds queued is past the 100 ms deadline: an overrun, and a protective stop.")),),
+                "the path's thread stops deciding, as on a host starved of CPU: no more kicks, and the arm's own "
+                "speedJ stream is held to the last kick's valid_until, so nothing feeds the RTDE watchdog (10 Hz): "
+                "it stops the program 100 ms after the last kick, kicks come at least every 33 ms, plus a "
+                "controller period: 141 ms, 0.2 s with slack (on CAN the demand is withheld too, and the module's "
+                "SCT trips). When the thread runs again, every frame it finds queued is past the 100 ms deadline: "
+                "an overrun, and a protective stop.")),),
         shows=("The arm works at full speed and the path's thread stops deciding for half a second, as on a host "
                "starved of CPU: the controller's watchdog stops the arm within one watchdog period of the last "
                "kick, the backlog of frames the path finds when it runs again is an overrun that holds a "

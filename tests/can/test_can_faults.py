@@ -45,6 +45,30 @@ def test_each_fault_ends_in_the_safe_state_within_sct_plus_response(cell, name, 
     assert not outputs.rose_after(t0), f"{name}: an output rose again without a reset"
 
 
+def test_a_demand_no_kick_vouches_for_is_withheld_until_the_module_trips(cell):
+    """A safety path that stops kicking (a stalled host) stops vouching for RUN: the sender withholds it, the
+    module's SCT runs out and it latches its safe state; a STOP demand needs no vouch, a fresh vouch sends RUN."""
+    world, channel, outputs = cell
+    deadline = world.params.stop_deadline_s
+    t0 = time.monotonic()
+    channel.vouch(t0 + 0.05)
+    while outputs.low_after(t0) is None and time.monotonic() - t0 < 0.05 + deadline + MARGIN_S:
+        time.sleep(0.005)
+    took = outputs.low_after(t0)
+    assert took is not None and 0.05 <= took <= 0.05 + deadline + MARGIN_S, \
+        f"outputs low after {took} s (vouched 50 ms, deadline {deadline * 1000:.0f} ms); events {world.module.events[-5:]}"
+    assert world.module.latched and world.module.fault is Fault.SCT
+    assert len(channel.withheld) == 1 and channel.withheld[0] >= t0 + 0.05
+    pairs = channel.sent_pairs
+    channel.demand(State.STOP)                         # unvouched, yet sent: STOP is the safe state
+    wait_for(lambda: channel.sent_pairs > pairs, 5.0, "the STOP demand sent")
+    channel.vouch(time.monotonic() + 60.0)
+    channel.demand(State.RUN)
+    channel.request_reset()
+    wait_for(lambda: not world.module.latched and world.module.applied == State.RUN, 10.0,
+             "RUN again once vouched, after the reset")
+
+
 def test_the_latch_clears_only_on_a_reset_after_a_healthy_stream(cell):
     world, channel, outputs = cell
     world.inject("masquerade")

@@ -118,6 +118,33 @@ def test_watchdog_stops_the_program_without_kicks(ur_emulator, link):
     assert emulator_events(ur_emulator, "program", action="stopped", reason="watchdog")
 
 
+def test_motion_after_the_last_kick_expired_does_not_feed_the_watchdog(ur_emulator, link, robot_may_move):
+    """A control loop's speedJ writes the watched command register too: sent after the safety path's last kick
+    expired, it would keep a stalled path's arm moving, so the link drops it and the watchdog stops the program."""
+    wait_for(lambda: running(link), 15.0, "the control script")
+    link.set_watchdog(10.0)
+    link.kick_watchdog(time.monotonic() + 0.05)
+    before = len(commands(link, "speed_j"))
+    deadline = time.monotonic() + 3.0
+    while link.state().program_running and time.monotonic() < deadline:
+        link.speed_j([0.05, 0, 0, 0, 0, 0], 5.0)             # a control loop streaming at 50 Hz
+        time.sleep(0.02)
+    assert emulator_events(ur_emulator, "program", action="stopped", reason="watchdog"), \
+        f"the program still ran 3 s after the kick expired (machine load {machine_load()})"
+    dropped = [c.detail for c in commands(link, "speed_j")[before:] if c.detail.get("note") == "no valid kick"]
+    assert dropped and all(d["t_sent"] is None and not d["ok"] for d in dropped)
+    link.kick_watchdog(time.monotonic() + 10.0)                # vouched for again: motion is sent
+
+    def sent_again() -> list:
+        link.speed_j([0.05, 0, 0, 0, 0, 0], 5.0)
+        return [c for c in commands(link, "speed_j")[before:] if c.detail["ok"]
+                and c.detail["t_enqueued"] > dropped[-1]["t_done"]]
+
+    wait_for(sent_again, 15.0, lambda: f"motion sent once a kick vouches again; the link said {link.events()}",
+             interval_s=0.05)
+    link.stop(10.0)
+
+
 def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emulator, link):
     wait_for(lambda: running(link), 15.0, "the control script")
     period_s = 0.25               # eight kick intervals: at 100 ms a suite at load 6.5 starved the kicks past it
