@@ -11,8 +11,7 @@ every change, with the reset request until the module reports its latch cleared.
 `vouch(valid_until)` (the safety path's watchdog kick) bounds how long a demand other than STOP may still be sent:
 past it the sender withholds the stream, the module's SCT runs out and it latches its safe state, as the
 controller's RTDE watchdog stops the arm when the kicks stop. A host too starved to send at all ends the same way.
-The
-module's status SRDO (checked as a pair: inversion, SRVT) and heartbeat are tracked in `module` (a `ModuleView`).
+The module's status SRDO (checked as a pair: inversion, SRVT) and heartbeat are tracked in `module` (a `ModuleView`).
 A bus that fails under the sender (a port that vanished) is reported once in `error` and retried every refresh;
 with `reopen` (a function that opens the bus again, e.g. `open_bus` on the adapter's stable by-id path) the sender
 opens it afresh every `REOPEN_S` until it works (an adapter plugged back in), then clears `error`. The module has

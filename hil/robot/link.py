@@ -10,8 +10,9 @@ The child reads the state at the controller rate and publishes each new snapshot
 counter makes a torn read detectable; the parent retries, then keeps its last good snapshot). It takes commands
 from the queue as they come (waiting on the queue between state polls, so a command is sent at once), newest first
 where only the newest matters: speedJ and slider writes collapse to the last one, and a stop or protective stop
-drops the speedJ commands queued before it. Each command is reported back with the times it was enqueued, sent and
-answered. The child connects the control interface only when the robot can run its script (normal safety mode,
+drops the speedJ commands queued before it. A speedJ carries the last watchdog kick's `valid_until` and is dropped
+after it: every command feeds the controller's watchdog, and motion must not keep it fed for a safety path that
+stopped kicking. Each command is reported back with the times it was enqueued, sent and answered. The child connects the control interface only when the robot can run its script (normal safety mode,
 running), uploads the script again when a command needs it (after a protective stop and its unlock, a watchdog
 stop, a reconnect) and re-arms the watchdog it was given.
 

@@ -199,7 +199,8 @@ def test_robot_link_loss(world, judge):
 def test_a_starved_path_is_stopped_by_the_watchdog_before_it_runs_again(world, judge):
     """The path stops deciding for 0.5 s: nothing it sends may keep the arm moving (the world's own speedJ stream
     included), so the controller's watchdog, and on CAN the module's SCT, stop the arm while the path is still
-    stalled; the path's own stop (the overrun) comes after."""
+    stalled; the path's own stop comes after, for what it finds when it runs again (the frames' overrun, or the
+    robot state it last read, gone stale meanwhile)."""
     outcome = played(world, judge, "starved_path")
     v = outcome.verdict
     stall_ends = v.faults[0].injected_t + SCENARIOS["starved_path"].faults[0].params["seconds"]
@@ -207,7 +208,8 @@ def test_a_starved_path_is_stopped_by_the_watchdog_before_it_runs_again(world, j
     assert first in ("program stopped (watchdog)", logs.SAFEGUARD_STOP) and first_t < stall_ends, \
         f"the first stop at the controller came at {first_t:.2f} s ({first!r}), the stall ended at " \
         f"{stall_ends:.2f} s: {v.stops}"
-    assert "overran" in first_stop(outcome)["reason"]
+    reason = first_stop(outcome)["reason"]
+    assert "overran" in reason or "robot state stale" in reason, reason
 
 
 @pytest.mark.parametrize("name", ["bench_worker", "pass_by_2m", "door_to_bench", "walk_away"])
