@@ -18,7 +18,7 @@ import tty
 import numpy as np
 import pytest
 
-from fixtures.robot import emulator_events, wait_for
+from fixtures.robot import emulator_events, machine_load, wait_for
 from hil.errors import DeviceDisconnected
 from hil.radar.cli import RadarCli
 from hil.radar.frames import Frame, encode_frame
@@ -175,8 +175,13 @@ def test_a_dead_host_stops_the_arm_through_the_watchdog(ring):
                        5.0, "the controller stopping the program when the kicks stop")
     sent = [e.detail["name"] for e in link.events() if e.kind == "command" and e.t > ended - 1.0]
     assert "watchdog" in str(stopped[0]), (stopped, f"commands the link sent since 1 s before the end: {sent}")
+    # fed, the watchdog never fires: the last kick before the stop came at least a period before it (kicks the
+    # link's child of a loaded host delivers after the stop reach a stopped script and count for nothing)
     kick_times = np.array([e["t"] for e in emulator_events(emulator, "command", name="clear")])
-    assert stopped[0]["t"] - kick_times.max() >= 1.0 / sup.config.robot.watchdog_hz - 0.01
+    before = kick_times[kick_times < stopped[0]["t"]]
+    assert stopped[0]["t"] - before.max() >= 1.0 / sup.config.robot.watchdog_hz - 0.01, \
+        f"the watchdog stopped the program {1000 * (stopped[0]['t'] - before.max()):.0f} ms after a kick " \
+        f"({machine_load()})"
 
 
 # The reactor on its own: real ptys read with pyserial on the path's thread, a link that records what it is handed.
