@@ -14,7 +14,7 @@ drops the speedJ commands queued before it. A speedJ carries the last watchdog k
 after it: every command feeds the controller's watchdog, and motion must not keep it fed for a safety path that
 stopped kicking. Each command is reported back with the times it was enqueued, sent and answered. The child connects the control interface only when the robot can run its script (normal safety mode,
 running), uploads the script again when a command needs it (after a protective stop and its unlock, a watchdog
-stop, a reconnect) and re-arms the watchdog it was given.
+stop, a reconnect) and re-arms the watchdog it was given (a child that replaces a dead one arms it too).
 
 Dead links: when no new state has come for `reconnect_after_s`, or ur_rtde's receive thread died (it does after
 2.5 s without data), the child reconnects. If a control interface it dropped comes back by itself and keeps the
@@ -122,7 +122,7 @@ class RobotLink:
         self.max_speed_fraction = max_speed_fraction
         self._config = {"host": host, "series": series, "remote_control_check": remote_control_check,
                         "dashboard_port": dashboard_port, "reconnect_after_s": reconnect_after_s,
-                        "state_hz": state_hz, "realtime": str(ThreadPolicy.parse(realtime))}
+                        "state_hz": state_hz, "realtime": str(ThreadPolicy.parse(realtime)), "watchdog_hz": None}
         self.hang_after_s = hang_after_s
         self._generation: _Generation | None = None
         self._events: deque[LinkEvent] = deque(maxlen=10000)
@@ -320,7 +320,9 @@ class RobotLink:
         self._send("speed_j", qd, float(acceleration), float(time_s), self._vouched_until)
 
     def set_watchdog(self, min_frequency_hz: float) -> None:
-        """Arm the controller's RTDE watchdog: the script stops if no command comes for 1/min_frequency_hz."""
+        """Arm the controller's RTDE watchdog: the script stops if no command comes for 1/min_frequency_hz. Every
+        child after this one arms it too, whenever it connects the control interface."""
+        self._config["watchdog_hz"] = float(min_frequency_hz)
         self._send("set_watchdog", float(min_frequency_hz))
 
     def kick_watchdog(self, valid_until: float | None = None) -> None:
@@ -374,7 +376,7 @@ class _Child:
         self.io: Any = None
         self.control: Any = None
         self.dashboard: Any = None
-        self.watchdog_hz: float | None = None
+        self.watchdog_hz: float | None = config["watchdog_hz"]     # a replaced child arms what its parent was told
         self.pending: list[Command] = []
         self.restarting_since: float | None = None
         self.last_timestamp = -1.0

@@ -252,6 +252,22 @@ def test_a_dead_child_is_replaced(ur_emulator, link):
     assert any(e.kind == "child_restarted" for e in link.events())
 
 
+def test_a_replaced_child_arms_the_watchdog_again(ur_emulator, link):
+    """The watchdog is armed once, at the start: a child that replaces a dead one must arm it too, or a stalled path
+    behind a replaced child would never be stopped by it."""
+    wait_for(lambda: running(link), 15.0, "the control script")
+    link.set_watchdog(10.0)
+    wait_for(lambda: emulator_events(ur_emulator, "command", name="setWatchdog"), 5.0, "the watchdog armed")
+    old = link.child_pid
+    killed = time.monotonic()
+    os.kill(old, signal.SIGKILL)
+    wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
+    wait_for(lambda: [e for e in emulator_events(ur_emulator, "command", name="setWatchdog") if e["t"] > killed],
+             15.0, lambda: f"the new child arming the watchdog; the link said {link.events()}")
+    wait_for(lambda: [e for e in emulator_events(ur_emulator, "program", action="stopped", reason="watchdog")
+                      if e["t"] > killed], 10.0, "the watchdog stopping the new child's script without kicks")
+
+
 def test_commands_sent_while_the_child_is_replaced_reach_the_new_one(ur_emulator, link):
     errors: list[BaseException] = []
     sending, done = threading.Event(), threading.Event()

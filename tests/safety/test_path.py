@@ -112,8 +112,10 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
         wait_for(lambda: emulator_events(emulator, "command", name="triggerProtectiveStop") or unsent(), 5.0,
                  "the protective stop at the UR emulator")
         if not unsent():
+            # on a loaded host the stop may have found the script stopped by the watchdog: the link's child then
+            # uploads it again first, and polls no state while ur_rtde does
             wait_for(lambda: (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP,
-                     5.0, "the robot reporting the protective stop")
+                     15.0, "the robot reporting the protective stop")
     else:
         wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == 0.0, 5.0,
                  "the controller reporting the slider at 0")
