@@ -224,9 +224,10 @@ class RobotLink:
             with self._lock:
                 for ident in [i for i, (name, _, _) in self._unsent.items() if name in _NOT_REPLAYED]:
                     del self._unsent[ident]
+            # reported before the new child exists: whoever sees its pid also sees why it came
+            self._events.append(LinkEvent(time.monotonic(), "child_restarted", {"reason": reason}))
             self._spawn()
             _release(generation)
-            self._events.append(LinkEvent(time.monotonic(), "child_restarted", {"reason": reason}))
 
     def _drain(self, generation: _Generation) -> None:
         while True:
