@@ -12,9 +12,10 @@ from the queue as they come (waiting on the queue between state polls, so a comm
 where only the newest matters: speedJ and slider writes collapse to the last one, and a stop or protective stop
 drops the speedJ commands queued before it. A speedJ carries the last watchdog kick's `valid_until` and is dropped
 after it: every command feeds the controller's watchdog, and motion must not keep it fed for a safety path that
-stopped kicking. Each command is reported back with the times it was enqueued, sent and answered. The child connects the control interface only when the robot can run its script (normal safety mode,
-running), uploads the script again when a command needs it (after a protective stop and its unlock, a watchdog
-stop, a reconnect) and re-arms the watchdog it was given (a child that replaces a dead one arms it too).
+stopped kicking. Each command is reported back with the times it was enqueued, sent and answered. The child
+connects the control interface only when the robot can run its script (normal safety mode, running), uploads the
+script again when a command needs it (after a protective stop and its unlock, a watchdog stop, a reconnect) and
+re-arms the watchdog it was given (a child that replaces a dead one arms it too).
 
 Dead links: when no new state has come for `reconnect_after_s`, or ur_rtde's receive thread died (it does after
 2.5 s without data), the child reconnects. If a control interface it dropped comes back by itself and keeps the

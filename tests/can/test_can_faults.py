@@ -56,7 +56,8 @@ def test_a_demand_no_kick_vouches_for_is_withheld_until_the_module_trips(cell):
         time.sleep(0.005)
     took = outputs.low_after(t0)
     assert took is not None and 0.05 <= took <= 0.05 + deadline + MARGIN_S, \
-        f"outputs low after {took} s (vouched 50 ms, deadline {deadline * 1000:.0f} ms); events {world.module.events[-5:]}"
+        f"outputs low after {took} s (vouched 50 ms, deadline {deadline * 1000:.0f} ms); " \
+        f"events {world.module.events[-5:]}"
     assert world.module.latched and world.module.fault is Fault.SCT
     assert len(channel.withheld) == 1 and channel.withheld[0] >= t0 + 0.05
     pairs = channel.sent_pairs
