@@ -3,12 +3,13 @@
 In order: the SNR gate (weak detections are noise; skipped for points without side info), the velocity gate (a
 reflector faster than any person is a fan or a ghost), the range gate (beyond the zone the path guards); then points
 inside the arm's capsules inflated by a margin are the arm's own reflections; the rest are clustered (points within
-`cluster_radius_m` of each other chain into one object) and clusters smaller than `min_points` are clutter. Each
-remaining cluster is a person: its separation is its nearest point's distance to the nearest capsule surface, and its
-approach speed the fastest approach among its points, measured as the radar measures it: along the line of sight
-from the module that saw the point, with the ring's own motion removed (`PointCloud.radial_mps`, + away), so a point
-approaching the module has a positive approach speed and a receding one counts as 0. The work is numpy and scipy
-over all points at once; Python loops only over the few clusters that survive.
+`cluster_radius_m` of each other chain into one object) and clusters smaller than `min_points` are clutter. The
+clusters left are joined where they overlap seen from above (the same radius on the floor plane: one body's feet
+and torso), and each of those is a person: its separation is its nearest point's distance to the nearest capsule
+surface, and its approach speed the fastest approach among its points, measured as the radar measures it: along
+the line of sight from the module that saw the point, with the ring's own motion removed (`PointCloud.radial_mps`,
++ away), so a point approaching the module has a positive approach speed and a receding one counts as 0. The work
+is numpy and scipy over all points at once; Python loops only over the few clusters that survive.
 """
 
 from __future__ import annotations
@@ -97,6 +98,10 @@ class PersonDetector:
         idx, dist, link, labels = idx[big], dist[big], link[big], labels[big]
         if not len(idx):
             return Detection((), **counts)
+        # One body stands on the floor: clusters that pass as persons and overlap seen from above (a walker's feet
+        # and shins apart from the torso, the points between too sparse to chain in 3D) are one person, not a
+        # second one whose few-point centroid jumps and gives its track a walking speed it does not have.
+        labels = cluster_labels(cloud.xyz[idx, :2], self.person.cluster_radius_m)
         # Nearest point of each cluster: sort by (cluster, distance), take each cluster's first row.
         order = np.lexsort((dist, labels))
         sorted_labels = labels[order]

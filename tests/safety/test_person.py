@@ -107,6 +107,16 @@ def test_two_people_are_two_persons_nearest_first():
     assert det.persons[1].approach_speed_mps == pytest.approx(2.5)
 
 
+def test_one_body_seen_as_torso_and_feet_is_one_person():
+    torso, feet = blob((2.0, 1.0, 1.0)), blob((2.2, 1.0, 0.1), n=4, spread=0.05)   # 0.7 m apart in height
+    assert len(set(cluster_labels(np.vstack([torso, feet]), CONFIG.person.cluster_radius_m))) == 2
+    det = DETECTOR.detect(cloud(np.vstack([torso, feet])), POSE)
+    assert len(det.persons) == 1 and det.persons[0].points == 13
+    np.testing.assert_allclose(det.persons[0].centroid, np.vstack([torso, feet]).mean(axis=0))
+    apart = DETECTOR.detect(cloud(np.vstack([torso, feet + [0.0, 0.6, 0.0]])), POSE)   # beside, not below
+    assert len(apart.persons) == 2
+
+
 def memory() -> PersonMemory:
     return PersonMemory(2.0, CONFIG.person.cluster_radius_m, 2.0)
 
