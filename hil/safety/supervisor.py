@@ -12,8 +12,9 @@ Modes:
 - NORMAL, slider 1.0.
 - REDUCED: the slider is the fastest grid fraction whose S_p, with the slider's ramp from the current speed to it
   (`hil.safety.speed`), the separation still allows at the next frame, with `margin_m` to spare; never above the
-  sensing-range ceiling. It drops at once; it rises only after the higher fraction has been allowed, with
-  `hysteresis_m` more separation, for `raise_hold_s`. People are tracked over frames (`hil.safety.tracking`): v_h is
+  sensing-range ceiling. It drops at once; it rises when a higher fraction is allowed with `hysteresis_m` more
+  separation, the first time after a drop (or a stop) only once that has held for `raise_hold_s`, then at every
+  frame that allows more (a person walking away is followed up, not in steps of the hold). People are tracked over frames (`hil.safety.tracking`): v_h is
   the tracked speed toward the arm, floored as `[tracking] v_h_mode` says.
 - STOP: the slider scaled to 0 when no fraction is left but its ramp to 0 still keeps S_p (no protective stop:
   lifted `raise_hold_s` after the slowest fraction is allowed again); a protective stop when the ramp cannot keep
@@ -222,6 +223,7 @@ class Supervisor:
         self.unlock_sent_at: float | None = None
         self.clear_since: float | None = None
         self.raise_since: float | None = None
+        self.raise_held = False          # the raise hold was served since the last lowering: raises follow at once
         self.reason = "not started"
         self.deadline_s = config.reaction.deadline_ms / 1000.0
         self.overruns = 0
@@ -272,7 +274,7 @@ class Supervisor:
                 and self.unlock_sent_at is None):
             # a protective stop this supervisor did not make (a previous path's, or the robot's own): held, and
             # unlocked by the same rules as one of its own
-            self.protective, self.slider_stopped = True, False
+            self.protective, self.slider_stopped, self.raise_held = True, False, False
             self.mode, self.speed_fraction = Mode.STOP, 0.0
             self.stopped_at = self.stop_seen_at = state.received_at
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
@@ -536,6 +538,7 @@ class Supervisor:
         holding = self.mode is Mode.STOP and not self.protective and self.stopped_at is None
         if a.stop_reason is not None:
             self.clear_since = self.raise_since = None
+            self.raise_held = False
             if self.mode is not Mode.STOP or self.slider_stopped:
                 if self.config.stop.rtde:
                     commands.append(Command(CommandKind.PROTECTIVE_STOP))
@@ -561,6 +564,7 @@ class Supervisor:
                         commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
                         self.unlock_sent_at = now
                     self.speed_fraction, self.protective, self.clear_since = fraction, False, None
+                    self.raise_held = True                  # the resume's own hold was the hold
                     self.mode = Mode.NORMAL if fraction >= 1.0 else Mode.REDUCED
                     self.reason = ("start: every radar and the robot report, zone clear" if holding else
                                    f"resume: zone clear for {hold_s:g} s") + _why(a)
@@ -577,19 +581,20 @@ class Supervisor:
             self._set_fraction(0.0, commands)
             self.mode, self.slider_stopped, self.stopped_at = Mode.STOP, True, now
             self.clear_since = self.raise_since = None
+            self.raise_held = False
             self.reason = f"speed scaled to 0: {a.limiting}"
         else:
             target = max(min(a.allowed, a.cap), m.min_speed_fraction)
             target_up = min(a.allowed_up, a.cap)
             if target < self.speed_fraction:
                 self._set_fraction(target, commands)
-                self.raise_since = None
+                self.raise_since, self.raise_held = None, False
             elif target_up > self.speed_fraction:
-                if self.raise_since is None:
+                if self.raise_since is None and not self.raise_held:
                     self.raise_since = now
-                if now - self.raise_since >= m.raise_hold_s:
+                if self.raise_held or now - self.raise_since >= m.raise_hold_s:
                     self._set_fraction(target_up, commands)
-                    self.raise_since = None
+                    self.raise_since, self.raise_held = None, True
             else:
                 self.raise_since = None
             self.mode = Mode.NORMAL if self.speed_fraction >= 1.0 else Mode.REDUCED

@@ -167,6 +167,18 @@ def test_speed_drops_at_once_and_rises_only_after_the_raise_hold():
     assert any("holding" in d.reason for d in decisions)
 
 
+def test_after_the_first_raise_the_speed_follows_a_person_walking_away():
+    driver = running_driver()
+    approach_and_stand(driver)
+    start, fraction = driver.t, driver.supervisor.speed_fraction
+    driver.person = walking(REDUCED_X, -0.3, driver.t)          # backs off slowly: more speed every few frames
+    rises = [(t, v) for t, v in commanded(driver.run(2.5), CommandKind.SET_SPEED_FRACTION) if v > fraction]
+    assert len(rises) >= 3 and rises[0][0] - start >= M.raise_hold_s
+    gaps = np.diff([t for t, _ in rises])
+    assert gaps.min() < M.raise_hold_s / 2, f"the rises after the first waited {gaps} s"
+    assert all(b > a for (_, a), (_, b) in zip(rises, rises[1:]))
+
+
 @pytest.mark.parametrize("hysteresis_m, rises", [(0.3, False), (0.0, True)])
 def test_hysteresis_keeps_the_speed_when_the_person_steps_back_a_little(hysteresis_m, rises):
     config = safety_config_from_text(f"[distance]\nhysteresis_m = {hysteresis_m}\n")
