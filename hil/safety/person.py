@@ -101,7 +101,8 @@ class PersonDetector:
         # One body stands on the floor: clusters that pass as persons and overlap seen from above (a walker's feet
         # and shins apart from the torso, the points between too sparse to chain in 3D) are one person, not a
         # second one whose few-point centroid jumps and gives its track a walking speed it does not have.
-        labels = cluster_labels(cloud.xyz[idx, :2], self.person.cluster_radius_m)
+        if labels.max() != labels.min():
+            labels = cluster_labels(cloud.xyz[idx, :2], self.person.cluster_radius_m)
         # Nearest point of each cluster: sort by (cluster, distance), take each cluster's first row.
         order = np.lexsort((dist, labels))
         sorted_labels = labels[order]
