@@ -192,7 +192,8 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
         ur_emulator.safety_inputs(safeguard_a=True, safeguard_b=True)
         wait_for(lambda: slow.kick_watchdog() or slow.state().program_running, 5.0, "the program to resume",
                  interval_s=0.01)
-    assert not emulator_events(ur_emulator, "program", action="stopped")
+        events = [(e.kind, e.detail) for e in slow.events() if e.kind not in ("command", "state")]
+    assert not emulator_events(ur_emulator, "program", action="stopped"), f"the link's events: {events}"
 
 
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
