@@ -14,8 +14,8 @@ Modes:
   (`hil.safety.speed`), the separation still allows at the next frame, with `margin_m` to spare; never above the
   sensing-range ceiling. It drops at once; it rises when a higher fraction is allowed with `hysteresis_m` more
   separation, the first time after a drop (or a stop) only once that has held for `raise_hold_s`, then at every
-  frame that allows more (a person walking away is followed up, not in steps of the hold). People are tracked over frames (`hil.safety.tracking`): v_h is
-  the tracked speed toward the arm, floored as `[tracking] v_h_mode` says.
+  frame that allows more (a person walking away is followed up, not in steps of the hold). People are tracked over
+  frames (`hil.safety.tracking`): v_h is the tracked speed toward the arm, floored as `[tracking] v_h_mode` says.
 - STOP: the slider scaled to 0 when no fraction is left but its ramp to 0 still keeps S_p (no protective stop:
   lifted `raise_hold_s` after the slowest fraction is allowed again); a protective stop when the ramp cannot keep
   S_p, or on a fault below. After a protective stop the resume needs the zone clear (every fault gone, the minimum
