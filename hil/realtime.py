@@ -23,6 +23,8 @@ import ctypes
 import os
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 #: mlockall(2) flags: pages mapped now and later stay in memory (no page fault in the middle of a decision).
@@ -92,6 +94,26 @@ def process_policy(pid: int | None) -> str:
     except (AttributeError, OSError):
         return "unknown"
     return f"nice:{nice}" if nice else "normal"
+
+
+@contextmanager
+def path_process(policy: ThreadPolicy, switch_interval_s: float) -> Iterator[str]:
+    """Schedule the calling thread, and every thread it starts meanwhile, as the safety path's process: `policy` (the
+    `[realtime] path_process` role) and an interpreter switch interval of `switch_interval_s`, so that a thread woken
+    by a frame gets the interpreter lock within that, not after Python's default 5 ms. Both are restored on exit;
+    yields what the policy gave."""
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    interval = sys.getswitchinterval()
+    applied = policy.apply("the path's process")
+    sys.setswitchinterval(switch_interval_s)
+    try:
+        yield applied
+    finally:
+        sys.setswitchinterval(interval)
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except OSError:
+            pass
 
 
 def warn(text: str) -> None:

@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import gc
 import os
-import sys
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -47,7 +47,7 @@ from hil.radar.cli import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
 from hil.radar.port import DATA_BAUD, open_serial
-from hil.realtime import process_policy
+from hil.realtime import path_process, process_policy
 from hil.radar.scene import Scene, make_scene
 from hil.rig import RigDescription
 from hil.robot.emulator.process import EmulatorProcess
@@ -152,8 +152,7 @@ class World:
         self.path: SafetyPath | None = None
         self.motion: ArmMotion | None = None
         self.started_at: float | None = None
-        self._switch_interval: float | None = None
-        self._nice: int | None = None
+        self._scheduling: ExitStack | None = None
         self._gc_enabled: bool | None = None
         self._can_faulted = False
 
@@ -166,10 +165,8 @@ class World:
             if log is not None:
                 log.unlink(missing_ok=True)
         self.started_at = time.monotonic()
-        self._nice = os.getpriority(os.PRIO_PROCESS, 0)
-        self.config.realtime.policy("path_process").apply("the path's process")   # threads started now inherit it
-        self._switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._scheduling = ExitStack()                                # threads started now inherit it
+        self._scheduling.enter_context(path_process(self.config.realtime.policy("path_process"), SWITCH_INTERVAL_S))
         try:
             self._start_robot()
             self._start_ring()
@@ -401,15 +398,9 @@ class World:
             self.emulator.stop()
         self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self.safety_io = None
         self.data_ports, self.decoders, self.clis = {}, {}, {}
-        if self._nice is not None:
-            try:
-                os.setpriority(os.PRIO_PROCESS, 0, self._nice)
-            except OSError:
-                pass
-            self._nice = None
-        if self._switch_interval is not None:
-            sys.setswitchinterval(self._switch_interval)
-            self._switch_interval = None
+        if self._scheduling is not None:
+            self._scheduling.close()
+            self._scheduling = None
         if self._gc_enabled is not None:
             gc.unfreeze()
             if self._gc_enabled:

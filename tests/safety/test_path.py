@@ -26,12 +26,14 @@ from hil.radar.port import DATA_BAUD, open_serial
 from hil.radar.reader import FrameReader
 from hil.radar.scene import BackAndForth, Person, Scene, StaticPose, room
 from hil.robot.kinematics import arm_for_series, forward
+from hil.realtime import path_process
 from hil.robot.link import RobotLink
 from hil.robot.modes import SafetyMode
 from hil.safety.config import safety_config_from_text
 from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
+from hil.scenarios.world import SWITCH_INTERVAL_S
 from tests.safety.ring import make_supervisor, robot_state
 
 WALK_SPEED_MPS = 1.5
@@ -62,34 +64,38 @@ def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
     if not rig.emulated:
         pytest.skip("needs the emulated radars' scene and the UR emulator")
     arm = arm_for_series(ur_series)
-    link = RobotLink(ur_emulator.host, series=ur_series)
-    link.start()
-    readers, clis = [], []
-    try:
-        state = link.wait_for_state(timeout_s=20.0)
-        scene, walk = walker()
-        pose = StaticPose(forward(arm, state.q))          # the radars ride on the arm where the emulator holds it
-        supervisor = Supervisor.for_board(rig.board, arm, safety_config_from_text(RELAXED, "relaxed.toml"))
-        log = DecisionLog(tmp_path / "decisions.jsonl", log_header(supervisor))
-        path = SafetyPath(supervisor, link, log=log)
-        endpoints = [radar_ports(s.index, scene=scene, pose=pose) for s in rig.board.slots]
-        path.start()
-        for ep in endpoints:
-            reader = FrameReader(ep.data, label=f"slot {ep.slot} data", on_frame=path.sink(ep.slot)).start()
-            path.attach_reader(ep.slot, reader)
-            readers.append(reader)
-            cli = RadarCli(ep.cli, label=f"slot {ep.slot} CLI", timeout_s=10.0)   # emulated beside the whole suite
-            clis.append(cli)
-            cli.configure(rig.board.slot(ep.slot).cfg)
-        yield path, scene, walk, link, ur_emulator, tmp_path / "decisions.jsonl"
-    finally:
-        for reader in readers:
-            reader.stop()
-        for cli in clis:
-            cli.close()
-        if "path" in locals():
-            path.stop()
-        link.close()
+    config = safety_config_from_text(RELAXED, "relaxed.toml")
+    rt = config.realtime
+    # scheduled as the README's plan (and the scenario world) has it: a loaded machine must not starve the path
+    with path_process(rt.policy("path_process"), SWITCH_INTERVAL_S):
+        link = RobotLink(ur_emulator.host, series=ur_series, realtime=rt.link)
+        link.start()
+        readers, clis = [], []
+        try:
+            state = link.wait_for_state(timeout_s=20.0)
+            scene, walk = walker()
+            pose = StaticPose(forward(arm, state.q))          # the radars ride on the arm where the emulator holds it
+            supervisor = Supervisor.for_board(rig.board, arm, config)
+            log = DecisionLog(tmp_path / "decisions.jsonl", log_header(supervisor))
+            path = SafetyPath(supervisor, link, log=log, realtime=rt.policy("path"))
+            endpoints = [radar_ports(s.index, scene=scene, pose=pose) for s in rig.board.slots]
+            path.start()
+            for ep in endpoints:
+                reader = FrameReader(ep.data, label=f"slot {ep.slot} data", on_frame=path.sink(ep.slot)).start()
+                path.attach_reader(ep.slot, reader)
+                readers.append(reader)
+                cli = RadarCli(ep.cli, label=f"slot {ep.slot} CLI", timeout_s=10.0)   # emulated beside the whole suite
+                clis.append(cli)
+                cli.configure(rig.board.slot(ep.slot).cfg)
+            yield path, scene, walk, link, ur_emulator, tmp_path / "decisions.jsonl"
+        finally:
+            for reader in readers:
+                reader.stop()
+            for cli in clis:
+                cli.close()
+            if "path" in locals():
+                path.stop()
+            link.close()
 
 
 @pytest.mark.slow
