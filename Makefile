@@ -40,9 +40,10 @@ demo: setup
 	$(BIN)/hil demo
 
 # Tests that share one emulated world stay on one worker, in order (loadgroup); that worker's ~250 s is the floor.
-# Three workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU (the suite
-# uses about 1.3 cores on average), and the other ~320 s of tests then fit beside the world.
-WORKERS ?= 3
+# Two workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU, so three fit
+# the other ~320 s of tests beside the world about 40 s sooner, but they pushed the load to 8-11 and the tests that
+# time emulated devices (a robot state 100 ms old, a module booting under simavr) failed in 3 of 7 fresh runs.
+WORKERS ?= 2
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
 
