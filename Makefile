@@ -42,7 +42,7 @@ demo: setup
 # Tests that share one emulated world stay on one worker, in order (loadgroup); that worker's ~250 s is the floor.
 # Two workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU, so three fit
 # the other ~320 s of tests beside the world about 40 s sooner, but they pushed the load to 8-11 and the tests that
-# time emulated devices (a robot state 100 ms old, a module booting under simavr) failed in 3 of 7 fresh runs.
+# time emulated devices (a robot state 100 ms old, a module booting under simavr) failed in 4 of 8 fresh runs.
 WORKERS ?= 2
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup

@@ -158,8 +158,8 @@ class PersonMemory:
         """The persons `seen` now, followed by the remembered ones not seen again, re-judged against `pose`."""
         kept = []
         for t, person in self._kept:
-            age = now - t
-            if age >= self.hold_s or age < 0:
+            age = max(now - t, 0.0)       # a tick may carry a `now` a little older than the frame that saw them
+            if age >= self.hold_s:
                 continue
             reach = self.cluster_radius_m + self.speed_mps * age
             if any(np.linalg.norm(p.centroid - person.centroid) <= reach for p in seen):
@@ -167,7 +167,7 @@ class PersonMemory:
             kept.append((t, person))
         self._kept = kept + [(now, p) for p in seen]
         self._updated_at = now
-        remembered = [self._rejudged(person, now - t, pose) for t, person in kept]
+        remembered = [self._rejudged(person, max(now - t, 1e-6), pose) for t, person in kept]
         return seen + tuple(sorted(remembered, key=lambda p: p.separation_m))
 
     def next_expiry(self) -> float | None:

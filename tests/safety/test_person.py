@@ -134,6 +134,14 @@ def test_a_vanished_person_is_remembered_where_last_seen_until_the_hold_ends():
     assert mem.update(12.0, (), POSE) == () and mem.next_expiry() is None
 
 
+def test_an_update_a_little_older_than_the_last_keeps_the_remembered_person():
+    mem = memory()
+    mem.update(10.0, DETECTOR.detect(cloud(blob((1.0, 1.0, 0.5))), POSE).persons, POSE)
+    kept = mem.update(9.9995, (), POSE)            # a tick stamped before the frame just handled
+    assert len(kept) == 1 and kept[0].unseen_s > 0
+    assert len(mem.update(11.0, (), POSE)) == 1
+
+
 def test_a_remembered_person_is_judged_against_the_arm_as_it_is_now():
     mem = memory()
     mem.update(0.0, DETECTOR.detect(cloud(blob((1.0, 0.0, 0.5))), POSE).persons, POSE)
