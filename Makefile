@@ -43,9 +43,10 @@ demo: setup
 # Two workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU, so three fit
 # the other ~320 s of tests beside the world about 40 s sooner, but they pushed the load to 8-11 and the tests that
 # time emulated devices (a robot state 100 ms old, a module booting under simavr) failed in 4 of 8 fresh runs.
+# The 15 slowest tests are listed at the end of every run: the suite's time is theirs.
 WORKERS ?= 2
 test: setup firmware
-	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 
 # The inner loop: everything not marked slow (no scenario world, no path run with six emulated radars).
 test-fast: setup firmware

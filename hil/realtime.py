@@ -29,6 +29,11 @@ from dataclasses import dataclass
 
 #: mlockall(2) flags: pages mapped now and later stay in memory (no page fault in the middle of a decision).
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: The interpreter's thread switch interval in the path's process. The safety path shares it with six frame readers,
+#: its decision log's writer (and in the scenario world the arm's motion): a thread woken by a frame must get the
+#: interpreter lock within a fraction of a millisecond, not after Python's default 5 ms (the radar emulator's
+#: process does the same for its data threads).
+PATH_SWITCH_INTERVAL_S = 0.0005
 _warned: set[str] = set()
 _lock = threading.Lock()
 
@@ -97,7 +102,7 @@ def process_policy(pid: int | None) -> str:
 
 
 @contextmanager
-def path_process(policy: ThreadPolicy, switch_interval_s: float) -> Iterator[str]:
+def path_process(policy: ThreadPolicy, switch_interval_s: float = PATH_SWITCH_INTERVAL_S) -> Iterator[str]:
     """Schedule the calling thread, and every thread it starts meanwhile, as the safety path's process: `policy` (the
     `[realtime] path_process` role) and an interpreter switch interval of `switch_interval_s`, so that a thread woken
     by a frame gets the interpreter lock within that, not after Python's default 5 ms. Both are restored on exit;

@@ -156,7 +156,7 @@ class PersonMemory:
 
     def update(self, now: float, seen: tuple[Person, ...], pose: ArmPose) -> tuple[Person, ...]:
         """The persons `seen` now, followed by the remembered ones not seen again, re-judged against `pose`."""
-        kept = []
+        kept, remembered = [], []
         for t, person in self._kept:
             age = max(now - t, 0.0)       # a tick may carry a `now` a little older than the frame that saw them
             if age >= self.hold_s:
@@ -165,9 +165,9 @@ class PersonMemory:
             if any(np.linalg.norm(p.centroid - person.centroid) <= reach for p in seen):
                 continue
             kept.append((t, person))
+            remembered.append(self._rejudged(person, max(age, 1e-6), pose))     # unseen_s > 0 marks it remembered
         self._kept = kept + [(now, p) for p in seen]
         self._updated_at = now
-        remembered = [self._rejudged(person, max(now - t, 1e-6), pose) for t, person in kept]
         return seen + tuple(sorted(remembered, key=lambda p: p.separation_m))
 
     def next_expiry(self) -> float | None:

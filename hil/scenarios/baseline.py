@@ -15,8 +15,10 @@ of the arm over its whole programmed path), measuring the person's legs in its s
   K has not reached the protective field before the arm has slowed to the reduced speed (T_r plus the controller's
   ramp from full to reduced speed: the reference's rule for the warning field): inside it the arm runs at a fixed
   reduced speed;
-- a protective field at S_p(reduced speed): inside it a protective stop, held until the field is clear and the UR
-  allows the unlock (5 s after the stop), then the arm restarts at the speed the warning field allows.
+- a protective field at S_p(reduced speed): inside it a stop, held until the field is clear, then the arm restarts
+  at the speed the warning field allows. The stop is wired as the path's stops are: with RTDE among the path's
+  stop channels, a protective stop the UR lets unlock only 5 s after it; on the CAN channel alone, the robot's
+  Safeguard Stop input with automatic reset, left as soon as the field is clear and the arm has braked.
 
 Both distances use ISO/TS 15066's S_p with the same terms the judge uses (`hil.safety.distance`): v_h = ISO 13855's
 K = 1.6 m/s, T_r = this ring's reaction time as it typically ran (the median its decisions stated; a scanner's
@@ -49,6 +51,8 @@ from hil.scenarios.motion import ACCELERATION_RAD_S2, ArmMotion, waypoints
 LEG_PARTS = (4, 5, 6, 7)
 #: Poses sampled along the programmed path for the working area's footprint.
 FOOTPRINT_POSES = 15
+#: The safety modes in which the arm is stopped by its safety system.
+STOPPED_MODES = (SafetyMode.PROTECTIVE_STOP, SafetyMode.SAFEGUARD_STOP)
 #: The simulated controller's step: the UR emulator's logged state period (125 Hz on both series).
 SIM_PERIOD_S = 0.008
 
@@ -61,6 +65,7 @@ class TwoFieldScanner:
     tolerance_m: float = 0.10            # Z: a safety scanner's measurement tolerance (vendor manual, 100 mm)
     approach_mps: float = 1.6            # ISO 13855's K for a parallel approach
     unlock_delay_s: float = 5.0          # UR: a protective stop is unlocked 5 s after it occurred, not earlier
+    automatic_reset: bool = False        # the stop on the Safeguard Stop input with automatic reset instead
 
 
 @dataclass(frozen=True)
@@ -123,7 +128,7 @@ def stopped_s(states: logs.ArmStates) -> float:
     if len(states) < 2:
         return 0.0
     dt = np.diff(states.timestamp)
-    stopped = (states.speed_fraction[:-1] <= 1e-9) | (states.safety_mode[:-1] == SafetyMode.PROTECTIVE_STOP)
+    stopped = (states.speed_fraction[:-1] <= 1e-9) | np.isin(states.safety_mode[:-1], STOPPED_MODES)
     return float(dt[stopped].sum())
 
 
@@ -159,7 +164,7 @@ def simulate(model: ArmModel, ends: tuple[np.ndarray, np.ndarray], q0: np.ndarra
                 arm.speed_j(motion.command(arm.q), ACCELERATION_RAD_S2)
             arm.step()
         qs[k] = arm.q
-        slider[k] = 0.0 if arm.safety_mode == SafetyMode.PROTECTIVE_STOP else arm.speed_fraction
+        slider[k] = 0.0 if arm.safety_mode in STOPPED_MODES else arm.speed_fraction
     return qs, slider
 
 
@@ -215,7 +220,7 @@ class Baseline:
         nominal_q, _ = simulate(self.arm, self.ends, q0, qd0, states.timestamp)
         distance = leg_distances(scene, states.t - t0, self.area)
         seen = leg_distances(scene, states.t - t0 - t_r_s, self.area)      # what the scanner has acted on by then
-        controller = _ScannerControl(fields, seen, states.t, self.scanner.unlock_delay_s)
+        controller = _ScannerControl(fields, seen, states.t, self.scanner)
         base_q, base_slider = simulate(self.arm, self.ends, q0, qd0, states.timestamp, controller)
         nominal = work_done_rad(nominal_q)
         done, base = work_done_rad(states.q), work_done_rad(base_q)
@@ -233,24 +238,31 @@ class _ScannerControl:
     """The scanner and the robot's safety inputs, stepped with the simulated arm: `seen` is the person's
     distance T_r earlier at each state (the sensing and reaction delay)."""
 
-    def __init__(self, fields: Fields, seen: np.ndarray, t: np.ndarray, unlock_delay_s: float) -> None:
+    def __init__(self, fields: Fields, seen: np.ndarray, t: np.ndarray, scanner: TwoFieldScanner) -> None:
         self.fields = fields
         self.seen = seen
         self.t = t
-        self.unlock_delay_s = unlock_delay_s
+        self.scanner = scanner
         self.stopped_at: float | None = None
 
     def __call__(self, k: int, arm: Arm) -> None:
         d = float(self.seen[k])
         now = float(self.t[k])
+        automatic = self.scanner.automatic_reset
         if d <= self.fields.protective_m:
             if self.stopped_at is None:
-                arm.unlock_after_s = self.unlock_delay_s
-                arm.protective_stop()
+                if automatic:
+                    arm.safeguard_stop()
+                else:
+                    arm.unlock_after_s = self.scanner.unlock_delay_s
+                    arm.protective_stop()
                 self.stopped_at = now
             return
         if self.stopped_at is not None:
-            if now - self.stopped_at < self.unlock_delay_s or not arm.unlock_protective_stop():
+            if automatic:
+                if not arm.leave_safeguard_stop():
+                    return
+            elif now - self.stopped_at < self.scanner.unlock_delay_s or not arm.unlock_protective_stop():
                 return
             self.stopped_at = None
         arm.speed_fraction = self.fields.reduced_fraction if d <= self.fields.warning_m else 1.0

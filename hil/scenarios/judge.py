@@ -48,7 +48,7 @@ from hil.safety.config import SafetyConfig
 from hil.safety.distance import RadarFigures, human_speed_mps, position_uncertainty_m, reaction_time
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
-from hil.scenarios.baseline import Baseline, Productivity
+from hil.scenarios.baseline import Baseline, Productivity, TwoFieldScanner
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
 
@@ -168,7 +168,7 @@ class Judge:
         to_flange = board.ring.ring_to_flange()
         self.mounts = np.stack([to_flange @ s.extrinsic() for s in board.slots])
         self.slot_figures = [figures[s.index] for s in board.slots]
-        self.baseline = Baseline(arm, config, self.capsules)
+        self.baseline = Baseline(arm, config, self.capsules, TwoFieldScanner(automatic_reset=not config.stop.rtde))
 
     # -- the verdict -----------------------------------------------------------------------------------------------
 

@@ -80,14 +80,14 @@ def ur_events(ur_log: str | Path, t0: float, t1: float, event: str | None = None
     return out
 
 
-#: UR emulator events after which the arm brakes by itself: the protective stop the path commands, and any
-#: program stop (the RTDE watchdog, stopScript, the dashboard's stop).
 #: What `stop_arrivals` calls a Safeguard Stop input line going low (the CAN channel's stop at the controller).
 SAFEGUARD_STOP = "safeguard stop"
 
 
 def stop_arrivals(ur_log: str | Path, t0: float, t1: float) -> list[tuple[float, str]]:
-    """(time, what) of every stop the controller received in the window, oldest first."""
+    """(time, what) of every stop the controller received in the window, oldest first: the UR emulator's events
+    after which the arm brakes by itself (the protective stop the path commands, any program stop: the RTDE
+    watchdog, stopScript, the dashboard's stop; a Safeguard Stop line going low)."""
     out = []
     for e in ur_events(ur_log, t0, t1):
         if e.get("event") == "command" and e.get("name") == "triggerProtectiveStop":

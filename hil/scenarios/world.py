@@ -15,8 +15,8 @@
 6. the safety path (`SafetyPath` over `Supervisor.for_board`, its `DecisionLog`), reading the data ports on its own
    thread;
 7. the arm's work (`ArmMotion`), scaled by the slider the path sets;
-8. the interpreter tuned for the path (`SWITCH_INTERVAL_S`; the automatic garbage collection off, the path runs the
-   young generations itself; put back by `close()`).
+8. the interpreter tuned for the path (`hil.realtime.path_process`'s switch interval; the automatic garbage
+   collection off, the path runs the young generations itself; put back by `close()`).
 
 Scheduling follows the safety config's `[realtime]` plan (`hil.realtime`): the path's thread real-time, the rest of
 this process (every thread started by the world inherits the caller's policy), the link's child and the two
@@ -66,11 +66,6 @@ Progress = Callable[[str], None]
 #: A state line every N controller periods in the UR emulator's log: 125 Hz, every 8 ms, on both series (the arm
 #: moves 2 mm between lines at its working speed, a running person 2 cm).
 LOG_DECIMATION = {"e": 4, "cb3": 1}
-#: The interpreter's thread switch interval while the world runs. The safety path shares this process with six
-#: frame readers, its decision log's writer and the arm's motion: a thread woken by a frame must get the interpreter
-#: lock within a fraction of a millisecond, not after Python's default 5 ms (the radar emulator's process does the
-#: same for its data threads).
-SWITCH_INTERVAL_S = 0.0005
 #: Once the world is up, what exists lives until it closes (`gc.freeze`), and the automatic collection is off: the
 #: path collects the young generations on its own thread (`SafetyPath(collect_garbage=True)`). A full collection
 #: paused the path for up to 100 ms, and a young one on a preempted normal-priority thread for 142 ms.
@@ -166,7 +161,7 @@ class World:
                 log.unlink(missing_ok=True)
         self.started_at = time.monotonic()
         self._scheduling = ExitStack()                                # threads started now inherit it
-        self._scheduling.enter_context(path_process(self.config.realtime.policy("path_process"), SWITCH_INTERVAL_S))
+        self._scheduling.enter_context(path_process(self.config.realtime.policy("path_process")))
         try:
             self._start_robot()
             self._start_ring()

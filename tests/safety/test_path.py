@@ -33,7 +33,6 @@ from hil.safety.config import safety_config_from_text
 from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
-from hil.scenarios.world import SWITCH_INTERVAL_S
 from tests.safety.ring import make_supervisor, robot_state
 
 WALK_SPEED_MPS = 1.5
@@ -67,7 +66,7 @@ def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
     config = safety_config_from_text(RELAXED, "relaxed.toml")
     rt = config.realtime
     # scheduled as the README's plan (and the scenario world) has it: a loaded machine must not starve the path
-    with path_process(rt.policy("path_process"), SWITCH_INTERVAL_S):
+    with path_process(rt.policy("path_process")):
         link = RobotLink(ur_emulator.host, series=ur_series, realtime=rt.link)
         link.start()
         readers, clis = [], []

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -293,3 +294,18 @@ def test_the_baselines_protective_stop_costs_the_unlock_delay(tmp_path):
     # stopped at once, the person gone by 1 s, the unlock only 5 s after the stop: then back to work
     assert 5.0 - 0.1 < p.baseline_stopped_s < 5.0 + 0.3
     assert 0.3 < p.two_field_baseline < 0.45
+
+
+def test_on_the_can_channel_alone_the_baselines_stop_resets_as_soon_as_the_field_is_clear(tmp_path):
+    """Wired as the path's CAN stops are, to the Safeguard Stop input with automatic reset: no 5 s unlock."""
+    can = replace(CONFIG, stop=replace(CONFIG.stop, channel="can"))
+    judge = Judge(BOARD, UR10E, can, radar_figures(BOARD, can))
+    worked_log(tmp_path / "ur.jsonl", 8.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    f = size_fields(can, judge.reaction_budget_s([]))
+    p = judge.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity
+    # stopped at once, the shanks out of the protective field about 0.2 s after the walk-off, seen T_r later
+    assert 0.5 < p.baseline_stopped_s < 1.2
+    assert p.two_field_baseline > 0.75
+    assert JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity \
+        .baseline_stopped_s > 4.9                                   # the same walk, stops on RTDE: the unlock

@@ -186,6 +186,14 @@ class Arm:
             self.safety_mode = SafetyMode.SAFEGUARD_STOP
             self._brake("safeguard_stop")
 
+    def leave_safeguard_stop(self, reduced: bool = False) -> bool:
+        """The Safeguard Stop lifted (its input high again and reset): back to normal (or reduced) mode once the
+        arm has braked to standstill; False while it is still braking or not in a Safeguard Stop."""
+        if self.safety_mode != SafetyMode.SAFEGUARD_STOP or self.braking is not None:
+            return self.safety_mode != SafetyMode.SAFEGUARD_STOP
+        self.safety_mode = SafetyMode.REDUCED if reduced else SafetyMode.NORMAL
+        return True
+
     def emergency_stop(self, system: bool = False) -> None:
         """A category-1 emergency stop: brake, then power off at standstill; released only from outside."""
         self.safety_mode = SafetyMode.SYSTEM_EMERGENCY_STOP if system else SafetyMode.ROBOT_EMERGENCY_STOP

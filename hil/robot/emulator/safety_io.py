@@ -145,8 +145,7 @@ class SafetyInputs:
                 self.events.append((now, "safeguard stop"))
         elif arm.safety_mode == SafetyMode.SAFEGUARD_STOP:
             allowed = self.config.reset == "automatic" or self.reset_edge
-            if allowed and arm.braking is None:
-                arm.safety_mode = SafetyMode.REDUCED if self.reduced_low else SafetyMode.NORMAL
+            if allowed and arm.leave_safeguard_stop(reduced=self.reduced_low):
                 self.reset_edge = False
                 if self.paused_program:
                     c.paused = False
