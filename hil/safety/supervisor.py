@@ -18,9 +18,10 @@ Modes:
   frames (`hil.safety.tracking`): v_h is the tracked speed toward the arm, floored as `[tracking] v_h_mode` says.
 - STOP: the slider scaled to 0 when no fraction is left but its ramp to 0 still keeps S_p (no protective stop:
   lifted `raise_hold_s` after the slowest fraction is allowed again); a protective stop when the ramp cannot keep
-  S_p, or on a fault below. After a protective stop the resume needs the zone clear (every fault gone, the minimum
-  speed allowed with hysteresis) for `clear_hold_s`, and `unlock_delay_s` after the robot reported the stop (the UR
-  refuses `unlock protective stop` for 5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run
+  S_p, or on a fault below. After a stop the resume needs the zone clear (every fault gone, the minimum speed allowed
+  with hysteresis) for `clear_hold_s` if a fault made or held the stop (`raise_hold_s` if only a person did), and
+  after a protective stop `unlock_delay_s` after the robot reported it (the UR refuses `unlock protective stop` for
+  5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run
   out, under 0.05 m/s) owes nothing to a person close by. A person who drops out of every
   frame still counts where last seen for `vanish_hold_s` (`PersonMemory`).
   From `start` until every radar and the robot have reported, the arm is held with the slider at 0 (nothing to
@@ -169,6 +170,7 @@ class _Radar:
 @dataclass(frozen=True)
 class _Assessment:
     stop_reason: str | None          # a reason to stop now, or None
+    fault: bool                      # that reason is a fault (not a person the ramp cannot keep S_p for)
     cap: float                       # slider ceiling from faults (1.0 without)
     cap_reason: str | None
     allowed: float                   # fastest fraction with margin (1.0 without persons)
@@ -211,6 +213,7 @@ class Supervisor:
         self.ceiling = self._sensing_ceiling()
         self._tracked_key: tuple | None = None
         self.slider_stopped = False      # stopped by the slider alone (no protective stop to unlock)
+        self.fault_stopped = True        # the stop in force was made (or held) for a fault, not only for a person
         # state
         self.robot: RobotStateLike | None = None
         self._history: list[RobotStateLike] = []       # recent states, oldest first (at most STATE_HISTORY)
@@ -274,7 +277,7 @@ class Supervisor:
                 and self.unlock_sent_at is None):
             # a protective stop this supervisor did not make (a previous path's, or the robot's own): held, and
             # unlocked by the same rules as one of its own
-            self.protective, self.slider_stopped, self.raise_held = True, False, False
+            self.protective, self.slider_stopped, self.raise_held, self.fault_stopped = True, False, False, True
             self.mode, self.speed_fraction = Mode.STOP, 0.0
             self.stopped_at = self.stop_seen_at = state.received_at
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
@@ -451,11 +454,12 @@ class Supervisor:
     def _assess(self, now: float) -> _Assessment:
         cfg = self.config
         stop, reduce, lost, bursts = self._faults(now)
+        fault = stop is not None
         cap = cfg.modes.degraded_speed_fraction if reduce else 1.0
         inputs: dict[str, Any] = {"lost": lost, "bursts": bursts}
         pose = self._arm_pose()
         if pose is None:
-            return _Assessment(stop, cap, reduce, 0.0, 0.0, None, inputs)
+            return _Assessment(stop, stop is not None, cap, reduce, 0.0, 0.0, None, inputs)
         live = [s for s in self.radars if s not in lost]
         cloud = PointCloud.concat([self.radars[s].cloud for s in live])
         detection: Detection = self.detector.detect(cloud, pose)
@@ -509,7 +513,7 @@ class Supervisor:
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
                       v_r_mps=round(v_now, 5), arm_speed_mps=round(arm_mps, 5),
                       fraction_now=round(f_now, 5), ceiling=self.ceiling)
-        return _Assessment(stop, cap, reduce, allowed, allowed_up, limiting, inputs)
+        return _Assessment(stop, fault, cap, reduce, allowed, allowed_up, limiting, inputs)
 
     def _sensing_ceiling(self) -> float:
         """The fastest fraction from which a person appearing at `[speed] detection_range_m` (ISO 13855's walking
@@ -545,13 +549,14 @@ class Supervisor:
                 commands.append(Command(CommandKind.SET_SPEED_FRACTION, 0.0))
                 self.mode, self.speed_fraction, self.protective = Mode.STOP, 0.0, self.config.stop.rtde
                 self.stopped_at, self.stop_seen_at, self.unlock_sent_at = now, None, None
-                self.slider_stopped = False
+                self.slider_stopped, self.fault_stopped = False, False
+            self.fault_stopped = self.fault_stopped or a.fault
             self.reason = a.stop_reason
         elif self.mode is Mode.STOP:
             if a.allowed_up >= m.min_speed_fraction:
                 if self.clear_since is None:
                     self.clear_since = now
-                hold_s = m.raise_hold_s if self.slider_stopped else m.clear_hold_s
+                hold_s = m.clear_hold_s if self.fault_stopped and not self.slider_stopped else m.raise_hold_s
                 ready = now - self.clear_since >= hold_s and (
                     not self.protective or now >= self._unlock_allowed_at())
                 if ready:

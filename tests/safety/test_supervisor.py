@@ -237,18 +237,18 @@ def test_no_resume_while_the_person_stays():
     assert "zone not clear: person at" in decisions[-1].reason
 
 
-def test_the_clear_hold_restarts_when_the_person_comes_back():
+def test_the_resume_hold_restarts_when_the_person_comes_back():
     driver = stopped_driver(config=safety_config_from_text("[person]\nvanish_hold_s = 0\n"))
     driver.run(M.unlock_delay_s + 0.5)                                     # past the unlock delay, still there
     driver.person = lambda t: None
-    driver.run(M.clear_hold_s / 2)
+    driver.run(M.raise_hold_s / 2)
     driver.person = standing(-1.5)                                         # back before the hold ended
     driver.run(0.2)
     back = driver.t
     driver.person = lambda t: None
-    decisions = driver.run(M.clear_hold_s + 1.0)
+    decisions = driver.run(M.raise_hold_s + 1.0)
     unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
-    assert unlock_t - back >= M.clear_hold_s
+    assert unlock_t - back >= M.raise_hold_s
 
 
 def test_a_person_who_vanishes_inside_the_zone_holds_the_stop_for_the_vanish_hold():
@@ -256,22 +256,22 @@ def test_a_person_who_vanishes_inside_the_zone_holds_the_stop_for_the_vanish_hol
     driver.run(M.unlock_delay_s + 0.5)                                     # past the unlock delay, still there
     driver.person = lambda t: None                                         # stands still: the radars lose them
     gone = driver.t
-    decisions = driver.run(P.vanish_hold_s + M.clear_hold_s + 0.5)
+    decisions = driver.run(P.vanish_hold_s + M.raise_hold_s + 0.5)
     unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
-    assert P.vanish_hold_s + M.clear_hold_s <= unlock_t - gone < P.vanish_hold_s + M.clear_hold_s + 0.1
+    assert P.vanish_hold_s + M.raise_hold_s <= unlock_t - gone < P.vanish_hold_s + M.raise_hold_s + 0.1
     # once every radar's last frame has come without them (a frame period), they are remembered, not seen
     kept = [d for d in decisions if gone + FRAME_PERIOD_S < d.t < gone + P.vanish_hold_s and d.event == "frame"]
     assert kept and all(d.inputs["persons"][0]["unseen_s"] > 0 and "person unseen for" in d.reason for d in kept)
 
 
-def test_a_person_seen_walking_out_needs_only_the_clear_hold():
+def test_a_person_seen_walking_out_needs_only_the_resume_hold():
     driver = stopped_driver()
     driver.run(M.unlock_delay_s + 0.5)
     driver.person = walking(-1.5, -1.5, driver.t)                          # walks away, seen all the way out
     decisions = driver.run(4.0)
     clear_t = next(d.t for d in decisions if "waiting for the zone to stay clear" in d.reason)
     unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
-    assert M.clear_hold_s <= unlock_t - clear_t < M.clear_hold_s + 0.1
+    assert M.raise_hold_s <= unlock_t - clear_t < M.raise_hold_s + 0.1
 
 
 def test_an_unlock_the_robot_refused_is_sent_again():
@@ -548,6 +548,26 @@ def test_on_can_alone_a_stop_needs_no_unlock_and_every_resume_asks_for_the_modul
     assert kinds.index(CommandKind.SAFETY_RESET) < kinds.index(CommandKind.SAFETY_DEMAND)   # the reset rides with it
     assert not commanded(stopped + decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
     assert resumed.t - stopped[-1].t < M.unlock_delay_s                   # no 5 s unlock delay on CAN
+
+
+def test_on_can_a_stop_for_a_person_resumes_after_the_raise_hold_and_one_for_a_fault_after_the_clear_hold():
+    driver = running_driver(config=channel_config("can"))
+    driver.person = standing(-1.5)                      # appears close: the ramp cannot keep S_p
+    driver.run(0.3)
+    assert driver.supervisor.mode is Mode.STOP and not driver.supervisor.slider_stopped
+    driver.person = walking(-1.5, -1.5, driver.t)       # walks away, seen all the way out
+    decisions = driver.run(4.0)
+    clear_t = next(d.t for d in decisions if "waiting for the zone to stay clear" in d.reason)
+    resumed_t = next(d.t for d in decisions if d.mode is not Mode.STOP)
+    assert M.raise_hold_s <= resumed_t - clear_t < M.raise_hold_s + 0.1
+    driver.robot_alive = False                          # a fault: the robot state goes stale
+    driver.run(0.5)
+    assert driver.supervisor.mode is Mode.STOP and "robot state stale" in driver.supervisor.reason
+    driver.robot_alive = True
+    decisions = driver.run(M.clear_hold_s + 0.5)
+    clear_t = next(d.t for d in decisions if "waiting for the zone to stay clear" in d.reason)
+    resumed_t = next(d.t for d in decisions if d.mode is not Mode.STOP)
+    assert M.clear_hold_s <= resumed_t - clear_t < M.clear_hold_s + 0.1
 
 
 def test_reduced_mode_is_demanded_while_the_slider_is_within_the_robot_s_reduced_limit():
