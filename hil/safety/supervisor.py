@@ -198,7 +198,7 @@ class Supervisor:
                                    max(config.human.approach_speed_mps, config.human.near_approach_speed_mps))
         self.distance = DistanceModel(config)
         self.speeds = SpeedChooser(self.distance, config.reaction.command_ms / 1000.0,
-                                   keep_slider_stop=config.speed.keep_slider_stop)
+                                   keep_slider_stop=config.speed.keep_slider_stop and config.stop.rtde)
         self.tracker = Tracker(config.tracking)
         self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self.radars = {s.index: _Radar(radars[s.index]) for s in board.slots}

@@ -570,6 +570,21 @@ def test_on_can_a_stop_for_a_person_resumes_after_the_raise_hold_and_one_for_a_f
     assert M.clear_hold_s <= resumed_t - clear_t < M.clear_hold_s + 0.1
 
 
+def test_the_slider_stop_is_kept_in_reach_only_while_a_stop_costs_an_unlock():
+    """Over RTDE a person walking in meets a slider stop, chosen early enough that its ramp keeps S_p; on the CAN
+    channel alone, whose Safeguard Stop resets itself, the path runs on at the fastest speed S_p allows."""
+    slowed = {}
+    for channel in ("both", "can"):
+        driver = running_driver(config=channel_config(channel))
+        decisions = approach_and_stand(driver, x=-2.0)
+        first = next(d for d in decisions if d.speed_fraction < 1.0)
+        slowed[channel] = first.inputs["persons"][0]["separation_m"]
+        assert any(d.mode is Mode.STOP for d in decisions)
+        if channel == "both":
+            assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
+    assert slowed["can"] < slowed["both"] - 0.3, slowed
+
+
 def test_reduced_mode_is_demanded_while_the_slider_is_within_the_robot_s_reduced_limit():
     driver = running_driver(config=channel_config("can"))
     decisions = approach_and_stand(driver)
