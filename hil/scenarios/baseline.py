@@ -113,6 +113,9 @@ class Productivity:
     baseline_fraction: np.ndarray         # (N,) the baseline's slider at each logged state (0 while stopped)
     baseline_speed_mps: np.ndarray        # (N,) the baseline arm's fastest point
     baseline_distance_m: np.ndarray       # (N,) the nearest leg to the working area's footprint
+    baseline_q: np.ndarray                # (N, 6) the baseline arm's joints at each logged state
+    baseline_stops: list[float]           # monotonic times the baseline's scanner stopped its arm
+    baseline_violations: int = 0          # instants the judge finds the baseline's arm too close (judge.py)
 
     def as_dict(self) -> dict[str, float]:
         return {"path": round(self.path, 4), "two_field_baseline": round(self.two_field_baseline, 4)}
@@ -231,7 +234,8 @@ class Baseline:
             two_field_baseline=base / nominal if nominal > 0 else math.nan,
             nominal_rad=nominal, path_rad=done, baseline_rad=base, path_stopped_s=stopped_s(states),
             baseline_stopped_s=base_stopped, fields=fields, baseline_fraction=base_slider,
-            baseline_speed_mps=speeds(base_q, states.timestamp), baseline_distance_m=distance)
+            baseline_speed_mps=speeds(base_q, states.timestamp), baseline_distance_m=distance, baseline_q=base_q,
+            baseline_stops=controller.stops)
 
 
 class _ScannerControl:
@@ -244,6 +248,7 @@ class _ScannerControl:
         self.t = t
         self.scanner = scanner
         self.stopped_at: float | None = None
+        self.stops: list[float] = []
 
     def __call__(self, k: int, arm: Arm) -> None:
         d = float(self.seen[k])
@@ -257,6 +262,7 @@ class _ScannerControl:
                     arm.unlock_after_s = self.scanner.unlock_delay_s
                     arm.protective_stop()
                 self.stopped_at = now
+                self.stops.append(now)
             return
         if self.stopped_at is not None:
             if automatic:

@@ -29,7 +29,8 @@ below that instant's S_p. Fault deadlines are judged on the same logs: from the 
 command arriving (a stop, or for a covered radar loss a slider at most the degraded cap), and to standstill.
 
 The verdict also carries the window's productivity, the path's and the two-field scanner baseline's, both from
-ground truth (`hil.scenarios.baseline`).
+ground truth (`hil.scenarios.baseline`), and the baseline's own violations: its simulated arm judged by the same
+rule against the legs its scanner measures.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from hil.safety.config import SafetyConfig
 from hil.safety.distance import RadarFigures, human_speed_mps, position_uncertainty_m, reaction_time
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
-from hil.scenarios.baseline import Baseline, Productivity, TwoFieldScanner
+from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity, TwoFieldScanner
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
 
@@ -200,11 +201,23 @@ class Judge:
         else:
             min_sep, sp_at_min = math.inf, math.nan
         faults = [self._fault_outcome(f, rec, stops, timeline, states) for f in rec.faults]
-        productivity = self.baseline.measure(states, rec.scene, rec.t0, self.typical_reaction_s(records, rec.t0),
-                                             self.arm_speeds)
+        typical_t_r = self.typical_reaction_s(records, rec.t0)
+        productivity = self.baseline.measure(states, rec.scene, rec.t0, typical_t_r, self.arm_speeds)
+        productivity.baseline_violations = len(self.baseline_violations(states, productivity, rec, typical_t_r))
         return Verdict(states=len(states), violations=violations, min_separation_m=min_sep, s_p_at_min_m=sp_at_min,
                        stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline,
                        productivity=productivity, **common)
+
+    def baseline_violations(self, states: logs.ArmStates, p: Productivity, rec: Recording,
+                            t_r_s: float) -> list[Violation]:
+        """The baseline's own arm judged by the same truth and S_p: the legs its scanner measures (C holds the reach
+        beyond them, as it does in the fields' sizing), its Z the scanner's tolerance, its T_r the one it acted
+        with, its stops' arrivals its own. A scanner sized for ISO 13855's K is not safe for a person faster than
+        that; this says where."""
+        base = logs.ArmStates(states.t, states.timestamp, p.baseline_q, states.safety_mode, p.baseline_fraction)
+        _, violations = self._instants(base, rec.scene, rec.t0, t_r_s, p.baseline_stops,
+                                       z_d_m=self.baseline.scanner.tolerance_m, parts=LEG_PARTS)
+        return violations
 
     def arm_speeds(self, q: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
         """(N,) the fastest capsule point's speed along the joint trajectory `q` (N, 6)."""
@@ -227,9 +240,10 @@ class Judge:
                   if r["t"] >= t0 and isinstance(r.get("inputs", {}).get("t_r"), dict)]
         return float(np.median(stated)) if stated else self.reaction_budget_s([])
 
-    def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float,
-                  arrivals: list[float]) -> tuple[Timeline, list[Violation]]:
-        """Truth and S_p at every logged state, vectorised over states (and over body parts x arm capsules)."""
+    def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float, arrivals: list[float], *,
+                  z_d_m: float | None = None, parts: tuple[int, ...] | None = None) -> tuple[Timeline, list[Violation]]:
+        """Truth and S_p at every logged state, vectorised over states (and over body parts x arm capsules);
+        `z_d_m` in place of the radar's Z_d, `parts` the body parts a sensor measures (all when None)."""
         n = len(states)
         start, end, frames = self.capsules.along(states.q)          # (N, M, 3) twice, (N, 7, 4, 4)
         radius = self.capsules.radius                               # (M,)
@@ -244,6 +258,8 @@ class Judge:
         person_xy = np.zeros((n, len(scene.people), 2))
         for i, person in enumerate(scene.people):
             a, b, r, st = person.skeletons(tau)
+            if parts is not None:
+                a, b, r = a[:, list(parts)], b[:, list(parts)], r[:, list(parts)]
             person_xy[:, i] = np.array([s.xy for s in st])
             d, s_body, s_arm = segment_pair_distances(a[:, :, None], b[:, :, None], start[:, None], end[:, None])
             gap = d - r[:, :, None] - radius[None, None, :]         # (N, parts, M)
@@ -270,8 +286,9 @@ class Judge:
         for k in np.flatnonzero(np.isfinite(sep)):
             ranges = np.linalg.norm(modules[k] - nearest[k], axis=1)
             slot = int(np.argmin(ranges))
-            z_d = position_uncertainty_m(float(ranges[slot]), self.slot_figures[slot],
-                                         self.config.distance.sensor_cells, self.config.distance.angle_cells)
+            z_d = z_d_m if z_d_m is not None else position_uncertainty_m(
+                float(ranges[slot]), self.slot_figures[slot], self.config.distance.sensor_cells,
+                self.config.distance.angle_cells)
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
                                                 speed_at=lambda t: _speed_at(states.t, speed, t))
         names = self.capsules.names

@@ -126,7 +126,8 @@ def summary(outcome: Outcome) -> str:
     p = v.productivity
     if p is not None:
         out.append(f"productivity (work done over the same window with nobody in the cell): path {p.path:.2f}, "
-                   f"two-field scanner {p.two_field_baseline:.2f}")
+                   f"two-field scanner {p.two_field_baseline:.2f} ({p.baseline_violations} violation(s) of its own "
+                   "by the same judge)")
         out.append(f"  scanner fields from the working area: warning {p.fields.warning_m:.2f} m (slider "
                    f"{p.fields.reduced_fraction:g}), protective {p.fields.protective_m:.2f} m; time stopped: path "
                    f"{p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")

@@ -309,3 +309,25 @@ def test_on_the_can_channel_alone_the_baselines_stop_resets_as_soon_as_the_field
     assert p.two_field_baseline > 0.75
     assert JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity \
         .baseline_stopped_s > 4.9                                   # the same walk, stops on RTDE: the unlock
+
+
+def walking_in(tmp_path, speed_mps: float, duration_s: float = 6.0):
+    """A recording of one person walking at `speed_mps` from 6 m ahead of the working area's footprint in front of
+    slot 0 up to 0.3 m from it, and standing there."""
+    edge = float(np.max(np.hypot(*JUDGE.baseline.area[0][:, :2].T)))
+    start = (edge + 6.0, 0.0)
+    route = Route(start, [((edge + 0.3, 0.0), speed_mps, duration_s)])
+    s = SCENARIOS["approach_leave"]
+    return Recording(s, Scene([Person(route, id=0)], [], name="test", t0=T0), T0, T0 + duration_s,
+                     tmp_path / "decisions.jsonl", tmp_path / "ur.jsonl", tmp_path / "frames.jsonl")
+
+
+def test_the_baselines_own_arm_is_judged_by_the_same_truth(tmp_path):
+    """Its scanner is sized for ISO 13855's K = 1.6 m/s: a walker meets a stopped arm, a runner a moving one."""
+    worked_log(tmp_path / "ur.jsonl", 6.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    walker = JUDGE.judge(walking_in(tmp_path, 1.2)).productivity
+    runner = JUDGE.judge(walking_in(tmp_path, 3.0)).productivity
+    assert walker.baseline_stops and runner.baseline_stops
+    assert walker.baseline_violations == 0
+    assert runner.baseline_violations > 0
