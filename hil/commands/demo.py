@@ -6,7 +6,8 @@ time through the sequencer and the hub, each cfg validated and sent), starts the
 plays one scenario (default `approach_leave`: slow down, stop, resume in one run) with a progress line, judges it
 from ground truth, and prints a summary (or with `--json` one document: scenario, radars, frames, violations,
 stop_issued, fail_safe, min_separation_m, stop_latency_ms {p50, p99, max}, stop_channel, stop_latency_by_channel_ms
-{rtde: {...}, can: {...}}, modes [{t, mode, reason}], report).
+{rtde: {...}, can: {...}}, modes [{t, mode, reason}], productivity {path, two_field_baseline}, baseline_violations,
+report, realtime).
 Everything it writes goes under `--out` (default `./out/demo/`): the picture `<scenario>.png`, the decision log, the
 UR emulator's and the radars' logs. Exit 0 when the verdict passes, 1 when it fails, 2 for bad usage.
 """

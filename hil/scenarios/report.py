@@ -61,7 +61,8 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
     """The issue's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
     stop_latency_ms {p50, p99, max} (each stop's first arrival), stop_channel, stop_latency_by_channel_ms {rtde: {p50,
     p99, max, n}, can: {...}}, modes [{t, mode, reason}] (scene seconds), productivity {path,
-    two_field_baseline} (work done over the same window with nobody in the cell) and the picture's path."""
+    two_field_baseline} (work done over the same window with nobody in the cell), baseline_violations (the
+    baseline's own arm judged by the same rule) and the picture's path."""
     v, rec = outcome.verdict, outcome.recording
     latency = outcome.latency_ms()
     return {
@@ -78,6 +79,7 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
         "modes": [{"t": m["t"], "mode": m["mode"], "reason": m["reason"]} for m in v.modes],
         "productivity": (v.productivity.as_dict() if v.productivity is not None
                          else {"path": None, "two_field_baseline": None}),
+        "baseline_violations": v.productivity.baseline_violations if v.productivity is not None else None,
         "report": None if outcome.picture is None else str(outcome.picture),
         "realtime": outcome.realtime,
     }

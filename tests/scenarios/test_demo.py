@@ -78,7 +78,7 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
         assert done.returncode == 1 and modes[-1] == "STOP"
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
                          "min_separation_m", "stop_latency_ms", "stop_channel", "stop_latency_by_channel_ms", "modes",
-                         "productivity", "report", "realtime"]
+                         "productivity", "baseline_violations", "report", "realtime"]
     assert doc["stop_channel"] == "both" and set(doc["stop_latency_by_channel_ms"]) == {"rtde", "can"}
     assert doc["scenario"] == "radar_loss" and doc["radars"] == 6 and doc["violations"] == 0
     assert doc["fail_safe"]          # the stop: a protective stop, or the speed scaled to 0 while its ramp keeps S_p

@@ -105,7 +105,7 @@ def test_approach_and_leave(world, judge):
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
                          "min_separation_m", "stop_latency_ms", "stop_channel", "stop_latency_by_channel_ms", "modes",
-                         "productivity", "report", "realtime"]
+                         "productivity", "baseline_violations", "report", "realtime"]
     assert doc["stop_channel"] == world.config.stop.channel
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
@@ -114,6 +114,7 @@ def test_approach_and_leave(world, judge):
     assert set(doc["stop_latency_ms"]) == {"p50", "p99", "max"}
     assert all(set(m) == {"t", "mode", "reason"} for m in doc["modes"])
     assert set(doc["productivity"]) == {"path", "two_field_baseline"}     # printed, compared in the README
+    assert doc["baseline_violations"] == outcome.verdict.productivity.baseline_violations >= 0
     assert doc["report"] is None                           # no picture asked for
 
 
