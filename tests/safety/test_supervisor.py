@@ -151,8 +151,13 @@ def test_a_person_appearing_inside_s_p_at_full_speed_stops_the_arm_at_once():
     assert seen.stops
 
 
+#: The hold the two tests below measure against: long beside a person walking off, whatever the default.
+HOLD_S = 0.5
+HELD = safety_config_from_text(f"[modes]\nraise_hold_s = {HOLD_S}\n", "<hold>")
+
+
 def test_speed_drops_at_once_and_rises_only_after_the_raise_hold():
-    driver = running_driver()
+    driver = running_driver(config=HELD)
     decisions = approach_and_stand(driver)
     assert decisions[-1].mode is Mode.REDUCED
     for d in decisions:                   # every frame that allows less speed lowers the slider at once
@@ -160,22 +165,22 @@ def test_speed_drops_at_once_and_rises_only_after_the_raise_hold():
             assert d.speed_fraction <= d.inputs["allowed"]
     gone_at = driver.t
     driver.person = walking(REDUCED_X, -3.0, driver.t)         # walks off, seen going, out of range in 0.5 s
-    decisions = driver.run(M.raise_hold_s + 1.0)
+    decisions = driver.run(HOLD_S + 1.0)
     rise = commanded(decisions, CommandKind.SET_SPEED_FRACTION)
     assert rise and rise[0][1] == 1.0
-    assert rise[0][0] - gone_at >= M.raise_hold_s
+    assert rise[0][0] - gone_at >= HOLD_S
     assert any("holding" in d.reason for d in decisions)
 
 
 def test_after_the_first_raise_the_speed_follows_a_person_walking_away():
-    driver = running_driver()
+    driver = running_driver(config=HELD)
     approach_and_stand(driver)
     start, fraction = driver.t, driver.supervisor.speed_fraction
     driver.person = walking(REDUCED_X, -0.3, driver.t)          # backs off slowly: more speed every few frames
     rises = [(t, v) for t, v in commanded(driver.run(2.5), CommandKind.SET_SPEED_FRACTION) if v > fraction]
-    assert len(rises) >= 3 and rises[0][0] - start >= M.raise_hold_s
+    assert len(rises) >= 3 and rises[0][0] - start >= HOLD_S
     gaps = np.diff([t for t, _ in rises])
-    assert gaps.min() < M.raise_hold_s / 2, f"the rises after the first waited {gaps} s"
+    assert gaps.min() < HOLD_S / 2, f"the rises after the first waited {gaps} s"
     assert all(b > a for (_, a), (_, b) in zip(rises, rises[1:]))
 
 
