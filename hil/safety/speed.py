@@ -12,9 +12,9 @@ S_p(v_now) holds now. S_p(v) is convex in v and the separation falls linearly, s
 interval holds in between. With `keep_slider_stop` (`[speed]` of the safety config), a speed is allowed only if,
 from the speed reached at the next decision, the slider's own ramp to 0 still ends with S_p(0) kept (the person
 closing at v_h and the arm riding the ramp meanwhile): then a person walking in is met by slowing and a slider stop,
-not by a protective stop and its 5 s unlock (the supervisor keeps it only while stops go out over RTDE). The slider stop (f' = 0) is the first test alone; when even that
-fails, the arm is not still, and only a protective stop can keep S_p. An arm already at standstill owes nothing for
-a person close by, as long as it stays still.
+not by a protective stop and its 5 s unlock (the supervisor asks for it only while stops go out over RTDE). The
+slider stop (f' = 0) is the first test alone; when even that fails, the arm is not still, and only a protective stop
+can keep S_p. An arm already at standstill owes nothing for a person close by, as long as it stays still.
 
 `SliderRamp` follows the effective fraction the path has commanded (an upper bound: a ramp down is credited only from
 when the path noticed its own command plus the command delay; a raise counts at once). Pure arithmetic.

@@ -21,9 +21,9 @@ Modes:
   S_p, or on a fault below. After a stop the resume needs the zone clear (every fault gone, the minimum speed allowed
   with hysteresis) for `clear_hold_s` if a fault made or held the stop (`raise_hold_s` if only a person did), and
   after a protective stop `unlock_delay_s` after the robot reported it (the UR refuses `unlock protective stop` for
-  5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run
-  out, under 0.05 m/s) owes nothing to a person close by. A person who drops out of every
-  frame still counts where last seen for `vanish_hold_s` (`PersonMemory`).
+  5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run out, under 0.05 m/s) owes nothing
+  to a person close by. A person who drops out of every frame still counts where last seen for `vanish_hold_s`
+  (`PersonMemory`).
   From `start` until every radar and the robot have reported, the arm is held with the slider at 0 (nothing to
   unlock); faults then behave as above.
 
@@ -459,7 +459,7 @@ class Supervisor:
         inputs: dict[str, Any] = {"lost": lost, "bursts": bursts}
         pose = self._arm_pose()
         if pose is None:
-            return _Assessment(stop, stop is not None, cap, reduce, 0.0, 0.0, None, inputs)
+            return _Assessment(stop, fault, cap, reduce, 0.0, 0.0, None, inputs)
         live = [s for s in self.radars if s not in lost]
         cloud = PointCloud.concat([self.radars[s].cloud for s in live])
         detection: Detection = self.detector.detect(cloud, pose)
