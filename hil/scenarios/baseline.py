@@ -202,14 +202,15 @@ def leg_distances(scene: Scene, tau: np.ndarray, area: tuple[np.ndarray, np.ndar
 
 
 class Baseline:
-    """Productivity of the path and of the two-field baseline for one arm, motion and safety configuration."""
+    """Productivity of the path and of the two-field baseline for one arm, motion and safety configuration; the
+    scanner's stop wired as the configuration's stop channels are (module docstring) unless `scanner` says."""
 
     def __init__(self, arm: ArmModel, config: SafetyConfig, capsules: ArmCapsules,
-                 scanner: TwoFieldScanner = TwoFieldScanner()) -> None:
+                 scanner: TwoFieldScanner | None = None) -> None:
         self.arm = arm
         self.config = config
         self.capsules = capsules
-        self.scanner = scanner
+        self.scanner = scanner if scanner is not None else TwoFieldScanner(automatic_reset=not config.stop.rtde)
         self.ends = waypoints(arm)
         self.area = footprint(capsules, self.ends)
 

@@ -49,7 +49,7 @@ from hil.safety.config import SafetyConfig
 from hil.safety.distance import RadarFigures, human_speed_mps, position_uncertainty_m, reaction_time
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
-from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity, TwoFieldScanner
+from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity
 from hil.scenarios.world import Recording
 from pcb_tools.board import Board
 
@@ -169,7 +169,7 @@ class Judge:
         to_flange = board.ring.ring_to_flange()
         self.mounts = np.stack([to_flange @ s.extrinsic() for s in board.slots])
         self.slot_figures = [figures[s.index] for s in board.slots]
-        self.baseline = Baseline(arm, config, self.capsules, TwoFieldScanner(automatic_reset=not config.stop.rtde))
+        self.baseline = Baseline(arm, config, self.capsules)
 
     # -- the verdict -----------------------------------------------------------------------------------------------
 
@@ -284,11 +284,7 @@ class Judge:
             link = np.where(closer, m, link)
         s_p = np.full(n, np.nan)
         for k in np.flatnonzero(np.isfinite(sep)):
-            ranges = np.linalg.norm(modules[k] - nearest[k], axis=1)
-            slot = int(np.argmin(ranges))
-            z_d = z_d_m if z_d_m is not None else position_uncertainty_m(
-                float(ranges[slot]), self.slot_figures[slot], self.config.distance.sensor_cells,
-                self.config.distance.angle_cells)
+            z_d = z_d_m if z_d_m is not None else self._z_d_m(modules[k], nearest[k])
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
                                                 speed_at=lambda t: _speed_at(states.t, speed, t))
         names = self.capsules.names
@@ -297,6 +293,13 @@ class Judge:
                       for k in bad]
         timeline = Timeline(tau, sep, s_p, speed, approach, states.speed_fraction, person_xy, flanges[:, :2, 3])
         return timeline, violations
+
+    def _z_d_m(self, modules: np.ndarray, point: np.ndarray) -> float:
+        """The radar's Z_d for a point, from the module nearest to it (`modules` (S, 3), as the slots)."""
+        ranges = np.linalg.norm(modules - point, axis=1)
+        slot = int(np.argmin(ranges))
+        return position_uncertainty_m(float(ranges[slot]), self.slot_figures[slot], self.config.distance.sensor_cells,
+                                      self.config.distance.angle_cells)
 
     def protective_distance_m(self, approach_mps: float, separation_m: float, speed_mps: float, z_d_m: float,
                               t_r_s: float, t: float, arrivals: list[float], *, speed_at) -> float:

@@ -65,10 +65,12 @@ def decision_log(path, modes) -> None:
     write_lines(path, records)
 
 
-def recording(tmp_path, scenario="approach_leave", duration_s=4.0, faults=()) -> Recording:
+def recording(tmp_path, scenario="approach_leave", duration_s=4.0, faults=(), people=None) -> Recording:
+    """A recording of the scenario's scene (or of `people` alone) with the logs the test wrote in `tmp_path`."""
     s = SCENARIOS[scenario]
-    return Recording(s, make_scene(s.scene, t0=T0), T0, T0 + duration_s, tmp_path / "decisions.jsonl",
-                     tmp_path / "ur.jsonl", tmp_path / "frames.jsonl", list(faults))
+    scene = make_scene(s.scene, t0=T0) if people is None else Scene(people, [], name="test", t0=T0)
+    return Recording(s, scene, T0, T0 + duration_s, tmp_path / "decisions.jsonl", tmp_path / "ur.jsonl",
+                     tmp_path / "frames.jsonl", list(faults))
 
 
 def test_an_arm_that_never_stops_for_a_person_walking_up_to_it_is_a_violation(tmp_path):
@@ -225,15 +227,17 @@ def standing_at(tmp_path, distance_m: float | None, duration_s: float = 4.0, *, 
     (nobody when None), walking off out of reach at `walk_off_at`."""
     people = []
     if distance_m is not None:
-        edge = float(np.max(np.hypot(*JUDGE.baseline.area[0][:, :2].T)))          # the footprint's far end on +x
-        start = (edge + distance_m + 0.12, 0.0)                                  # the shanks' radius and spread
+        start = (footprint_edge() + distance_m + 0.12, 0.0)                      # the shanks' radius and spread
         legs = [(start, 0.0, walk_off_at)] if walk_off_at is not None else [(start, 0.0, duration_s + 1.0)]
         if walk_off_at is not None:
             legs.append(((12.0, 0.0), 9.0, 0.0))
         people.append(Person(Route(start, legs), id=0))
-    s = SCENARIOS["approach_leave"]
-    return Recording(s, Scene(people, [], name="test", t0=T0), T0, T0 + duration_s, tmp_path / "decisions.jsonl",
-                     tmp_path / "ur.jsonl", tmp_path / "frames.jsonl")
+    return recording(tmp_path, duration_s=duration_s, people=people)
+
+
+def footprint_edge() -> float:
+    """The working area's footprint's far end on +x (m from the base)."""
+    return float(np.max(np.hypot(*JUDGE.baseline.area[0][:, :2].T)))
 
 
 def test_the_scanner_fields_are_s_p_at_reduced_speed_and_the_slowdown_before_it_by_hand():
@@ -314,12 +318,9 @@ def test_on_the_can_channel_alone_the_baselines_stop_resets_as_soon_as_the_field
 def walking_in(tmp_path, speed_mps: float, duration_s: float = 6.0):
     """A recording of one person walking at `speed_mps` from 6 m ahead of the working area's footprint in front of
     slot 0 up to 0.3 m from it, and standing there."""
-    edge = float(np.max(np.hypot(*JUDGE.baseline.area[0][:, :2].T)))
-    start = (edge + 6.0, 0.0)
-    route = Route(start, [((edge + 0.3, 0.0), speed_mps, duration_s)])
-    s = SCENARIOS["approach_leave"]
-    return Recording(s, Scene([Person(route, id=0)], [], name="test", t0=T0), T0, T0 + duration_s,
-                     tmp_path / "decisions.jsonl", tmp_path / "ur.jsonl", tmp_path / "frames.jsonl")
+    edge = footprint_edge()
+    route = Route((edge + 6.0, 0.0), [((edge + 0.3, 0.0), speed_mps, duration_s)])
+    return recording(tmp_path, duration_s=duration_s, people=[Person(route, id=0)])
 
 
 def test_the_baselines_own_arm_is_judged_by_the_same_truth(tmp_path):
