@@ -39,12 +39,13 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/hil demo
 
-# Tests that share one emulated world stay on one worker, in order (loadgroup); that worker's ~250 s is the floor.
-# Two workers on the 2-core reference machine: most tests wait on emulated real time, not on the CPU, so three fit
-# the other ~320 s of tests beside the world about 40 s sooner, but they pushed the load to 8-11 and the tests that
-# time emulated devices (a robot state 100 ms old, a module booting under simavr) failed in 4 of 8 fresh runs.
-# The 15 slowest tests are listed at the end of every run: the suite's time is theirs.
-WORKERS ?= 2
+# A module's tests that share one emulated world stay on one worker, in order (loadgroup): the scenario world on
+# one, the CAN channel's and the labgrid place's worlds one after the other on another (`second_world`), so two
+# cells at most run at once. Most tests wait on emulated real time, not on the CPU (two workers kept the 2-core
+# reference machine about half busy), so three workers: the scenario world's ~190 s is then the floor, and pytest
+# takes about 240 s instead of 315 s. (Three workers with all three worlds on one of them pushed the load to 8-11,
+# and tests that time emulated devices failed in 4 of 8 fresh runs.) The 15 slowest tests are listed at the end.
+WORKERS ?= 3
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 

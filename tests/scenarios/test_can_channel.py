@@ -17,7 +17,8 @@ from hil.scenarios.catalog import SCENARIOS
 
 from .test_scenarios import played, window_decisions
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
+# Beside the scenario world, on another worker (conftest.py)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("second_world")]
 
 STOP_CHANNEL = "can"                                  # this module's world (conftest.py)
 
