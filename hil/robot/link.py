@@ -23,7 +23,8 @@ RTDE input registers (the controller then refuses a new one), the child exits so
 interface is connected afresh after a dead link (its writes into a dead socket report success), and slider writes
 wait for it. A supervisor thread in the parent restarts the child when it exits or stops beating for
 `hang_after_s` (a ur_rtde call that never returns); commands not yet sent move to the new child, except speedJ and
-watchdog kicks, which must never be replayed late.
+watchdog kicks, which must never be replayed late, and slider writes but the newest. `close()` keeps reading the
+child's reports while it waits: a child flushes them before it exits, and would otherwise block on a full pipe.
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ class RobotState:
 @dataclass(frozen=True)
 class LinkEvent:
     """What the child reported: `kind` is started, connected, connect_failed, disconnected, reconnected,
-    script_restarted, command, error, child_restarted or closed; `detail` says the rest."""
+    script_restarted, command, error, child_restarted or closed (its `exitcode`: negative when the child had to be
+    killed); `detail` says the rest."""
 
     t: float                            # host time.monotonic()
     kind: str
@@ -128,6 +130,7 @@ class RobotLink:
         self._generation: _Generation | None = None
         self._events: deque[LinkEvent] = deque(maxlen=10000)
         self._unsent: dict[int, tuple[str, tuple, float]] = {}
+        self._last_slider = 0                         # the newest slider write's id: the only one worth replaying
         self._ids = 0
         self._last: RobotState | None = None
         self._vouched_until: float | None = None     # the last kick's valid_until: motion is sent only until then
@@ -154,15 +157,20 @@ class RobotLink:
             self._supervisor = None
         with self._lock:
             generation, self._generation = self._generation, None
+        detail: dict[str, Any] = {}
         if generation is not None:
             generation.commands.put(("close", 0, (), time.monotonic()))
-            generation.process.join(timeout_s)
-            if generation.process.is_alive():
-                generation.process.kill()
-                generation.process.join(timeout_s)
+            process, deadline = generation.process, time.monotonic() + timeout_s
+            while process.is_alive() and time.monotonic() < deadline:
+                self._drain(generation)          # the child flushes its reports before it exits: keep reading
+                process.join(0.02)
+            if process.is_alive():
+                process.kill()
+                process.join(timeout_s)
             self._drain(generation)
             _release(generation)
-        self._events.append(LinkEvent(time.monotonic(), "closed"))
+            detail["exitcode"] = process.exitcode    # 0: it disconnected cleanly; negative: it had to be killed
+        self._events.append(LinkEvent(time.monotonic(), "closed", detail))
 
     @property
     def child_pid(self) -> int | None:
@@ -293,6 +301,9 @@ class RobotLink:
             self._ids += 1
             ident = self._ids
             self._unsent[ident] = (name, args, enqueued)
+            if name == "set_speed_fraction":
+                self._unsent.pop(self._last_slider, None)
+                self._last_slider = ident
         try:
             generation.commands.put((name, ident, args, enqueued))
         except ValueError:

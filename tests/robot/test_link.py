@@ -330,3 +330,23 @@ def test_bad_arguments_are_refused_in_the_caller():
         link.speed_j([0.1] * 5, 1.0)
     with pytest.raises(ValueError, match="max_speed_fraction"):
         RobotLink("127.0.0.1", max_speed_fraction=1.5)
+
+
+def test_a_link_closes_cleanly_after_a_flood_of_commands_across_a_child_swap(robot_host, ur_series):
+    link = RobotLink(robot_host, series=ur_series, remote_control_check=False, max_speed_fraction=0.8)
+    link.start()
+    try:
+        link.wait_for_state(30.0)
+        old = link.child_pid
+        os.kill(old, signal.SIGSTOP)                # busy elsewhere while the caller floods it, then dead
+        sliders = [0.1 + (i % 7) * 0.01 for i in range(20_000)]
+        for fraction in sliders:
+            link.set_speed_fraction(fraction)
+        os.kill(old, signal.SIGKILL)
+        wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
+        wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
+        wait_for(lambda: link.state().speed_fraction == pytest.approx(sliders[-1]), 15.0, "the newest slider write")
+    finally:
+        link.close()
+    closed = [e for e in link.events() if e.kind == "closed"]
+    assert closed[-1].detail == {"exitcode": 0}, "the child had to be killed"
