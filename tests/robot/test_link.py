@@ -19,10 +19,15 @@ pytestmark = pytest.mark.slow
 NOT_BLOCKING_S = 0.5
 
 
+def slider_cap(rig):
+    """The bench's own slider cap, or 0.8 against the emulator (below 1.0, so the cap shows)."""
+    return rig.robot.max_speed_fraction if not rig.emulated else 0.8
+
+
 @pytest.fixture
 def link(robot_host, rig, ur_series):
     with RobotLink(robot_host, series=ur_series, remote_control_check=False,
-                   max_speed_fraction=rig.robot.max_speed_fraction if not rig.emulated else 0.8) as link:
+                   max_speed_fraction=slider_cap(rig)) as link:
         link.wait_for_state(30.0)
         yield link
 
@@ -332,8 +337,9 @@ def test_bad_arguments_are_refused_in_the_caller():
         RobotLink("127.0.0.1", max_speed_fraction=1.5)
 
 
-def test_a_link_closes_cleanly_after_a_flood_of_commands_across_a_child_swap(robot_host, ur_series):
-    link = RobotLink(robot_host, series=ur_series, remote_control_check=False, max_speed_fraction=0.8)
+def test_a_link_closes_cleanly_after_a_flood_of_commands_across_a_child_swap(robot_host, rig, ur_series):
+    cap = slider_cap(rig)
+    link = RobotLink(robot_host, series=ur_series, remote_control_check=False, max_speed_fraction=cap)
     link.start()
     try:
         link.wait_for_state(30.0)
@@ -345,7 +351,8 @@ def test_a_link_closes_cleanly_after_a_flood_of_commands_across_a_child_swap(rob
         os.kill(old, signal.SIGKILL)
         wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
         wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
-        wait_for(lambda: link.state().speed_fraction == pytest.approx(sliders[-1]), 15.0, "the newest slider write")
+        newest = min(cap, sliders[-1])
+        wait_for(lambda: link.state().speed_fraction == pytest.approx(newest), 15.0, "the newest slider write")
     finally:
         link.close()
     closed = [e for e in link.events() if e.kind == "closed"]
