@@ -42,9 +42,10 @@ demo: setup
 # A module's tests that share one emulated world stay on one worker, in order (loadgroup): the scenario world on
 # one, the CAN channel's and the labgrid place's worlds one after the other on another (`second_world`), so two
 # cells at most run at once. Most tests wait on emulated real time, not on the CPU (two workers kept the 2-core
-# reference machine about half busy), so three workers: their test time is then balanced, and pytest takes
-# 240-265 s instead of 305-341 s. (Three workers with all three worlds on one of them pushed the load to 8-11,
-# and tests that time emulated devices failed in 4 of 8 fresh runs.) The 15 slowest tests are listed at the end.
+# reference machine about half busy), so three workers: their test time is then balanced (the timings: README,
+# "Scenarios and the demo", "Tests and figures"). Three workers with all three worlds on one of them pushed the
+# load to 8-11, and tests that time emulated devices failed in 4 of 8 fresh runs. The 15 slowest tests are listed
+# at the end.
 WORKERS ?= 3
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
