@@ -39,14 +39,14 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/hil demo
 
-# A module's tests that share one emulated world stay on one worker, in order (loadgroup): the scenario world on
-# one, the CAN channel's and the labgrid place's worlds one after the other on another (`second_world`), so two
-# cells at most run at once. Most tests wait on emulated real time, not on the CPU (two workers kept the 2-core
-# reference machine about half busy), so three workers: their test time is then balanced (the timings: README,
-# "Scenarios and the demo", "Tests and figures"). Three workers with all three worlds on one of them pushed the
-# load to 8-11, and tests that time emulated devices failed in 4 of 8 fresh runs. The 15 slowest tests are listed
-# at the end.
-WORKERS ?= 3
+# Tests that share an emulated world (the scenario catalog, the CAN channel's, the labgrid place's) carry
+# xdist_group("world"): one worker plays them one after the other (loadgroup), so one emulated cell runs at a
+# time, beside the rest of the suite on the other worker. Three workers with two cells at once took 276-305 s
+# with the set-up on a healthy 2-core machine, but on the same machine slowed by its host (a CPU-bound loop 1.5x
+# slower) they pushed the load to 8-15, and the scenarios that time the path's inputs failed in 2 of 2 runs (a
+# robot state 101 ms old, two radars lost at once). Timings: README, "Scenarios and the demo", "Tests and
+# figures". The 15 slowest tests are listed at the end.
+WORKERS ?= 2
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 

@@ -19,8 +19,8 @@ from hil.lab.world import PlaceWorld
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.run import play
 
-# After the CAN channel's world, on the same worker (`second_world`): at most two emulated cells run at once
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("second_world")]
+# On the scenario world's worker: a place world beside the scenario world is two emulated cells on two cores
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
 
 #: The shortest scenario of the catalog: a worker comes in through the door and the stop at the bench holds.
 SCENARIO = "door_to_bench"

@@ -1,9 +1,7 @@
 """The emulated world a scenario test module plays in (brought up once per module), and its judge.
 
 The world needs the emulators' ground truth and fault injection, so these tests skip on a bench rig. They are
-`slow`, and a module's tests share its world, so they carry an xdist group that keeps them on one worker, in
-order: `world` for test_scenarios, `second_world` for the CAN channel's world and the labgrid place's, one after
-the other on another worker. So at most two emulated cells run at once, beside the suite's other tests.
+`slow` and share the world, so they carry `xdist_group("world")`: xdist keeps them on one worker, in order.
 """
 
 from __future__ import annotations
