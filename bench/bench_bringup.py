@@ -62,8 +62,9 @@ def main() -> None:
             boot_s.append(report.boot_s)
             for s in report.slots:
                 enum_s.append(s.enumerated_t - s.powered_t)
-                banner_s.append(s.banner_t - s.enumerated_t)
-            gap_s += [b.powered_t - a.banner_t for a, b in zip(report.slots, report.slots[1:])]
+                if s.banner_t is not None:              # None: the banner went by before the port opened
+                    banner_s.append(s.banner_t - s.enumerated_t)
+            gap_s += [b.powered_t - a.ready_t for a, b in zip(report.slots, report.slots[1:])]
             hub = UsbHub.find(description.board.hub.id.vid, description.board.hub.id.pid,
                               backend=rig.devices.usb_backend)
             calls = []
@@ -81,7 +82,7 @@ def main() -> None:
           f"min {min(boot_s):.3f}  max {max(boot_s):.3f}")
     print(f"  power-on -> CP2105 seen (emulated {e.enumeration_delay_s:g} s) ms: {pct(enum_s)}")
     print(f"  CP2105 seen -> banner read (emulated {e.boot_delay_s:g} s) ms: {pct(banner_s)}")
-    print(f"  banner -> next power-on (version + dwell {description.timing.dwell_s:g} s) ms: {pct(gap_s)}")
+    print(f"  version answered -> next power-on (dwell {description.timing.dwell_s:g} s) ms: {pct(gap_s)}")
     print(f"hub GetPortStatus over the emulated pyusb backend us: {pct(calls, 1e6)}")
     print(f"discovery of all slots from the emulated port provider us: {pct(finds, 1e6)}")
 

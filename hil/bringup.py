@@ -8,7 +8,8 @@ off again, settle (`dwell_s`), next slot. So two modules are never in their boot
 shows up anywhere else is caught as being at the wrong port.
 
 Each slot ends in one state:
-    ok              enumerated at its port, banner and version read
+    ok              enumerated at its port and `version` answered (its banner read, or gone by before the port
+                    was open: the host came late, the firmware is fine)
     no-enumeration  no CP2105 at its hub port in time (a dead bridge or cable, or a power fault the sequencer saw)
     wrong-port      its CP2105 came up at another hub port, or carries another serial than the rig file expects
     no-banner       enumerated, but the firmware printed no banner and answers nothing
@@ -41,6 +42,7 @@ POLL_S = 0.02
 SEQUENCER_TIMEOUT_S = 1.0
 VERSION_TIMEOUT_S = 2.0
 MISSED_BANNER_VERSION_TIMEOUT_S = 1.0   # after a missed banner, a short try whether the firmware answers anyway
+BANNER_MISSED = "its banner went by before the port was open; `version` answered"
 OFF_S = 0.05                     # the least time a module stays off when power-cycled (its rail discharges)
 
 
@@ -73,6 +75,7 @@ class SlotReport:
     enumerated_t: float | None = None
     banner_t: float | None = None
     banner: str | None = None            # e.g. "xWR64xx MMW Demo 03.05.00.04"
+    ready_t: float | None = None         # `version` answered: the boot transient is over, banner seen or not
     platform: str | None = None          # what `version` says
     attempts: int = 0
 
@@ -82,7 +85,7 @@ class SlotReport:
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
-        for key in ("powered_t", "enumerated_t", "banner_t"):
+        for key in ("powered_t", "enumerated_t", "banner_t", "ready_t"):
             if out[key] is not None:
                 out[key] = round(out[key], 4)
         return out
@@ -90,7 +93,8 @@ class SlotReport:
     def line(self) -> str:
         """One progress line."""
         when = "".join(f"  {name} {getattr(self, key):.2f} s" for name, key in
-                       (("powered", "powered_t"), ("enumerated", "enumerated_t"), ("banner", "banner_t"))
+                       (("powered", "powered_t"), ("enumerated", "enumerated_t"), ("banner", "banner_t"),
+                        ("ready", "ready_t"))
                        if getattr(self, key) is not None)
         ports = f"  {self.cli} {self.data}" if self.cli else ""
         serial = f"  serial {self.serial}" if self.serial else ""
@@ -374,7 +378,8 @@ class Rig:
     def _come_up(self, r: SlotReport, powered_t: float, before: set[int] | None = None) -> None:
         """From power-on: enumeration at the right port, then banner and version."""
         r.attempts += 1
-        r.powered_t, r.enumerated_t, r.banner_t, r.banner, r.platform = powered_t, None, None, None, None
+        r.powered_t, r.enumerated_t, r.banner_t, r.ready_t = powered_t, None, None, None
+        r.banner = r.platform = None
         r.cli = r.data = r.serial = None
         before = set() if before is None else before
         expected = self.description.ports(r.slot)
@@ -451,9 +456,9 @@ class Rig:
                 r.reason = (f"no banner within {self.timing.banner_timeout_s:g} s of enumeration and no answer"
                             f" to `version` ({got})")
             return
-        r.state = "ok"
+        r.ready_t, r.state = self.now(), "ok"
         if banner_missed:
-            r.reason = "its banner went by before the port was open; `version` answered"
+            r.reason = BANNER_MISSED
 
     def _power_note(self, slot: int) -> str:
         try:

@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from fixtures.sequencer import model_only
-from hil.bringup import STATES, Rig
+import hil.bringup
+from hil.bringup import BANNER_MISSED, STATES, Rig
 from hil.errors import BringUpError, FirmwareHalted, InputError
 from hil.rig import DEFAULT_RIG, load_rig
 
@@ -79,8 +80,12 @@ def test_every_slot_comes_up_at_its_own_hub_port(booted_ring):
         assert s.state == "ok", s.line()
         assert s.hub_port == board.slot(s.slot).hub_port
         assert s.cli and s.data and s.cli != s.data and s.serial
-        assert s.banner and "MMW Demo" in s.banner
-        assert s.powered_t <= s.enumerated_t <= s.banner_t
+        assert s.platform
+        if s.banner is None:                 # a host slower than the firmware's boot: documented, forgiven
+            assert s.reason == BANNER_MISSED and s.banner_t is None
+        else:
+            assert "MMW Demo" in s.banner and s.enumerated_t <= s.banner_t <= s.ready_t
+        assert s.powered_t <= s.enumerated_t <= s.ready_t
     assert len({s.serial for s in report.slots}) == len(report.slots)
     assert len({s.cli for s in report.slots}) == len(report.slots)
 
@@ -88,7 +93,7 @@ def test_every_slot_comes_up_at_its_own_hub_port(booted_ring):
 def test_two_modules_are_never_in_their_boot_transient_at_once(booted_ring):
     slots = booted_ring.report.slots
     for before, after in zip(slots, slots[1:]):
-        assert after.powered_t >= before.banner_t + booted_ring.timing.dwell_s * 0.9
+        assert after.powered_t >= before.ready_t + booted_ring.timing.dwell_s * 0.9
     ons = [e for e in booted_ring.report.power_events if e.on]
     assert [e.slot for e in ons] == [s.slot for s in slots]
     assert all(a.t < b.t for a, b in zip(ons, ons[1:]))
@@ -122,6 +127,25 @@ def test_a_dead_module_is_reported_and_switched_off_and_the_rest_come_up(make_ri
     assert not ring.emulation.module_powered(2)
     assert [(e.slot, e.on) for e in report.power_events if e.slot == 2] == [(2, True), (2, False)]
     assert not report.ok
+
+
+def test_a_banner_that_went_by_before_the_port_opened_is_forgiven_when_version_answers(make_ring, monkeypatch):
+    late = 0.4                                   # longer than the rig's boot_delay_s: the banner is out and gone
+    radar_cli = hil.bringup.RadarCli
+
+    def slow_host(*args, **kwargs):              # a host that opens the CLI late, as a loaded one does
+        time.sleep(late)
+        return radar_cli(*args, **kwargs)
+
+    monkeypatch.setattr(hil.bringup, "RadarCli", slow_host)
+    ring = make_ring()
+    report = ring.boot(retries=0)
+    assert report.ok, [s.line() for s in report.slots]
+    for s in report.slots:
+        assert s.banner is None and s.banner_t is None and s.reason == BANNER_MISSED and s.platform
+        assert s.ready_t >= s.enumerated_t + late
+    for before, after in zip(report.slots, report.slots[1:]):
+        assert after.powered_t >= before.ready_t
 
 
 def test_a_module_that_never_enumerates(make_ring):

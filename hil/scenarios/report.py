@@ -108,8 +108,8 @@ def summary(outcome: Outcome) -> str:
         out.append(f"boot: {sum(r.ok for r in outcome.boot.slots)}/{len(outcome.boot.slots)} slots in "
                    f"{outcome.boot.boot_s:.2f} s through the sequencer")
         for r in outcome.boot.slots:
-            out.append(f"  slot {r.slot} (hub port {r.hub_port}): {r.state}, banner {r.banner_t or 0:.2f} s, "
-                       f"{r.cli} / {r.data}")
+            when = f"ready {r.ready_t:.2f} s" if r.ready_t is not None else r.reason
+            out.append(f"  slot {r.slot} (hub port {r.hub_port}): {r.state}, {when}, {r.cli} / {r.data}")
     frames = ", ".join(f"{slot}: {n}" for slot, n in sorted(rec.frames.items()))
     out.append(f"frames per radar: {frames}")
     if outcome.realtime:

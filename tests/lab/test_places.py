@@ -13,6 +13,7 @@ import socket
 
 import pytest
 
+from hil.bringup import BANNER_MISSED
 from hil.lab.place import PlaceSession, held_place
 from hil.lab.spec import parse_place
 from hil.lab.world import PlaceWorld
@@ -41,7 +42,8 @@ def test_hil_rig_boot_takes_the_ring_from_the_place_and_gives_it_back(lab):
     assert [s["state"] for s in report["slots"]] == ["ok"] * 6, report["slots"]
     for s in report["slots"]:
         assert s["cli"].startswith("rfc2217://127.0.0.1:") and s["data"].startswith("rfc2217://127.0.0.1:")
-        assert s["banner"] == "xWR64xx MMW Demo 03.05.00.04"
+        assert s["platform"] and s["ready_t"] is not None
+        assert s["banner"] == "xWR64xx MMW Demo 03.05.00.04" or s["reason"] == BANNER_MISSED, s
     assert holder(lab) is None, "hil rig boot left the place acquired"
 
 
