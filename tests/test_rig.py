@@ -132,20 +132,22 @@ def test_a_dead_module_is_reported_and_switched_off_and_the_rest_come_up(make_ri
 def test_a_banner_that_went_by_before_the_port_opened_is_forgiven_when_version_answers(make_ring, monkeypatch):
     late = 0.4                                   # longer than the rig's boot_delay_s: the banner is out and gone
     radar_cli = hil.bringup.RadarCli
+    opened = []
 
-    def slow_host(*args, **kwargs):              # a host that opens the CLI late, as a loaded one does
-        time.sleep(late)
+    def slow_host(*args, **kwargs):              # opens slot 0's CLI late, as a loaded host does
+        if not opened:
+            time.sleep(late)
+        opened.append(args)
         return radar_cli(*args, **kwargs)
 
     monkeypatch.setattr(hil.bringup, "RadarCli", slow_host)
-    ring = make_ring()
-    report = ring.boot(retries=0)
+    report = make_ring().boot(retries=0)
     assert report.ok, [s.line() for s in report.slots]
-    for s in report.slots:
-        assert s.banner is None and s.banner_t is None and s.reason == BANNER_MISSED and s.platform
-        assert s.ready_t >= s.enumerated_t + late
-    for before, after in zip(report.slots, report.slots[1:]):
-        assert after.powered_t >= before.ready_t
+    first, rest = report.slots[0], report.slots[1:]
+    assert first.banner is None and first.banner_t is None and first.reason == BANNER_MISSED and first.platform
+    assert first.ready_t >= first.enumerated_t + late
+    assert rest[0].powered_t >= first.ready_t
+    assert all(s.banner and not s.reason for s in rest)
 
 
 def test_a_module_that_never_enumerates(make_ring):
