@@ -87,16 +87,22 @@ SAFEGUARD_STOP = "safeguard stop"
 def stop_arrivals(ur_log: str | Path, t0: float, t1: float) -> list[tuple[float, str]]:
     """(time, what) of every stop the controller received in the window, oldest first: the UR emulator's events
     after which the arm brakes by itself (the protective stop the path commands, any program stop: the RTDE
-    watchdog, stopScript, the dashboard's stop; a Safeguard Stop line going low)."""
+    watchdog, stopScript, the dashboard's stop; the Safeguard Stop input's first channel going low: either channel
+    stops the arm, so its twin following is the same stop)."""
     out = []
+    low: set[str] = set()                  # the Safeguard Stop channels low (both high before the window)
     for e in ur_events(ur_log, t0, t1):
         if e.get("event") == "command" and e.get("name") == "triggerProtectiveStop":
             out.append((float(e["t"]), "protective stop"))
         elif e.get("event") == "program" and e.get("action") == "stopped":
             out.append((float(e["t"]), f"program stopped ({e.get('reason', '?')})"))
-        elif (e.get("event") == "safety_input" and str(e.get("line", "")).startswith("safeguard")
-              and not e.get("level", True)):
-            out.append((float(e["t"]), SAFEGUARD_STOP))
+        elif e.get("event") == "safety_input" and str(line := e.get("line", "")).startswith("safeguard"):
+            if e.get("level", True):
+                low.discard(line)
+                continue
+            if not low:
+                out.append((float(e["t"]), SAFEGUARD_STOP))
+            low.add(line)
     return sorted(out)
 
 

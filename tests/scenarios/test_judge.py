@@ -19,6 +19,7 @@ from hil.safety.distance import DistanceModel, radar_figures
 from hil.scenarios.baseline import simulate, size_fields, work_done_rad
 from hil.scenarios.catalog import SCENARIOS, Fault
 from hil.scenarios.judge import Judge, arm_point_speeds, is_subsequence, mode_changes, segment_pair_distances
+from hil.scenarios.logs import SAFEGUARD_STOP
 from hil.scenarios.motion import home, waypoints
 from hil.scenarios.world import InjectedFault, Recording
 from pcb_tools.board import load_board
@@ -146,6 +147,16 @@ def test_a_fault_reaches_its_safe_state_only_by_its_deadline(tmp_path):
     decision_log(stopped / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
     already = JUDGE.judge(recording(stopped, duration_s=1.0, faults=[InjectedFault(stop, T0 + 0.2)]))
     assert already.faults[0].latency_s == 0.0 and already.faults[0].ok     # the arm was stopped before it came
+
+
+def test_a_safeguard_stop_is_one_arrival_however_many_of_its_channels_go_low(tmp_path):
+    lines = [(1.0, "safeguard_a", False), (1.002, "safeguard_b", False), (2.0, "safeguard_a", True),
+             (2.001, "safeguard_b", True), (3.0, "safeguard_b", False), (3.5, "reduced_a", False)]
+    arm_log(tmp_path / "ur.jsonl", 4.0, extra=[{"t": T0 + t, "event": "safety_input", "line": line, "level": level}
+                                               for t, line, level in lines])
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    v = JUDGE.judge(recording(tmp_path))
+    assert v.stops == [pytest.approx((1.0, SAFEGUARD_STOP)), pytest.approx((3.0, SAFEGUARD_STOP))]
 
 
 def test_an_empty_window_is_no_verdict(tmp_path):
