@@ -121,31 +121,42 @@ def test_no_points_gives_an_empty_points_tlv_and_no_side_info(module):
     assert all(f.tlv_types() == [6, 9] for f in frames)                 # detectedObjects 2 sends nothing then
 
 
-def test_frames_are_padded_to_32_bytes_with_garbage(module):
-    emulator = module()
+def raw_frames(emulator: RadarEmulator, n_frames: int) -> list[bytes]:
+    """The first `n_frames` whole frames off the data port, as bytes, cut at each header's totalPacketLen."""
     cli_path, data_path = emulator.ports()
     with RadarCli(cli_path, timeout_s=TIMEOUT_S, start_timeout_s=TIMEOUT_S) as cli, \
             serial.Serial(data_path, 921600, timeout=0.05) as port:
         cli.configure(cfg_text(), source="ring")
         raw = bytearray()
         deadline = time.monotonic() + TIMEOUT_S
-        while raw.count(MAGIC) < 6 and time.monotonic() < deadline:
+        while raw.count(MAGIC) <= n_frames and time.monotonic() < deadline:
             raw += port.read(port.in_waiting or 1)
         cli.stop()
-    start = raw.index(MAGIC)
-    padded = 0
-    for _ in range(4):
-        total, n_tlvs = struct.unpack_from("<I", raw, start + 12)[0], struct.unpack_from("<I", raw, start + 32)[0]
-        assert total % 32 == 0
-        off = start + HEADER_BYTES
-        for _ in range(n_tlvs):
-            off += 8 + struct.unpack_from("<I", raw, off + 4)[0]
-        pad = raw[off:start + total]
-        assert len(pad) < 32 and (not pad or any(pad))                   # stack garbage, not zeros
-        padded += bool(pad)
+    out, start = [], raw.index(MAGIC)
+    for _ in range(n_frames):
+        total = struct.unpack_from("<I", raw, start + 12)[0]
+        out.append(bytes(raw[start:start + total]))
         start += total
         assert raw[start:start + 8] == MAGIC
-    assert padded
+    return out
+
+
+def padding(frame: bytes) -> bytes:
+    """What follows the frame's last TLV."""
+    off = HEADER_BYTES
+    for _ in range(struct.unpack_from("<I", frame, 32)[0]):
+        off += 8 + struct.unpack_from("<I", frame, off + 4)[0]
+    return frame[off:]
+
+
+def test_frames_are_padded_to_32_bytes_with_garbage(module):
+    # the ring's guiMonitor: 40 header + 8 + 16 n points + 8 + 4 n side info, aligned only for n = 2 mod 8
+    for frame in raw_frames(module(), 4):
+        pad = padding(frame)
+        assert len(frame) % 32 == 0 and len(pad) < 32 and (not pad or any(pad))      # stack garbage, not zeros
+    # nobody and no false alarm: an empty points TLV alone, 48 bytes, so 16 bytes of garbage in every frame
+    for frame in raw_frames(module(Scene([], [], false_alarms_per_frame=0.0)), 4):
+        assert len(frame) == 64 and len(padding(frame)) == 16 and any(padding(frame))
 
 
 def test_bytes_leave_at_the_baud_rate_unless_pacing_is_off(module):
