@@ -175,7 +175,8 @@ class Rfc2217Port:
         with self._lock:
             for conn in list(self._connections):
                 conn.stop()
-        self._thread.join(1.0)
+        if self._thread.ident is not None:          # started: a server that failed to build closes unstarted ones
+            self._thread.join(1.0)
 
 
 class Rfc2217Client(serial.rfc2217.Serial):

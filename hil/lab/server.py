@@ -58,7 +58,8 @@ class TcpService:
         except OSError:
             pass
         self._listener.close()
-        self._thread.join(1.0)
+        if self._thread.ident is not None:          # started: a server that failed to build closes unstarted ones
+            self._thread.join(1.0)
 
 
 class RigServer:

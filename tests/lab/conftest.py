@@ -64,8 +64,15 @@ def _free(port: int) -> bool:
 
 
 def free_block(size: int, rng: random.Random) -> int:
+    """`size` consecutive free ports on loopback, below the kernel's ephemeral range: a port in that range can be
+    taken between this check and the bind by any client socket's local end (seen once: the bench host's bind
+    refused, EADDRINUSE)."""
+    try:
+        ephemeral = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        ephemeral = 32768                  # Linux's default
     for _ in range(200):
-        base = rng.randrange(30000, 60000 - size)
+        base = rng.randrange(10000, ephemeral - size)
         if all(_free(base + i) for i in range(size)):
             return base
     raise RuntimeError("no block of free ports on loopback")
@@ -94,13 +101,15 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
-def _first_line(proc: subprocess.Popen, timeout_s: float) -> str:
+def _first_line(proc: subprocess.Popen, timeout_s: float, log: Path) -> str:
     got: list[str] = []
     reader = threading.Thread(target=lambda: got.append(proc.stdout.readline()), daemon=True)
     reader.start()
     reader.join(timeout_s)
     if not got or not got[0]:
-        raise RuntimeError(f"the bench host said nothing within {timeout_s:g} s (exit {proc.poll()})")
+        said = log.read_text(errors="replace").strip().splitlines()[-1:] if log.exists() else []
+        when = f"exited with {proc.poll()}" if proc.poll() is not None else f"said nothing within {timeout_s:g} s"
+        raise RuntimeError(f"the bench host {when}; its log ({log}) ends: {said[0] if said else '(empty)'}")
     return got[0]
 
 
@@ -124,7 +133,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     try:
         bench = start([str(BIN / "hil"), "lab", "serve", RIG, "--base-port", str(base), "--world", str(out / "bench")],
                       "bench", cwd=REPO, stdout=subprocess.PIPE, stderr=open(out / "bench.log", "w"), text=True)
-        serving = json.loads(_first_line(bench, START_TIMEOUT_S))
+        serving = json.loads(_first_line(bench, START_TIMEOUT_S, out / "bench.log"))
         export = subprocess.run([str(BIN / "hil"), "lab", "export", RIG, "--base-port", str(base), "--place", PLACE,
                                  "--robot-host", serving["robot"], "--coordinator", coordinator,
                                  "-o", str(out / "exporter.yaml")], env=env, cwd=REPO, capture_output=True,
