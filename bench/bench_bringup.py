@@ -18,7 +18,7 @@ import numpy as np
 from hil.bringup import Rig
 from hil.rig import load_rig
 from hil.sequencer.driver import Sequencer
-from hil.sequencer.emulator import SequencerEmulator
+from hil.sequencer.emulator.model import SequencerEmulator
 from hil.usb.hub import UsbHub
 
 

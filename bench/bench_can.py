@@ -12,11 +12,11 @@ import os
 import statistics
 import time
 
+from hil.can.emulator.network import CanWorld
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.params import ChannelParams
 from hil.can.resource import CanResource
 from hil.can.srdo import State
-from hil.can.world import CanWorld
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.modes import SafetyMode
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.board import PROFILES_DIR
 from hil.radar.check import check_file
-from hil.radar.commands import Firmware
 from hil.radar.firmware import FirmwareModel
-from pcb_tools.board import PROFILES_DIR
+from hil.radar.grammar import Firmware
 
 CORPUS = Path(__file__).resolve().parents[1] / ".." / "shared" / "corpus" / "cfg"
 

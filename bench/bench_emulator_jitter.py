@@ -25,14 +25,14 @@ import queue
 import time
 
 import numpy as np
+from procstat import cpu_seconds, start_hogs
 
-from hil.radar.cli import RadarCli
+from hil.board import PROFILES_DIR
+from hil.radar.console import RadarCli
 from hil.radar.emulator.host import LocalModules, ModuleProcess
 from hil.radar.reader import FrameReader
-from hil.radar.scene import make_scene
 from hil.safety.config import load_safety_config
-from procstat import cpu_seconds, start_hogs
-from pcb_tools.board import PROFILES_DIR
+from hil.scenes.catalog import make_scene
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 SLOTS = range(6)

@@ -16,13 +16,13 @@ import time
 
 import numpy as np
 
+from hil.board import load_board
+from hil.coverage import seen_by
 from hil.radar.frames import Frame
 from hil.robot.kinematics import UR10E
 from hil.safety.decisions import RecordedRobotState
 from hil.safety.stitch import PointCloud
 from hil.safety.supervisor import Supervisor
-from pcb_tools.board import load_board
-from pcb_tools.coverage import seen_by
 
 
 def percentiles_ms(samples: list[float]) -> str:

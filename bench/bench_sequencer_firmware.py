@@ -15,12 +15,12 @@ import time
 
 import numpy as np
 
+from hil.board import load_board
 from hil.bringup import Rig
 from hil.rig import DEFAULT_RIG, RIGS_DIR, load_rig
-from hil.sequencer import firmware
 from hil.sequencer.driver import Sequencer
-from hil.sequencer.emulator import SequencerEmulator
-from pcb_tools.board import load_board
+from hil.sequencer.emulator import simavr as firmware
+from hil.sequencer.emulator.model import SequencerEmulator
 
 
 def pct(values_s: list[float], unit: float = 1e3) -> str:

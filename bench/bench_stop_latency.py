@@ -41,14 +41,20 @@ import tempfile
 import time
 
 import numpy as np
+from procstat import cpu_seconds, start_hogs
 
 from hil.rig import load_rig
-from procstat import cpu_seconds, start_hogs
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import Scenario
 from hil.scenarios.latency import (
-    PROTECTIVE, SAFEGUARD, SLIDER, by_channel_ms, first_arrivals, stop_latencies, summary_ms,
+    PROTECTIVE,
+    SAFEGUARD,
+    SLIDER,
+    by_channel_ms,
+    first_arrivals,
+    stop_latencies,
+    summary_ms,
 )
 from hil.scenarios.run import play
 from hil.scenarios.world import World

@@ -28,8 +28,15 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from hil.errors import BringUpError, DeviceDisconnected, DeviceError, DeviceTimeout, FirmwareHalted, HilError
-from hil.radar.cli import RadarCli
+from hil.errors import (
+    BringUpError,
+    DeviceDisconnected,
+    DeviceError,
+    DeviceTimeout,
+    FirmwareHalted,
+    HilError,
+)
+from hil.radar.console import RadarCli
 from hil.rig import RigDescription
 from hil.sequencer.driver import ChannelOverridden, HidFactory, Sequencer
 from hil.sequencer.protocol import Fault, Snapshot
@@ -157,7 +164,7 @@ class Rig:
         if description.remote is not None:
             return cls(description, description.remote.devices())
         if description.emulated:
-            from hil.emulated_rig import EmulatedRig
+            from hil.emulation.rig import EmulatedRig
             emulated = EmulatedRig(description, **emulation_options)
             return cls(description, emulated.devices, emulation=emulated)
         return cls(description, bench_devices())

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+from hil.board import POWER_SWITCHING, Board, Timing, load_board
 from hil.can.resource import CanResource, parse_can
 from hil.errors import InputError
 from hil.tomlfile import TomlTable, load_toml
-from pcb_tools.board import POWER_SWITCHING, Board, Timing, load_board
 
 if TYPE_CHECKING:
     from hil.bringup import RigDevices
@@ -65,7 +65,7 @@ class Emulation:
     boot_delay_s: float = 0.25           # CP2105 enumerated -> the firmware's banner on the CLI
     wire_pacing: bool = True             # pace the data port at its baud rate (real time on the wire)
     hub_power_switching: str | None = None   # the emulated hub's LPSM; None: what the board file says
-    sequencer: str = "model"             # "model": hil.sequencer.emulator; "firmware": the C firmware under simavr
+    sequencer: str = "model"             # "model": hil.sequencer.emulator.model; "firmware": the C firmware under simavr
 
 
 class RemoteRig(Protocol):

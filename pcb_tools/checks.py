@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from pcb_tools.board import Board
-from pcb_tools.coverage import azimuth_coverage, ring_plane_points, seen_by
+from hil.board import Board
+from hil.coverage import azimuth_coverage, ring_plane_points, seen_by
 
 STATUSES = ("pass", "warn", "fail")
 HEADROOM = 0.05                  # a load within 5 % of its limit passes only with a warning

@@ -29,7 +29,7 @@ def _board_argument(parser: argparse.ArgumentParser) -> None:
 def _check(args: argparse.Namespace) -> int:
     if args.coverage_range_m is not None and not args.coverage_range_m > 0:
         raise InputError(f"--coverage-range-m: must be greater than 0, got {args.coverage_range_m:g}")
-    from pcb_tools.board import load_board
+    from hil.board import load_board
     from pcb_tools.checks import run_checks
 
     board = load_board(args.board)
@@ -47,7 +47,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _udev(args: argparse.Namespace) -> int:
-    from pcb_tools.board import load_board
+    from hil.board import load_board
     from pcb_tools.udev import udev_rules
 
     text = udev_rules(load_board(args.board), hub_location=args.hub_location, group=args.group)
@@ -56,7 +56,7 @@ def _udev(args: argparse.Namespace) -> int:
 
 
 def _extrinsics(args: argparse.Namespace) -> int:
-    from pcb_tools.board import load_board
+    from hil.board import load_board
     from pcb_tools.extrinsics import extrinsics_json, extrinsics_text
 
     board = load_board(args.board)

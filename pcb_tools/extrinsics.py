@@ -1,6 +1,6 @@
 """Each slot's module -> ring transform, as stitching uses it.
 
-The numbers come from `Slot.extrinsic()` in `pcb_tools.board`, the one place that turns the board file's rotations
+The numbers come from `Slot.extrinsic()` in `hil.board`, the one place that turns the board file's rotations
 into a transform; this module only lays them out (text for people, JSON for tools), with the ring -> tool-flange
 transform beside them.
 """
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pcb_tools.board import Board
+from hil.board import Board
 
 DECIMALS = 6
 

@@ -12,8 +12,8 @@ file must sort after it (`99-radar-ring.rules`).
 
 from __future__ import annotations
 
+from hil.board import Board
 from hil.errors import InputError
-from pcb_tools.board import Board
 
 RULES_FILE = "99-radar-ring.rules"
 
@@ -85,7 +85,7 @@ def udev_rules(board: Board, *, hub_location: str | None = None, group: str = "p
         f'SUBSYSTEM=="tty", ENV{{ID_VENDOR_ID}}=="{seq.id.vid:04x}", ENV{{ID_MODEL_ID}}=="{seq.id.pid:04x}", '
         f'{hub_match}, ENV{{ID_MM_DEVICE_IGNORE}}="1"',
         "",
-        f"# the hub: port power by libusb (Set/ClearPortFeature) and by the kernel's port<N>/disable files",
+        "# the hub: port power by libusb (Set/ClearPortFeature) and by the kernel's port<N>/disable files",
         f'SUBSYSTEM=="usb", ENV{{DEVTYPE}}=="usb_device", ATTR{{idVendor}}=="{hub.id.vid:04x}", '
         f'ATTR{{idProduct}}=="{hub.id.pid:04x}", MODE="0660", GROUP="{group}"',
         f'SUBSYSTEM=="usb", DRIVER=="hub", {hub_match}, '

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
+import hil.bringup
 from fixtures.sequencer import model_only
 from fixtures.waits import wait_for
-import hil.bringup
 from hil.bringup import BANNER_MISSED, STATES, Rig
 from hil.errors import BringUpError, FirmwareHalted, InputError
 from hil.rig import DEFAULT_RIG, load_rig
@@ -323,7 +323,7 @@ def test_cutting_a_hub_port_powers_its_module_off_and_back(make_ring):
 
 
 def test_an_emulated_rig_needs_an_emulated_description():
-    from hil.emulated_rig import EmulatedRig
+    from hil.emulation.rig import EmulatedRig
     from hil.rig import BENCH_RIG
     with pytest.raises(InputError, match="emulated"):
         EmulatedRig(load_rig(BENCH_RIG))

@@ -3,7 +3,8 @@
 import re
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hil.errors import InputError
 from hil.rig import BENCH_RIG, DEFAULT_RIG, load_rig

@@ -30,7 +30,7 @@ SRCS    := $(wildcard src/*.c)
 OBJS    := $(SRCS:src/%.c=$(B)/obj/%.o)
 HEADERS := $(GEN)/protocol.h $(GEN)/pins.h $(GEN)/descriptors.h $(GEN)/version.h
 GEN_DEPS := gen_headers.py $(ROOT)/hil/sequencer/protocol.py $(ROOT)/hil/sequencer/emulator.py \
-            $(ROOT)/hil/usb/devices.py $(ROOT)/pcb_tools/board.py $(or $(BOARD),$(ROOT)/pcb_tools/boards/ring6.toml)
+            $(ROOT)/hil/usb/devices.py $(ROOT)/pcb_tools/board.py $(or $(BOARD),$(ROOT)/hil/boards/ring6.toml)
 
 .PHONY: all flash fuses clean size
 all: $(B)/sequencer.hex $(B)/sequencer.eep $(B)/harness size

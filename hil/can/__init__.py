@@ -2,7 +2,7 @@
 
 `srdo` holds the frames (the codec and the consumer's checks), `params` the timing and COB-IDs with their
 defaults, `signature` the safety configuration signature, `eds` the module's object dictionary file, `host` the
-host's side on any python-can bus, `bus`/`slcan`/`module` the emulated bus, USB-CAN adapter and safety I/O module,
-`world` the three put together, `records` the log writer and decoder. Nothing here is a certified safety
-controller: the suite tests the channel and the cell's reaction to it.
+host's side on any python-can bus, `records` the log writer and decoder, `resource` the rig's `[can]` section.
+`emulator` is the other end: the bus, the USB-CAN adapter, the safety I/O module and the network that wires them.
+Nothing here is a certified safety controller: the suite tests the channel and the cell's reaction to it.
 """

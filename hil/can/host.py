@@ -32,7 +32,16 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from hil.can.params import ChannelParams
 from hil.can.resource import CanResource
 from hil.can.signature import expected_signatures
-from hil.can.srdo import STATUS_LENGTH, Demand, Fault, PairChecker, State, Status, StatusFlags, pair
+from hil.can.srdo import (
+    STATUS_LENGTH,
+    Demand,
+    Fault,
+    PairChecker,
+    State,
+    Status,
+    StatusFlags,
+    pair,
+)
 from hil.errors import BringUpError, DeviceDisconnected, DeviceError
 from hil.realtime import ThreadPolicy
 

@@ -30,7 +30,14 @@ import can
 
 from hil.can.params import GFC_COB_ID, ChannelParams
 from hil.can.srdo import (
-    DEMAND_LENGTH, STATUS_LENGTH, Fault, PairChecker, Status, StatusFlags, decode_demand, state_code,
+    DEMAND_LENGTH,
+    STATUS_LENGTH,
+    Fault,
+    PairChecker,
+    Status,
+    StatusFlags,
+    decode_demand,
+    state_code,
 )
 from hil.errors import ConfigurationError, InputError
 

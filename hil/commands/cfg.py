@@ -10,8 +10,14 @@ import argparse
 import sys
 
 from hil.errors import InputError
-from hil.radar.check import PROFILES, check_file, parse_requirement, render_json, render_table
-from hil.radar.commands import Firmware
+from hil.radar.check import (
+    PROFILES,
+    check_file,
+    parse_requirement,
+    render_json,
+    render_table,
+)
+from hil.radar.grammar import Firmware
 
 
 def register(tree) -> None:

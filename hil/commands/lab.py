@@ -71,7 +71,7 @@ def run_serve(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     if args.world:
-        from hil.lab.world import EmulatedBench
+        from hil.lab.emulated_bench import EmulatedBench
         bench = EmulatedBench(description, args.world, host=args.host, base_port=args.base_port).start()
         try:
             assert bench.server is not None

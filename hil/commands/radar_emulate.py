@@ -34,16 +34,18 @@ from typing import Any
 
 import numpy as np
 
+from hil.board import load_board
 from hil.errors import HilError, InputError
-from hil.realtime import ThreadPolicy
-from hil.radar.commands import Firmware
 from hil.radar.emulator.faults import FAULTS
 from hil.radar.emulator.host import LocalModules
-from hil.radar.scene import SCENES, ArmReflector, JointStatePose, StaticPose, make_scene
+from hil.radar.grammar import Firmware
+from hil.realtime import ThreadPolicy
 from hil.rig import load_rig
 from hil.robot.kinematics import SERIES, arm_for_series
 from hil.robot.subscriber import RTDE_PORT, RtdeSubscriber
-from pcb_tools.board import load_board
+from hil.scenes.bodies import ArmReflector
+from hil.scenes.catalog import SCENES, make_scene
+from hil.scenes.poses import JointStatePose, StaticPose
 
 
 class _Stop(Exception):

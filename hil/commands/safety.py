@@ -13,9 +13,14 @@ import json
 
 import numpy as np
 
+from hil.board import load_board
 from hil.safety.config import load_safety_config
-from hil.safety.distance import DistanceModel, position_uncertainty_m, radar_figures, reaction_time
-from pcb_tools.board import load_board
+from hil.safety.distance import (
+    DistanceModel,
+    position_uncertainty_m,
+    radar_figures,
+    reaction_time,
+)
 
 #: Reference ranges at which `hil safety config` shows S_p.
 REFERENCE_RANGES_M = (1.0, 2.0, 3.0)
@@ -63,7 +68,7 @@ def run_config(args: argparse.Namespace) -> int:
 
 
 def run_log(args: argparse.Namespace) -> int:
-    from hil.safety.decisions import read_log, replay, timeline   # the supervisor: scipy
+    from hil.safety.decisions import read_log, replay, timeline  # the supervisor: scipy
 
     log = read_log(args.file)
     line = timeline(log)

@@ -6,7 +6,7 @@ it as a radar ring for reservations; `motion=yes` reserves it for tests that mov
 each device is (see `hil.lab.export`): `slot<k>-cli` and `slot<k>-data` (NetworkSerialPort: the rfc2217:// URL
 the drivers open), `sequencer` and `ports` (NetworkService: the bench host's hidtcp and portlist servers), `robot`
 (NetworkService: the controller's address), optionally `can`, `hub-port<k>` (USBPowerPort) and, on an emulated
-place, `emulation` (the scene and faults, `hil.lab.world`). The rig description
+place, `emulation` (the scene and faults, `hil.lab.emulated_bench`). The rig description
 built here is the rig file's with those locations, and `remote` set, so `Rig.open` reaches the devices through the
 place instead of the host's own.
 
@@ -31,7 +31,14 @@ from typing import Any
 from hil.bringup import RigDevices
 from hil.errors import BringUpError, InputError
 from hil.lab.spec import PlaceSpec, parse_place
-from hil.rig import RIGS_DIR, RadarPorts, RigDescription, RobotResource, SequencerResource, load_rig
+from hil.rig import (
+    RIGS_DIR,
+    RadarPorts,
+    RigDescription,
+    RobotResource,
+    SequencerResource,
+    load_rig,
+)
 
 CONNECT_TIMEOUT_S = 5.0
 CALL_TIMEOUT_S = 10.0
@@ -231,7 +238,7 @@ class PlaceDevices:
     serial_urls: dict[int, str]      # served TCP port -> rfc2217 URL (the place's NetworkSerialPorts)
     serial_paths: dict[str, str]     # a bench host's device path -> rfc2217 URL (ser2net-served USBSerialPorts)
     tags: dict[str, str]
-    emulation: tuple[str, int] | None = None   # an emulated place's scene and fault service (`hil.lab.world`)
+    emulation: tuple[str, int] | None = None   # an emulated place's scene and fault service (`hil.lab.emulated_bench`)
 
     def devices(self) -> RigDevices:
         from hil.lab.hidtcp import NetworkHidDevice

@@ -21,12 +21,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hil.errors import InputError
-from hil.textfile import read_text
-from hil.radar.commands import Firmware, tokenize
-from hil.radar.config import RadarConfig, Record, Subframe
+from hil.radar.config import RadarConfig, Subframe
 from hil.radar.derived import Derived, frame_bytes, wire_time_ms
 from hil.radar.firmware import FirmwareModel
+from hil.radar.grammar import Firmware, tokenize
+from hil.radar.records import Record
 from hil.radar.rules import Finding
+from hil.textfile import read_text
 
 __all__ = ["Finding", "CheckResult", "check_text", "check_file", "Requirement", "parse_requirement", "PROFILES",
            "render_table", "render_json"]

@@ -20,12 +20,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
-from typing import TYPE_CHECKING
 
-from hil.radar.commands import Firmware
-
-if TYPE_CHECKING:
-    from hil.radar.config import Chirp, GuiMonitor, Profile
+from hil.radar.grammar import Firmware
+from hil.radar.records import Chirp, GuiMonitor, Profile
 
 SPEED_OF_LIGHT_MPS = 3.0e8            # MMWDEMO_RFPARSER_SPEED_OF_LIGHT_IN_METERS_PER_SEC
 IF_BANDWIDTH_HZ = 10.0e6              # xWR6843 IF bandwidth

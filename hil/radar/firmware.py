@@ -22,15 +22,49 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from hil.radar import rules
-from hil.radar.commands import (
-    COMMANDS, MAX_LINE_BYTES, MAX_TOKENS, CommandSpec, Firmware, c_atoi, c_value, commands_for, strict_problem,
+from hil.radar.config import DemoSubframe, RadarConfig
+from hil.radar.grammar import (
+    COMMANDS,
+    MAX_LINE_BYTES,
+    MAX_TOKENS,
+    CommandSpec,
+    Firmware,
+    c_atoi,
+    c_value,
+    commands_for,
+    strict_problem,
     tokenize,
 )
-from hil.radar.config import (
-    DEFAULT_DATA_BAUD, SUBFRAME_SLOTS, AdcBufCfg, AdcCfg, AdvFrameCfg, AnalogMonitor, AoaFov, BpmCfg,
-    BpmCfgAdvanced, CalibData, CalibDcRangeSig, CfarCfg, ChannelCfg, Chirp, ClutterRemoval, CompRangeBias,
-    ContModeCfg, CqRxSatMonitor, CqSigImgMonitor, DemoSubframe, ExtendedMaxVelocity, FovWindow, FrameCfg,
-    GuiMonitor, LowPower, LvdsStreamCfg, MeasureRangeBias, MultiObjBeamForming, Profile, RadarConfig, SubFrameCfg,
+from hil.radar.records import (
+    DEFAULT_DATA_BAUD,
+    SUBFRAME_SLOTS,
+    AdcBufCfg,
+    AdcCfg,
+    AdvFrameCfg,
+    AnalogMonitor,
+    AoaFov,
+    BpmCfg,
+    BpmCfgAdvanced,
+    CalibData,
+    CalibDcRangeSig,
+    CfarCfg,
+    ChannelCfg,
+    Chirp,
+    ClutterRemoval,
+    CompRangeBias,
+    ContModeCfg,
+    CqRxSatMonitor,
+    CqSigImgMonitor,
+    ExtendedMaxVelocity,
+    FovWindow,
+    FrameCfg,
+    GuiMonitor,
+    LowPower,
+    LvdsStreamCfg,
+    MeasureRangeBias,
+    MultiObjBeamForming,
+    Profile,
+    SubFrameCfg,
 )
 from hil.radar.rules import Finding, Outcome, Violation
 

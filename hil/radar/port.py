@@ -10,6 +10,7 @@ from __future__ import annotations
 import serial
 
 from hil.errors import DeviceDisconnected, InputError
+from hil.radar.rfc2217 import open_client
 
 try:
     import termios
@@ -33,7 +34,6 @@ def open_serial(url: str, baud: int, *, timeout_s: float | None, name: str) -> s
     """Open `url` at `baud` (8N1, no flow control) with read timeout `timeout_s`, exclusively where the OS can."""
     try:
         if url.startswith("rfc2217://"):        # a labgrid place's port: pyserial's client, read in chunks
-            from hil.lab.rfc2217 import open_client
             return open_client(url, baudrate=baud, timeout=timeout_s)
         return serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, write_timeout=5.0, exclusive=True)
     except ValueError as err:

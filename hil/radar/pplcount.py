@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.radar.frames import MAGIC, MAX_PACKET_BYTES, PLATFORM, SDK_VERSION, Reject, StreamDecoder
+from hil.radar.frames import (
+    MAGIC,
+    MAX_PACKET_BYTES,
+    PLATFORM,
+    SDK_VERSION,
+    Reject,
+    StreamDecoder,
+)
 
 HEADER_BYTES = 48
 TLV_HEADER_BYTES = 8

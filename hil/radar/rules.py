@@ -23,9 +23,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from hil.radar.commands import Firmware
-from hil.radar.config import MAX_CHIRP_INDEX, Chirp, RadarConfig, Record, Subframe
+from hil.radar.config import MAX_CHIRP_INDEX, RadarConfig, Subframe
 from hil.radar.derived import HWA_DOPPLER_BYTES, L3_RAM_BYTES, popcount, tx_bits
+from hil.radar.grammar import Firmware
+from hil.radar.records import Chirp, Record
 
 FREQ_LIMIT_LOW_GHZ = 60.0        # MmwDemo_openSensor: freqLimitLow = 600 (0.1 GHz units)
 FREQ_LIMIT_HIGH_GHZ = 64.0       # freqLimitHigh = 640

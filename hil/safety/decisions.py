@@ -33,14 +33,21 @@ from typing import IO, Any
 
 import numpy as np
 
+from hil.board import load_board
 from hil.errors import InputError
-from hil.textfile import read_text
 from hil.radar.frames import Frame
 from hil.robot.kinematics import SERIES
 from hil.safety.config import safety_config_from_dict
 from hil.safety.distance import RadarFigures
-from hil.safety.supervisor import SAFE_STATES, Command, CommandKind, Decision, Mode, Supervisor
-from pcb_tools.board import load_board
+from hil.safety.supervisor import (
+    SAFE_STATES,
+    Command,
+    CommandKind,
+    Decision,
+    Mode,
+    Supervisor,
+)
+from hil.textfile import read_text
 
 LOG_VERSION = 1
 EVENTS = ("start", "frame", "robot", "rejections", "tick", "overrun")

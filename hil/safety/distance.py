@@ -30,7 +30,7 @@ from hil.robot.stopping import stopping_distance_m, stopping_time_s
 from hil.safety.config import SafetyConfig
 
 if TYPE_CHECKING:
-    from pcb_tools.board import Board
+    from hil.board import Board
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.robot.stopping import SLIDER_RAMP_S, slider_fraction_after, stopping_distances_m, stopping_times_s
+from hil.robot.stopping import (
+    SLIDER_RAMP_S,
+    slider_fraction_after,
+    stopping_distances_m,
+    stopping_times_s,
+)
 from hil.safety.distance import DistanceModel, human_speed_mps
 
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.board import Board
 from hil.radar.frames import Frame
 from hil.safety.separation import ArmPose
-from pcb_tools.board import Board
 
 
 @dataclass(frozen=True)

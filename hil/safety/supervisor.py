@@ -28,7 +28,7 @@ Modes:
   unlock); faults then behave as above.
 
 Fail-safe rules: a radar whose last frame is older than `lost_after_periods` frame periods is lost; if its neighbours
-still cover its sector (`pcb_tools.coverage`) the slider is capped at `degraded_speed_fraction`, otherwise STOP. Two
+still cover its sector (`hil.coverage`) the slider is capped at `degraded_speed_fraction`, otherwise STOP. Two
 adjacent radars lost, every radar stale, a burst of rejected frames on a data port, a stale robot state, or an
 overrun (a frame decided more than `deadline_ms` after its last byte, a tick more than that after it was due): STOP.
 
@@ -56,20 +56,25 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from hil.board import Board
+from hil.coverage import ring_plane_points, seen_by
 from hil.radar.frames import Frame
 from hil.robot.kinematics import ArmModel
 from hil.robot.modes import SafetyMode
 from hil.safety.config import SafetyConfig, load_safety_config
 from hil.safety.distance import (
-    DistanceModel, RadarFigures, frame_wire_time_s, position_uncertainty_m, radar_figures, reaction_time,
+    DistanceModel,
+    RadarFigures,
+    frame_wire_time_s,
+    position_uncertainty_m,
+    radar_figures,
+    reaction_time,
 )
 from hil.safety.person import Detection, PersonDetector, PersonMemory
 from hil.safety.separation import ArmCapsules, ArmPose
 from hil.safety.speed import SliderRamp, SpeedChooser
 from hil.safety.stitch import PointCloud, Stitcher
 from hil.safety.tracking import Tracker
-from pcb_tools.board import Board
-from pcb_tools.coverage import ring_plane_points, seen_by
 
 #: After an unlock, a robot still reporting a protective stop this long later gets the unlock again.
 UNLOCK_RETRY_S = 1.0

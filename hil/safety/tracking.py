@@ -94,7 +94,6 @@ class Tracker:
         """An estimate per person in `persons` (None for one remembered but unseen); `measured`: the persons come
         from a cloud that changed since the last update."""
         cfg = self.config
-        q = cfg.acceleration_noise_m2ps3
         self.tracks = [t for t in self.tracks if now - t.updated_at <= cfg.forget_s]
         out: list[Estimate | None] = []
         free = list(self.tracks)

@@ -37,7 +37,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.radar.scene import Scene
 from hil.robot.emulator.arm import Arm
 from hil.robot.kinematics import ArmModel
 from hil.robot.modes import SafetyMode
@@ -45,7 +44,9 @@ from hil.robot.stopping import slider_ramp_time_s, stopping_distance_m, stopping
 from hil.safety.config import SafetyConfig
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
+from hil.scenarios.geometry import segment_pair_distances
 from hil.scenarios.motion import ACCELERATION_RAD_S2, ArmMotion, waypoints
+from hil.scenes.scene import Scene
 
 #: The body parts a scanner's plane (a few decimetres above the floor) sees: thighs and shanks (`PART_NAMES`).
 LEG_PARTS = (4, 5, 6, 7)
@@ -188,7 +189,6 @@ def footprint(capsules: ArmCapsules, ends: tuple[np.ndarray, np.ndarray]) -> tup
 
 def leg_distances(scene: Scene, tau: np.ndarray, area: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
     """(N,) the nearest leg of anyone in `scene` to the footprint `area`, on the floor plane (inf: nobody)."""
-    from hil.scenarios.judge import segment_pair_distances
 
     fa, fb, fr = area[0][:, :2], area[1][:, :2], area[2]
     out = np.full(len(tau), np.inf)

@@ -1,6 +1,6 @@
 """The end-to-end safety scenarios, as plain data: what the radars see, what goes wrong and when, what must happen.
 
-Every scenario plays in the scenario cell (`hil.radar.scene.cell`: nothing static within reach of the moving ring)
+Every scenario plays in the scenario cell (`hil.scenes.catalog.cell`: nothing static within reach of the moving ring)
 with the arm working on its path (`hil.scenarios.motion`) and the safety path running with the shipped defaults.
 Each one starts with the path in NORMAL and the person entering from outside every S_p, so that whatever happens
 after is the path's doing. What a scenario asserts:
@@ -34,7 +34,7 @@ class Fault:
     at_s: float
     target: str                          # "radar": the module host's faults; "robot": the UR emulator's;
                                          # "path": the safety path's own thread (`SafetyPath.stall`); "can":
-                                         # the emulated CAN bus, adapter and module (`hil.can.faults`)
+                                         # the emulated CAN bus, adapter and module (`hil.can.emulator.faults`)
     name: str
     params: dict[str, Any] = field(default_factory=dict)
     slots: tuple[int, ...] = ()          # radar faults: the modules that show it
@@ -51,7 +51,7 @@ class Fault:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One scenario: a named scene (`hil.radar.scene.SCENES`), faults, how long it plays, what must happen."""
+    """One scenario: a named scene (`hil.scenes.catalog.SCENES`), faults, how long it plays, what must happen."""
 
     name: str
     title: str
@@ -73,8 +73,8 @@ _ALL = (0, 1, 2, 3, 4, 5)
 _NEXT_PAIR = ("the module sees it in the next demand pair, or trips when no valid one comes for one SCT (200 ms on "
               "the emulated rig, rigs/emulated.toml), then its output response (5 ms) and the controller's next "
               "period (2 ms): 207 ms, 0.3 s with scheduling slack.")
-#: (fault, what it is, how its deadline follows): `hil.can.faults`. An unplugged adapter is plugged back in between
-#: scenarios, and the host's channel opens it again by its stable path (`hil.can.world`).
+#: (fault, what it is, how its deadline follows): `hil.can.emulator.faults`. An unplugged adapter is plugged back in between
+#: scenarios, and the host's channel opens it again by its stable path (`hil.can.emulator.network`).
 _CAN_FAULTS = (
     ("corruption", "A bit flips in a demand frame where the CRC misses it", _NEXT_PAIR),
     ("repetition", "A stuck producer repeats one demand pair", _NEXT_PAIR),

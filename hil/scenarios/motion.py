@@ -1,6 +1,6 @@
 """The arm's work while a scenario plays: back and forth on a joint-space path, by speedJ through the robot link.
 
-The path's home puts the flange where the radar scenes expect it (`hil.radar.scene.DEFAULT_FLANGE_POSE`: 1.0 m up at
+The path's home puts the flange where the radar scenes expect it (`hil.scenes.poses.DEFAULT_FLANGE_POSE`: 1.0 m up at
 x = 0.5 m, tool down, slot 0 of the ring looking along +x), so the arm is aligned to the scenes, not the scenes to
 the arm. From there the path swings the base ±0.35 rad while the flange rises and falls 5 cm (shoulder, elbow and
 wrist 1 move with it, the tool stays vertical): the ring sweeps a 40° arc and the forearm moves relative to the ring,
@@ -21,8 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.radar.scene import DEFAULT_FLANGE_POSE
 from hil.robot.kinematics import ArmModel, forward, jacobian, rotation_vector
+from hil.scenes.poses import DEFAULT_FLANGE_POSE
 
 #: Where the solver starts: shoulder up, elbow up, wrist down, facing +x (converges to the same branch on both arms).
 IK_SEED = (math.pi, -1.9, 2.0, -1.7, -math.pi / 2, 0.0)

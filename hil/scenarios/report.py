@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.board import Board
 from hil.bringup import BootReport
 from hil.robot.kinematics import ArmModel, forward
 from hil.scenarios import logs
@@ -26,7 +27,6 @@ from hil.scenarios.judge import Verdict
 from hil.scenarios.latency import StopLatency, by_channel_ms, first_arrivals, summary_ms
 from hil.scenarios.motion import home
 from hil.scenarios.world import Recording
-from pcb_tools.board import Board
 
 MODE_COLOURS = {"NORMAL": "#cfeccf", "REDUCED": "#fbe7b0", "STOP": "#f6c3c3"}
 #: How far the top view draws each module's field of view.

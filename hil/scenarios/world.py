@@ -41,14 +41,13 @@ from pathlib import Path
 
 from hil.bringup import BootReport, Rig
 from hil.can.host import SafetyChannel, open_bus
-from hil.emulated_rig import EmulatedRig
+from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, HilError
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
 from hil.radar.port import DATA_BAUD, open_serial
 from hil.realtime import path_process, process_policy
-from hil.radar.scene import Scene, make_scene
 from hil.rig import RigDescription
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
@@ -60,6 +59,8 @@ from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
 from hil.scenarios.catalog import Fault, Scenario
 from hil.scenarios.motion import ArmMotion, home, waypoints
+from hil.scenes.catalog import make_scene
+from hil.scenes.scene import Scene
 
 Progress = Callable[[str], None]
 

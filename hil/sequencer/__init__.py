@@ -1,2 +1,3 @@
-"""The ATmega32u4 boot sequencer: its raw HID protocol, the driver, the emulated MCU (the Python model), and its own
-firmware under simavr behind the same hid.device interface (`firmware`)."""
+"""The ATmega32u4 boot sequencer: its raw HID protocol (`protocol`) and the driver (`driver`). `emulator` holds the
+two devices the driver meets in emulation, both behind hidapi's `hid.device` interface: the Python model of the MCU
+(`model`) and the sequencer's own firmware under simavr (`simavr`)."""

@@ -34,7 +34,7 @@ switch holds the channel; SET_MASK applies to the others), 5 BUSY (a sequence is
 Event kinds: 1 CHANNEL (switch, power-good or fault changed), 2 DIP, 3 SEQUENCE_STEP, 4 SEQUENCE_DONE,
 5 SEQUENCE_ABORTED; `channel` is 0xFF when the event concerns no single channel.
 
-On the control pipe (HID 1.11 section 7.2, `hil.sequencer.control`), GET_REPORT(Input) returns the input report
+On the control pipe (HID 1.11 section 7.2, `hil.sequencer.emulator.control`), GET_REPORT(Input) returns the input report
 of the state now, the GET_STATUS reply with seq 0 (`input_report`); it takes nothing from the IN endpoint's
 queue. SET_REPORT(Output) carries a request as the OUT endpoint does, and its reply comes on the IN endpoint.
 

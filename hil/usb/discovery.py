@@ -16,8 +16,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from hil.board import Board
 from hil.errors import InputError
-from pcb_tools.board import Board
 
 
 class PortInfo(Protocol):

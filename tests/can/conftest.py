@@ -5,14 +5,12 @@ from __future__ import annotations
 import threading
 
 import pytest
+from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
 
+from fixtures.waits import wait_for
+from hil.can.emulator.network import CanWorld
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
-
-from hil.can.world import CanWorld
-
-from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
-from fixtures.waits import wait_for
 
 
 class Outputs:

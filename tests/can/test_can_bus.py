@@ -7,7 +7,7 @@ import time
 import can
 import pytest
 
-from hil.can.bus import BUS_OFF_TEC, EmulatedBus, Verdict, frame_bits
+from hil.can.emulator.bus import BUS_OFF_TEC, EmulatedBus, Verdict, frame_bits
 
 
 def msg(ident: int, data: bytes = b"", extended: bool = False) -> can.Message:

@@ -10,11 +10,10 @@ import time
 
 import pytest
 
-from hil.can.faults import FAULTS
+from fixtures.waits import wait_for
+from hil.can.emulator.faults import FAULTS
 from hil.can.records import decode_log
 from hil.can.srdo import Fault, State
-
-from fixtures.waits import wait_for
 
 MARGIN_S = 0.5           # scheduling noise on a shared 2-core machine; the protocol's own deadline is in params
 
@@ -100,11 +99,11 @@ def test_the_log_shows_the_fault_and_error_frames(cell, tmp_path):
 
 
 def test_a_module_configured_for_its_reset_input_ignores_the_reset_request(resource, tmp_path):
-    from hil.can.host import SafetyChannel, open_bus
-    from hil.can.module import RESET_BY_INPUT
-    from hil.can.world import CanWorld
-
     from can_cell import SDO_TIMEOUT_S
+
+    from hil.can.emulator.module import RESET_BY_INPUT
+    from hil.can.emulator.network import CanWorld
+    from hil.can.host import SafetyChannel, open_bus
     world = CanWorld(resource.params, reset_source=RESET_BY_INPUT)
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:

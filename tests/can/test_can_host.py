@@ -9,22 +9,20 @@ import time
 import can
 import pytest
 import serial
-
-from hil.can.bus import EmulatedBus
-from hil.can.eds import DEFAULT_EDS, load_module_od
-from hil.can.host import SafetyChannel, open_bus
-from hil.can.module import SafetyModule
-from hil.can.resource import CanResource
-from hil.can.slcan import SlcanAdapter, wait_closed
-from hil.can.srdo import State
-from hil.can.world import CanWorld
-from hil.errors import BringUpError, InputError
-from hil.rig import parse_rig
-from hil.tomlfile import parse_toml
-from hil.rig import DEFAULT_RIG
-
 from can_cell import SDO_TIMEOUT_S
+
 from fixtures.waits import wait_for
+from hil.can.eds import DEFAULT_EDS, load_module_od
+from hil.can.emulator.bus import EmulatedBus
+from hil.can.emulator.module import SafetyModule
+from hil.can.emulator.network import CanWorld
+from hil.can.emulator.slcan import SlcanAdapter, wait_closed
+from hil.can.host import SafetyChannel, open_bus
+from hil.can.resource import CanResource
+from hil.can.srdo import State
+from hil.errors import BringUpError, InputError
+from hil.rig import DEFAULT_RIG, parse_rig
+from hil.tomlfile import parse_toml
 
 
 @pytest.fixture

@@ -12,14 +12,13 @@ import threading
 import can
 import canopen
 import pytest
+from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
 from canopen.sdo.exceptions import SdoCommunicationError
 
-from hil.can.bus import EmulatedBus
 from hil.can.eds import DEFAULT_EDS
-from hil.can.module import SafetyModule
-from hil.can.slcan import SlcanAdapter
-
-from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
+from hil.can.emulator.bus import EmulatedBus
+from hil.can.emulator.module import SafetyModule
+from hil.can.emulator.slcan import SlcanAdapter
 
 NODE = TEST_PARAMS.module_node_id
 BOOT_UP, STOPPED, PRE_OPERATIONAL = 0x00, 0x04, 0x7F

@@ -8,15 +8,15 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
-
-from hil.can.records import decode_log, format_table
-from hil.can.srdo import Demand, Fault, Outputs, State, Status, StatusFlags, pair
-from hil.errors import InputError
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fixtures.waits import wait_for
+from hil.can.records import decode_log, format_table
+from hil.can.srdo import Demand, Fault, Outputs, State, Status, StatusFlags, pair
 from hil.cli import COMMANDS, CommandTree
 from hil.commands import can as can_command
+from hil.errors import InputError
 
 
 def main(argv):

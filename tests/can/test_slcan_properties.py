@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import pytest
 import serial
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from hil.can.bus import EmulatedBus
-from hil.can.slcan import SlcanAdapter, format_frame, parse_frame
+from hil.can.emulator.bus import EmulatedBus
+from hil.can.emulator.slcan import SlcanAdapter, format_frame, parse_frame
 
 
 @pytest.fixture(scope="module")

@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.can.params import ChannelParams, srdo_cob_ids
 from hil.can.signature import crc16_ccitt, expected_signatures
 from hil.can.srdo import (
-    Demand, DemandChecker, Fault, PairChecker, State, Status, decode_demand, invert, outputs_for, pair,
+    Demand,
+    DemandChecker,
+    Fault,
+    PairChecker,
+    State,
+    Status,
+    decode_demand,
+    invert,
+    outputs_for,
+    pair,
 )
 from hil.errors import ConfigurationError
 

@@ -11,15 +11,19 @@ import socket
 import time
 
 import pytest
+from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
 
+from fixtures.waits import wait_for
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
 from hil.can.srdo import State
 from hil.robot.emulator.process import EmulatorProcess
-from hil.robot.modes import RuntimeState, SafetyMode, SafetyStatusBits, safety_status_bits
-
-from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
-from fixtures.waits import wait_for
+from hil.robot.modes import (
+    RuntimeState,
+    SafetyMode,
+    SafetyStatusBits,
+    safety_status_bits,
+)
 
 pytestmark = pytest.mark.xdist_group("ur_can")
 MARGIN_S = 0.5

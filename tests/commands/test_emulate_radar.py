@@ -12,10 +12,10 @@ import time
 import pytest
 
 from fixtures.waits import wait_for
+from hil.board import PROFILES_DIR
 from hil.cli import COMMANDS, main
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.reader import FrameReader
-from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 TIMEOUT_S = 30.0

@@ -14,9 +14,9 @@ import socket
 import pytest
 
 from hil.bringup import BANNER_MISSED
+from hil.lab.emulated_bench import PlaceWorld
 from hil.lab.place import PlaceSession, held_place
 from hil.lab.spec import parse_place
-from hil.lab.world import PlaceWorld
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.run import play
 

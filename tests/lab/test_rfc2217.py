@@ -11,7 +11,8 @@ from collections.abc import Iterator
 import pytest
 import serial
 
-from hil.lab.rfc2217 import Rfc2217Port, _Port, open_client
+from hil.lab.rfc2217 import Rfc2217Port, _Port
+from hil.radar.rfc2217 import open_client
 
 CHUNK = b"\x02\x01\x04\x03\x06\x05\x08\x07" * 512      # a data port's magic word, 4 KiB of it
 

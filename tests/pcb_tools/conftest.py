@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from pcb_tools.board import DEFAULT_BOARD, Board, load_board
+from hil.board import DEFAULT_BOARD, Board, load_board
 
 
 @pytest.fixture

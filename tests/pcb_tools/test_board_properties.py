@@ -5,10 +5,11 @@ import math
 import re
 import tomllib
 
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+from hil.board import DEFAULT_BOARD, load_board
 from hil.errors import InputError
-from pcb_tools.board import DEFAULT_BOARD, load_board
 from pcb_tools.checks import STATUSES, run_checks
 
 DEFAULT = tomllib.loads(DEFAULT_BOARD.read_text())

@@ -1,8 +1,15 @@
 import pytest
 
-from pcb_tools.board import load_board
+from hil.board import load_board
 from pcb_tools.checks import (
-    USB_FULL_SPEED_PPM, boot_inrush, coverage, crystal, hub_ports, port_power, power_budget, run_checks,
+    USB_FULL_SPEED_PPM,
+    boot_inrush,
+    coverage,
+    crystal,
+    hub_ports,
+    port_power,
+    power_budget,
+    run_checks,
     usb_identities,
 )
 

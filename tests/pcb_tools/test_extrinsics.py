@@ -1,6 +1,6 @@
 import numpy as np
 
-from pcb_tools.board import load_board
+from hil.board import load_board
 from pcb_tools.extrinsics import extrinsics_json, extrinsics_text
 
 

@@ -1,6 +1,6 @@
 import json
 
-from pcb_tools.board import DEFAULT_BOARD
+from hil.board import DEFAULT_BOARD
 from pcb_tools.cli import main
 
 

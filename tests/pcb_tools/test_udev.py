@@ -2,8 +2,8 @@ import re
 
 import pytest
 
+from hil.board import load_board
 from hil.errors import InputError
-from pcb_tools.board import load_board
 from pcb_tools.udev import udev_rules
 
 # one udev key: NAME or NAME{attr}, an operator, a double-quoted value

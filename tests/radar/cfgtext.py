@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from hil.board import PROFILES_DIR
 from hil.radar.check import CheckResult, check_text
-from hil.radar.commands import Firmware, tokenize
+from hil.radar.grammar import Firmware, tokenize
 from hil.radar.rules import Finding
-from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 BASE = [line for line in RING_CFG.read_text().splitlines() if line and not line.startswith("%")]

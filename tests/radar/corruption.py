@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from hil.radar.frames import MAGIC
+from hil.radar.frames import MAGIC, Frame
 
 corruption_ops = st.one_of(
     st.tuples(st.just("flip"), st.floats(0, 1), st.integers(0, 7)),

@@ -9,12 +9,19 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fixtures.waits import start_when, wait_for
 from hil.errors import InputError
 from hil.radar.capture import (
-    MAGIC, CaptureReader, CaptureWriter, decode_file, is_recording, iter_chunks, record,
+    MAGIC,
+    CaptureReader,
+    CaptureWriter,
+    decode_file,
+    is_recording,
+    iter_chunks,
+    record,
 )
 from hil.radar.frames import Frame, encode_frame, temperature_array
 from hil.radar.pplcount import PeopleCountingFrame, encode_people_counting
@@ -205,8 +212,8 @@ def test_record_ends_early_on_a_disconnect_and_keeps_what_it_had(tmp_path):
 
 
 def test_record_the_emulated_data_port_and_replay_its_timing(emulated_radar, tmp_path):
-    from hil.radar.cli import RadarCli
-    from pcb_tools.board import PROFILES_DIR
+    from hil.board import PROFILES_DIR
+    from hil.radar.console import RadarCli
     out = tmp_path / "slot0.cap"
     with RadarCli(emulated_radar.cli, timeout_s=10, start_timeout_s=10) as cli:
         cli.configure(PROFILES_DIR / "ring_ssm.cfg")

@@ -10,10 +10,15 @@ from hypothesis import strategies as st
 
 from hil.errors import InputError
 from hil.radar.check import (
-    PROFILES, check_file, check_text, parse_requirement, render_json, render_table,
+    PROFILES,
+    check_file,
+    check_text,
+    parse_requirement,
+    render_json,
+    render_table,
 )
-from hil.radar.commands import Firmware
 from hil.radar.derived import Derived
+from hil.radar.grammar import Firmware
 from tests.radar.cfgtext import BASE, RING_CFG, check, edit, line_of
 
 REPORT_KEYS = ["range_resolution_m", "max_range_m", "max_velocity_mps", "velocity_resolution_mps",

@@ -11,10 +11,17 @@ import threading
 import time
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from hil.errors import DeviceDisconnected, DeviceTimeout, FirmwareHalted, InputError, ProtocolError
-from hil.radar.cli import CommandRefused, RadarCli, ReplyKind, classify
+from hil.errors import (
+    DeviceDisconnected,
+    DeviceTimeout,
+    FirmwareHalted,
+    InputError,
+    ProtocolError,
+)
+from hil.radar.console import CommandRefused, RadarCli, ReplyKind, classify
 from hil.radar.firmware import SensorState
 
 from .ptys import PROMPT, ScriptedCli

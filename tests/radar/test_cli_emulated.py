@@ -10,11 +10,16 @@ import time
 
 import pytest
 
-from hil.errors import ConfigurationError, DeviceDisconnected, DeviceTimeout, FirmwareHalted
-from hil.radar.cli import CommandRefused, RadarCli, ReplyKind
+from hil.board import PROFILES_DIR
+from hil.errors import (
+    ConfigurationError,
+    DeviceDisconnected,
+    DeviceTimeout,
+    FirmwareHalted,
+)
+from hil.radar.console import CommandRefused, RadarCli, ReplyKind
 from hil.radar.firmware import Firmware, SensorState
 from hil.radar.reader import FrameReader
-from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 TIMEOUT_S = 10.0

@@ -8,8 +8,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.radar.commands import (
-    COMMANDS, Arg, ArgKind, Firmware, c_atof, c_atoi, c_hex, commands_for, format_number, strict_problem, tokenize,
+from hil.radar.grammar import (
+    COMMANDS,
+    Arg,
+    ArgKind,
+    Firmware,
+    c_atof,
+    c_atoi,
+    c_hex,
+    commands_for,
+    format_number,
+    strict_problem,
+    tokenize,
 )
 
 # argument counts after the command word, as the reference table lists them

@@ -8,15 +8,37 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.radar.check import check_text
-from hil.radar.commands import Firmware
-from hil.radar.config import (
-    AdcBufCfg, AdcCfg, AdvFrameCfg, AnalogMonitor, AoaFov, BpmCfg, CalibData, CalibDcRangeSig, CfarCfg, ChannelCfg,
-    Chirp, ClutterRemoval, CompRangeBias, CqRxSatMonitor, CqSigImgMonitor, DemoSubframe, ExtendedMaxVelocity,
-    FovWindow, FrameCfg, GuiMonitor, LowPower, LvdsStreamCfg, MeasureRangeBias, MultiObjBeamForming, Profile,
-    RadarConfig, SubFrameCfg,
-)
+from hil.radar.config import DemoSubframe, RadarConfig
 from hil.radar.derived import HWA_DOPPLER_BYTES, L3_RAM_BYTES
 from hil.radar.firmware import SensorState, run_lines
+from hil.radar.grammar import Firmware
+from hil.radar.records import (
+    AdcBufCfg,
+    AdcCfg,
+    AdvFrameCfg,
+    AnalogMonitor,
+    AoaFov,
+    BpmCfg,
+    CalibData,
+    CalibDcRangeSig,
+    CfarCfg,
+    ChannelCfg,
+    Chirp,
+    ClutterRemoval,
+    CompRangeBias,
+    CqRxSatMonitor,
+    CqSigImgMonitor,
+    ExtendedMaxVelocity,
+    FovWindow,
+    FrameCfg,
+    GuiMonitor,
+    LowPower,
+    LvdsStreamCfg,
+    MeasureRangeBias,
+    MultiObjBeamForming,
+    Profile,
+    SubFrameCfg,
+)
 from tests.radar.cfgtext import BASE
 
 

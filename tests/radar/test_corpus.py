@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from hil.radar.check import check_file
-from hil.radar.commands import Firmware
+from hil.radar.grammar import Firmware
 
 CORPUS = Path(__file__).resolve().parents[2] / ".." / "shared" / "corpus" / "cfg"
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from hil.radar.check import check_text
-from hil.radar.commands import Firmware
-from hil.radar.config import GuiMonitor
 from hil.radar.derived import frame_bytes, next_pow2, usable_beat_fraction, wire_time_ms
+from hil.radar.grammar import Firmware
+from hil.radar.records import GuiMonitor
 from tests.radar.cfgtext import BASE, check, edit
 
 CORPUS = Path(__file__).resolve().parents[2] / ".." / "shared" / "corpus" / "cfg"

@@ -11,13 +11,13 @@ import time
 import pytest
 import serial
 
+from hil.board import PROFILES_DIR
 from hil.errors import ConfigurationError
-from hil.radar.cli import CommandRefused, RadarCli, ReplyKind
-from hil.radar.commands import Firmware
+from hil.radar.console import CommandRefused, RadarCli, ReplyKind
 from hil.radar.emulator.module import RadarEmulator
+from hil.radar.grammar import Firmware
 from hil.radar.reader import FrameReader
-from hil.radar.scene import make_scene
-from pcb_tools.board import PROFILES_DIR
+from hil.scenes.catalog import make_scene
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 PROMPT = b"mmwDemo:/>"

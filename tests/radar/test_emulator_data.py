@@ -12,14 +12,22 @@ import pytest
 import serial
 
 from fixtures.waits import wait_for
+from hil.board import PROFILES_DIR
 from hil.radar.capture import CaptureWriter
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.emulator.host import LocalModules
 from hil.radar.emulator.module import RadarEmulator
-from hil.radar.frames import HEADER_BYTES, MAGIC, PLATFORM, SDK_VERSION, Frame, encode_frame
+from hil.radar.frames import (
+    HEADER_BYTES,
+    MAGIC,
+    PLATFORM,
+    SDK_VERSION,
+    Frame,
+    encode_frame,
+)
 from hil.radar.reader import FrameReader
-from hil.radar.scene import Scene, make_scene
-from pcb_tools.board import PROFILES_DIR
+from hil.scenes.catalog import make_scene
+from hil.scenes.scene import Scene
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 TIMEOUT_S = 10.0

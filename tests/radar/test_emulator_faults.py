@@ -8,11 +8,11 @@ import time
 import pytest
 import serial
 
+from hil.board import PROFILES_DIR
 from hil.errors import DeviceDisconnected, DeviceTimeout, FirmwareHalted, InputError
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.emulator.faults import FAULTS, FaultState
 from hil.radar.reader import FrameReader
-from pcb_tools.board import PROFILES_DIR
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 TIMEOUT_S = 10.0

@@ -10,12 +10,14 @@ import pytest
 import serial
 
 from fixtures.waits import wait_for
+from hil.board import PROFILES_DIR, rotation
 from hil.errors import FirmwareHalted, InputError
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.emulator.host import LocalModules, ModuleHost, ModuleProcess
 from hil.radar.reader import FrameReader
-from hil.radar.scene import DEFAULT_FLANGE_POSE, Scene, StaticPose, make_scene
-from pcb_tools.board import PROFILES_DIR, rotation
+from hil.scenes.catalog import make_scene
+from hil.scenes.poses import DEFAULT_FLANGE_POSE, StaticPose
+from hil.scenes.scene import Scene
 
 RING_CFG = PROFILES_DIR / "ring_ssm.cfg"
 TIMEOUT_S = 15.0

@@ -8,13 +8,14 @@ import time
 
 import pytest
 import serial
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hil.commands.radar_emulate import _execute
 from hil.errors import HilError, InputError
 from hil.radar.emulator.faults import FAULTS, FaultState
 from hil.radar.emulator.host import LocalModules
-from hil.radar.scene import make_scene
+from hil.scenes.catalog import make_scene
 
 TIMEOUT_S = 10.0
 

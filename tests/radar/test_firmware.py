@@ -7,10 +7,15 @@ import string
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.radar.commands import COMMANDS, Firmware
 from hil.radar.firmware import (
-    INIT_CALIBRATION_LINE, FirmwareModel, Reply, SensorState, encode_mmwave_error, run_lines,
+    INIT_CALIBRATION_LINE,
+    FirmwareModel,
+    Reply,
+    SensorState,
+    encode_mmwave_error,
+    run_lines,
 )
+from hil.radar.grammar import COMMANDS, Firmware
 from tests.radar.cfgtext import BASE, BASE_68XX, edit
 
 

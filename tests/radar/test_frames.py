@@ -8,8 +8,19 @@ import numpy as np
 import pytest
 
 from hil.radar.frames import (
-    HEADER_BYTES, MAGIC, PLATFORM, SDK_VERSION, TEMPERATURE_DTYPE, Frame, FrameDecoder, TlvType, decode_frames,
-    encode_frame, padding_bytes, stack_garbage, temperature_array,
+    HEADER_BYTES,
+    MAGIC,
+    PLATFORM,
+    SDK_VERSION,
+    TEMPERATURE_DTYPE,
+    Frame,
+    FrameDecoder,
+    TlvType,
+    decode_frames,
+    encode_frame,
+    padding_bytes,
+    stack_garbage,
+    temperature_array,
 )
 
 

@@ -9,11 +9,17 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-from hypothesis import assume, example, given, settings, strategies as st
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from hil.radar.frames import (
-    HEADER_BYTES, MAGIC, TEMPERATURE_DTYPE, Frame, FrameDecoder, encode_frame,
+    HEADER_BYTES,
+    MAGIC,
+    TEMPERATURE_DTYPE,
+    Frame,
+    FrameDecoder,
+    encode_frame,
 )
 
 from .corruption import corrupt, corruption_ops, is_subsequence, untouched

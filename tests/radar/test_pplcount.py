@@ -6,12 +6,18 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from hil.radar.frames import MAGIC
 from hil.radar.pplcount import (
-    POINT_DTYPE, TARGET_DTYPE, PeopleCountingDecoder, PeopleCountingFrame, encode_people_counting, header_checksum,
+    POINT_DTYPE,
+    TARGET_DTYPE,
+    PeopleCountingDecoder,
+    PeopleCountingFrame,
+    encode_people_counting,
+    header_checksum,
 )
 
 from .corruption import corrupt, corruption_ops, is_subsequence, untouched

@@ -11,7 +11,11 @@ import serial
 
 from hil.errors import DeviceDisconnected, DeviceTimeout
 from hil.radar.frames import MAGIC, Frame, encode_frame
-from hil.radar.pplcount import PeopleCountingDecoder, PeopleCountingFrame, encode_people_counting
+from hil.radar.pplcount import (
+    PeopleCountingDecoder,
+    PeopleCountingFrame,
+    encode_people_counting,
+)
 from hil.radar.reader import ACK_PING, FrameReader
 
 from .ptys import PtyPeer
@@ -167,8 +171,8 @@ def test_stop_is_prompt_even_with_no_data(peer):
 # --- against the emulated module -----------------------------------------------------------------------------------
 
 def _stream(endpoint, reader):
-    from hil.radar.cli import RadarCli
-    from pcb_tools.board import PROFILES_DIR
+    from hil.board import PROFILES_DIR
+    from hil.radar.console import RadarCli
     cli = RadarCli(endpoint.cli, timeout_s=10, start_timeout_s=10)
     cli.configure(PROFILES_DIR / "ring_ssm.cfg")
     reader.get(10)

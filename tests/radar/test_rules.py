@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import pytest
 
-from hil.radar.commands import Firmware
 from hil.radar.firmware import INIT_CALIBRATION_LINE, FirmwareModel
+from hil.radar.grammar import Firmware
 from tests.radar.cfgtext import BASE, BASE_68XX, check, edit, errors_at, line_of
 
 AOP, X68 = Firmware.XWR64XX_AOP, Firmware.XWR68XX

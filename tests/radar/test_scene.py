@@ -7,13 +7,19 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from hil.board import PROFILES_DIR, load_board
 from hil.errors import InputError
-from hil.radar.scene import (MAX_POINTS, SCENES, BackAndForth, Body, Echoes, FigureEight, Person, Reflector,
-                             Scene, Sensing, Standing, StaticPose, clutter_removed, detect, make_scene)
+from hil.radar.derived import MAX_POINTS
 from hil.radar.firmware import run_lines
-from pcb_tools.board import PROFILES_DIR, load_board
+from hil.scenes.bodies import Body, Person, Reflector
+from hil.scenes.catalog import SCENES, make_scene
+from hil.scenes.paths import BackAndForth, FigureEight, Standing
+from hil.scenes.poses import StaticPose
+from hil.scenes.scene import Scene
+from hil.scenes.sensing import Echoes, Sensing, clutter_removed, detect
 
 BOARD = load_board()
 #: SDK 3.5 `profile_3d_aop.cfg`: 256 samples at 12.5 Msps, 156 MHz/us, 3 TX x 32 loops.
@@ -333,7 +339,7 @@ def test_a_running_subframe_gives_what_its_cfg_lets_the_module_see():
 
 
 def test_detect_of_no_echoes_is_empty():
-    from hil.radar.scene import Echoes
+    from hil.scenes.sensing import Echoes
 
     points, side = detect(Echoes.empty(), AOP, np.random.default_rng(0), false_alarms_per_frame=0.0)
     assert points.shape == (0, 4) and side.shape == (0, 2)

@@ -8,7 +8,12 @@ from hypothesis import strategies as st
 from hil.robot.emulator.arm import HOME_Q, Arm, MotionError
 from hil.robot.kinematics import UR10, UR10E, forward, matrix_to_pose
 from hil.robot.modes import RobotMode, SafetyMode
-from hil.robot.stopping import BRAKING_DELAY_S, monitored_fraction, stopping_distance_m, stopping_time_s
+from hil.robot.stopping import (
+    BRAKING_DELAY_S,
+    monitored_fraction,
+    stopping_distance_m,
+    stopping_time_s,
+)
 
 PERIOD = 0.002
 

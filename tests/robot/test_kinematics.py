@@ -6,7 +6,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.robot.kinematics import (
-    UR10, UR10E, arm_for_series, forward, jacobian, joint_frames, matrix_to_pose, pose_to_matrix, tcp_speed,
+    UR10,
+    UR10E,
+    arm_for_series,
+    forward,
+    jacobian,
+    joint_frames,
+    matrix_to_pose,
+    pose_to_matrix,
+    tcp_speed,
 )
 
 angles = st.lists(st.floats(-2 * math.pi, 2 * math.pi), min_size=6, max_size=6)

@@ -2,7 +2,14 @@ import pytest
 
 from hil.robot.emulator.arm import Arm
 from hil.robot.emulator.script import (
-    DONE, READY, RegisterProtocol, Registers, ScriptAssembler, StatementProgram, command_args, is_register_protocol,
+    DONE,
+    READY,
+    RegisterProtocol,
+    Registers,
+    ScriptAssembler,
+    StatementProgram,
+    command_args,
+    is_register_protocol,
     register_offset,
 )
 from hil.robot.kinematics import UR10E

@@ -5,7 +5,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.robot.stopping import (
-    BRAKING_DELAY_S, CATEGORY0_STOPPING_TIME_S, MONITORED_RAMP_S, monitored_fraction, stopping_distance_m,
+    BRAKING_DELAY_S,
+    CATEGORY0_STOPPING_TIME_S,
+    MONITORED_RAMP_S,
+    monitored_fraction,
+    stopping_distance_m,
     stopping_time_s,
 )
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.board import Board, load_board
+from hil.coverage import seen_by
 from hil.radar.frames import Frame
 from hil.robot.kinematics import UR10E
 from hil.robot.modes import SafetyMode
@@ -21,8 +23,6 @@ from hil.safety.decisions import RecordedRobotState
 from hil.safety.distance import RadarFigures
 from hil.safety.separation import ArmPose
 from hil.safety.supervisor import CommandKind, Decision, Supervisor
-from pcb_tools.board import Board, load_board
-from pcb_tools.coverage import seen_by
 
 FRAME_PERIOD_S = 0.1
 FIGURES = RadarFigures(FRAME_PERIOD_S, 0.0375, math.radians(28.6), math.radians(28.6))

@@ -11,7 +11,11 @@ from hypothesis import strategies as st
 
 from hil.errors import InputError
 from hil.safety.config import (
-    DEFAULT_CONFIG, SafetyConfig, load_safety_config, safety_config_from_dict, safety_config_from_text,
+    DEFAULT_CONFIG,
+    SafetyConfig,
+    load_safety_config,
+    safety_config_from_dict,
+    safety_config_from_text,
 )
 
 

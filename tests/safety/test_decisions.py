@@ -10,7 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import InputError
-from hil.safety.decisions import DecisionLog, dumps, log_header, logged_array, parse_log, read_log, replay
+from hil.safety.decisions import (
+    DecisionLog,
+    dumps,
+    log_header,
+    logged_array,
+    parse_log,
+    read_log,
+    replay,
+)
 from hil.safety.supervisor import CommandKind, Mode
 from tests.safety.ring import RingDriver, make_supervisor
 

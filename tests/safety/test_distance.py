@@ -14,8 +14,16 @@ from hil.radar.frames import Frame, encode_frame
 from hil.robot.stopping import stopping_distance_m, stopping_time_s
 from hil.safety.config import load_safety_config, safety_config_from_text
 from hil.safety.distance import (
-    DistanceModel, RadarFigures, ReactionTime, reaction_time, frame_wire_bytes, human_speed_mps, position_uncertainty_m,
-    frame_wire_time_s, radar_figures_for_cfg, radar_figures_from_derived,
+    DistanceModel,
+    RadarFigures,
+    ReactionTime,
+    frame_wire_bytes,
+    frame_wire_time_s,
+    human_speed_mps,
+    position_uncertainty_m,
+    radar_figures_for_cfg,
+    radar_figures_from_derived,
+    reaction_time,
 )
 
 CONFIG = load_safety_config()
@@ -148,7 +156,7 @@ def test_grid_follows_the_configured_step():
 
 
 def test_figures_of_the_ring_cfg_come_from_the_firmware_model():
-    from pcb_tools.board import load_board
+    from hil.board import load_board
     fig = radar_figures_for_cfg(load_board().slot(0).cfg, CONFIG)
     assert 0.02 < fig.frame_period_s <= 0.1
     assert 0.01 < fig.range_resolution_m < 0.2

@@ -21,19 +21,23 @@ import pytest
 from fixtures.robot import emulator_events
 from fixtures.waits import machine_load, wait_for
 from hil.errors import DeviceDisconnected
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.frames import Frame, encode_frame
 from hil.radar.port import DATA_BAUD, open_serial
 from hil.radar.reader import FrameReader
-from hil.radar.scene import BackAndForth, Person, Scene, StaticPose, room
-from hil.robot.kinematics import arm_for_series, forward
 from hil.realtime import path_process
+from hil.robot.kinematics import arm_for_series, forward
 from hil.robot.link import RobotLink
 from hil.robot.modes import SafetyMode
 from hil.safety.config import safety_config_from_text
 from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
 from hil.safety.supervisor import Mode, Supervisor
+from hil.scenes.bodies import Person
+from hil.scenes.catalog import room
+from hil.scenes.paths import BackAndForth
+from hil.scenes.poses import StaticPose
+from hil.scenes.scene import Scene
 from tests.safety.ring import make_supervisor, robot_state
 
 WALK_SPEED_MPS = 1.5

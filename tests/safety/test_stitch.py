@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from hil.board import load_board
 from hil.radar.frames import Frame
 from hil.robot.kinematics import UR10E
 from hil.safety.config import load_safety_config
 from hil.safety.separation import ArmCapsules
 from hil.safety.stitch import PointCloud, Stitcher
-from pcb_tools.board import load_board
 
 BOARD = load_board()
 CONFIG = load_safety_config()

@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
+from hil.coverage import azimuth_coverage
 from hil.robot.modes import SafetyMode
 from hil.safety.config import load_safety_config, safety_config_from_text
 from hil.safety.supervisor import CommandKind, Mode, Supervisor
-from pcb_tools.coverage import azimuth_coverage
 from tests.safety.ring import (
-    FIGURES, FRAME_PERIOD_S, HOME_Q, RingDriver, commanded, frame, make_supervisor, modes, robot_state,
+    FIGURES,
+    FRAME_PERIOD_S,
+    HOME_Q,
+    RingDriver,
+    commanded,
+    frame,
+    make_supervisor,
+    modes,
+    robot_state,
 )
 
 CONFIG = load_safety_config()

@@ -10,17 +10,22 @@ import numpy as np
 import pytest
 
 from fixtures.waits import wait_for
+from hil.board import PROFILES_DIR, load_board
 from hil.errors import InputError
-from hil.radar.cli import RadarCli
+from hil.radar.console import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.firmware import run_lines
 from hil.radar.reader import FrameReader
-from hil.radar.scene import ArmReflector, JointStatePose, PathState, Route, Scene, Sensing, make_scene
 from hil.robot.kinematics import UR10E, forward
 from hil.safety.config import load_safety_config
 from hil.safety.separation import ArmCapsules
 from hil.scenarios.motion import home
-from pcb_tools.board import PROFILES_DIR, load_board
+from hil.scenes.bodies import ArmReflector
+from hil.scenes.catalog import make_scene
+from hil.scenes.paths import PathState, Route
+from hil.scenes.poses import JointStatePose
+from hil.scenes.scene import Scene
+from hil.scenes.sensing import Sensing
 
 BOARD = load_board()
 CONFIG = load_safety_config()

@@ -8,20 +8,21 @@ import math
 import numpy as np
 import pytest
 
-from hil.can.faults import FAULTS as CAN_FAULTS
+from hil.board import load_board
+from hil.can.emulator.faults import FAULTS as CAN_FAULTS
 from hil.errors import InputError
 from hil.radar.derived import wire_time_ms
 from hil.radar.emulator.faults import FAULTS
-from hil.radar.scene import SCENES, make_scene
+from hil.rig import load_rig
 from hil.robot.emulator.controller import SERIES
 from hil.robot.kinematics import UR10E
 from hil.safety.config import load_safety_config
 from hil.safety.distance import position_uncertainty_m, radar_figures
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
-from hil.scenarios.judge import Judge, segment_pair_distances
+from hil.scenarios.geometry import segment_pair_distances
+from hil.scenarios.judge import Judge
 from hil.scenarios.motion import home
-from hil.rig import load_rig
-from pcb_tools.board import load_board
+from hil.scenes.catalog import SCENES, make_scene
 
 BOARD = load_board()
 EMULATED_RIG = load_rig()                             # the CAN channel's timing the world runs with

@@ -8,20 +8,30 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
-from hil.radar.scene import Person, Route, Scene, make_scene
+from hil.board import load_board
 from hil.robot.kinematics import UR10E
 from hil.robot.stopping import stopping_time_s
 from hil.safety.config import load_safety_config
 from hil.safety.distance import DistanceModel, radar_figures
 from hil.scenarios.baseline import simulate, size_fields, work_done_rad
 from hil.scenarios.catalog import SCENARIOS, Fault
-from hil.scenarios.judge import Judge, arm_point_speeds, is_subsequence, mode_changes, segment_pair_distances
+from hil.scenarios.geometry import segment_pair_distances
+from hil.scenarios.judge import (
+    Judge,
+    arm_point_speeds,
+    is_subsequence,
+    mode_changes,
+)
 from hil.scenarios.logs import SAFEGUARD_STOP
 from hil.scenarios.motion import home, waypoints
 from hil.scenarios.world import InjectedFault, Recording
-from pcb_tools.board import load_board
+from hil.scenes.bodies import Person
+from hil.scenes.catalog import make_scene
+from hil.scenes.paths import Route
+from hil.scenes.scene import Scene
 
 BOARD = load_board()
 CONFIG = load_safety_config()

@@ -8,7 +8,13 @@ import json
 import pytest
 
 from hil.scenarios.latency import (
-    PROTECTIVE, SAFEGUARD, SLIDER, by_channel_ms, first_arrivals, stop_latencies, summary_ms,
+    PROTECTIVE,
+    SAFEGUARD,
+    SLIDER,
+    by_channel_ms,
+    first_arrivals,
+    stop_latencies,
+    summary_ms,
 )
 
 

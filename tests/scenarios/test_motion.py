@@ -8,11 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from hil.radar.scene import DEFAULT_FLANGE_POSE
 from hil.robot.kinematics import UR10, UR10E, forward
 from hil.scenarios.motion import (
-    ARRIVED_RAD, BASE_SWING_RAD, JOINT_SPEED_RAD_S, LIFT_M, ArmMotion, flange_at, home, solve_flange, waypoints,
+    ARRIVED_RAD,
+    BASE_SWING_RAD,
+    JOINT_SPEED_RAD_S,
+    LIFT_M,
+    ArmMotion,
+    flange_at,
+    home,
+    solve_flange,
+    waypoints,
 )
+from hil.scenes.poses import DEFAULT_FLANGE_POSE
 
 
 @pytest.mark.parametrize("arm", [UR10E, UR10], ids=lambda a: a.name)

@@ -15,10 +15,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil.sequencer import control as c
-from hil.sequencer import firmware
 from hil.sequencer import protocol as p
-from hil.sequencer.emulator import SequencerEmulator
+from hil.sequencer.emulator import control as c
+from hil.sequencer.emulator import simavr as firmware
+from hil.sequencer.emulator.model import SequencerEmulator
 
 pytestmark = pytest.mark.skipif(firmware.unavailable() is not None, reason=str(firmware.unavailable()))
 

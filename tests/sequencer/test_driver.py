@@ -5,13 +5,11 @@ import time
 
 import pytest
 
-from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
-from hil.sequencer import protocol as p
 from fixtures.sequencer import model_only
 from fixtures.waits import wait_for
+from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
+from hil.sequencer import protocol as p
 from hil.sequencer.driver import ChannelOverridden, Sequencer
-
-
 
 
 def test_version_reports_the_protocol_and_channel_count(sequencer, rig):

@@ -6,10 +6,10 @@ import time
 import pytest
 
 from fixtures.waits import wait_for
-from hil.sequencer import control as c
+from hil.board import load_board
 from hil.sequencer import protocol as p
-from hil.sequencer.emulator import SequencerEmulator
-from pcb_tools.board import load_board
+from hil.sequencer.emulator import control as c
+from hil.sequencer.emulator.model import SequencerEmulator
 
 
 @pytest.fixture

@@ -18,12 +18,12 @@ from hypothesis import strategies as st
 
 from hil.errors import DeviceError
 from hil.rig import DEFAULT_RIG, RIGS_DIR
-from hil.sequencer import control as c
-from hil.sequencer import firmware
 from hil.sequencer import protocol as p
 from hil.sequencer.driver import ChannelOverridden, Sequencer
-from hil.usb import devices
-from hil.usb.emulated import EmulatedUsb
+from hil.sequencer.emulator import control as c
+from hil.sequencer.emulator import simavr as firmware
+from hil.usb.emulator import devices
+from hil.usb.emulator.tree import EmulatedUsb
 
 pytestmark = pytest.mark.skipif(firmware.unavailable() is not None, reason=str(firmware.unavailable()))
 

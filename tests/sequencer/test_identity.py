@@ -4,7 +4,7 @@ import re
 import sys
 from pathlib import Path
 
-from pcb_tools.board import DEFAULT_BOARD, load_board
+from hil.board import DEFAULT_BOARD, load_board
 from pcb_tools.udev import udev_rules
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,7 +1,8 @@
 """The HID codec: round trips, and random or hostile reports raise nothing but ProtocolError."""
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.errors import ProtocolError
 from hil.sequencer import protocol as p

@@ -1,6 +1,7 @@
 """Slot discovery by USB location, from pyserial's own port records."""
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from serial.tools.list_ports_common import ListPortInfo
 
 from hil.errors import InputError

@@ -7,8 +7,8 @@ import pytest
 import usb.core
 import usb.util
 
-from hil.usb import devices
-from hil.usb.emulated import EmulatedUsb
+from hil.usb.emulator import devices
+from hil.usb.emulator.tree import EmulatedUsb
 from hil.usb.hub import location_of
 
 

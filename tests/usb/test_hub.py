@@ -5,8 +5,9 @@ import time
 import pytest
 
 from hil.errors import DeviceDisconnected, DeviceError
-from hil.usb import devices, hub as ch11
-from hil.usb.emulated import EmulatedUsb
+from hil.usb import hub as ch11
+from hil.usb.emulator import devices
+from hil.usb.emulator.tree import EmulatedUsb
 from hil.usb.hub import HubDescriptor, PortStatus, UsbHub
 
 

@@ -12,7 +12,7 @@ TLV (and no side info) when detectedObjects=1 finds nothing, temperature wheneve
 start, the R4F's 200 MHz cycle counter at the frame's start. Runtime commands (guiMonitor, CFAR, windows, clutter
 removal) take effect at the next frame, as `MmwDemo_processPendingDynamicCfgCommands` applies them.
 
-This module knows the schedule and what goes in a frame; the points come from `hil.radar.scene`, the bytes from
+This module knows the schedule and what goes in a frame; the points come from `hil.scenes`, the bytes from
 `hil.radar.frames`, the configuration from the firmware model.
 """
 
@@ -26,14 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.radar.commands import Firmware
 from hil.radar.config import RadarConfig, Subframe
 from hil.radar.emulator.faults import FaultState
 from hil.radar.emulator.framelog import FrameLog, SentFrame
 from hil.radar.emulator.uart import PortClosed, PtyUart
 from hil.radar.frames import Frame, encode_frame, temperature_array
-from hil.radar.scene import (Echoes, Scene, Sensing, azimuth_heatmap, detect, range_doppler_heatmap,
-                             range_profile)
+from hil.radar.grammar import Firmware
+from hil.scenes.scene import Scene
+from hil.scenes.sensing import (
+    Echoes,
+    Sensing,
+    azimuth_heatmap,
+    detect,
+    range_doppler_heatmap,
+    range_profile,
+)
 
 CPU_CLOCK_HZ = 200e6              # the R4F's cycle counter (timeCpuCycles)
 START_DELAY_S = 0.005             # sensorStart -> the first frame's chirps (RF already calibrated)

@@ -19,20 +19,22 @@ import subprocess
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from hil.board import Board, load_board
 from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
-from hil.radar.commands import Firmware
 from hil.radar.emulator.framelog import FrameLog, JsonLinesSink, SentFrame
 from hil.radar.emulator.module import RadarEmulator
 from hil.radar.emulator.replay import recording
-from hil.radar.scene import SCENES, ArmReflector, PoseSource, Scene, StaticPose, make_scene
-from pcb_tools.board import Board, load_board
+from hil.radar.grammar import Firmware
+from hil.scenes.bodies import ArmReflector
+from hil.scenes.catalog import SCENES, make_scene
+from hil.scenes.poses import PoseSource, StaticPose
+from hil.scenes.scene import Scene
 
 #: How long the child may take to come up (it imports numpy and builds its modules) and to answer a command.
 START_TIMEOUT_S = 60.0
@@ -133,7 +135,7 @@ class LocalModules:
 class ModuleProcess:
     """The same modules in a child process running `hil emulate radar --control`, all starting powered off.
 
-    The child runs a named scene (`scene.name` must be in `hil.radar.scene.SCENES`) with this process's `t0`, and a
+    The child runs a named scene (`scene.name` must be in `hil.scenes.catalog.SCENES`) with this process's `t0`, and a
     `StaticPose` or a `FollowRobot` (the child follows that controller's arm itself); anything else cannot cross the
     process boundary and is refused with `InputError`. `scene` here is a copy of what the child shows, for ground
     truth: both are built from the same name and `t0`.

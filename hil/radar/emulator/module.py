@@ -17,16 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.board import Board, load_board
 from hil.errors import InputError
-from hil.radar.commands import Firmware
 from hil.radar.emulator.cliport import CliPort, Reply
 from hil.radar.emulator.dataport import DataPort
 from hil.radar.emulator.faults import FaultState, check_fault
 from hil.radar.emulator.framelog import FrameLog
 from hil.radar.emulator.uart import PtyUart
 from hil.radar.firmware import FirmwareModel
-from hil.radar.scene import PoseSource, Scene, StaticPose, make_scene
-from pcb_tools.board import Board, load_board
+from hil.radar.grammar import Firmware
+from hil.scenes.catalog import make_scene
+from hil.scenes.poses import PoseSource, StaticPose
+from hil.scenes.scene import Scene
 
 #: The source file a halt names by default, per image (the demo's main file).
 HALT_FILE = {Firmware.XWR64XX_AOP: "main.c", Firmware.XWR68XX: "mss_main.c"}

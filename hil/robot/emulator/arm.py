@@ -26,7 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.robot.kinematics import (
-    ArmModel, jacobian_from_frames, joint_frames, matrix_to_pose, pose_to_matrix, rotation_vector,
+    ArmModel,
+    jacobian_from_frames,
+    joint_frames,
+    matrix_to_pose,
+    pose_to_matrix,
+    rotation_vector,
 )
 from hil.robot.modes import JointMode, RobotMode, SafetyMode
 from hil.robot.stopping import MONITORED_RAMP_S

@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-
 from hil.robot import rtde
 from hil.robot.emulator.arm import HOME_Q, UNLOCK_AFTER_S, Arm
 from hil.robot.emulator.dashboard import DashboardService
@@ -33,12 +32,24 @@ from hil.robot.emulator.log import EventLog
 from hil.robot.emulator.rtde_server import RtdeService
 from hil.robot.emulator.safety_io import SafetyInputConfig, SafetyInputs
 from hil.robot.emulator.script import (
-    COMMANDS, RegisterProtocol, Registers, ScriptAssembler, StatementProgram, command_args, is_register_protocol,
+    COMMANDS,
+    RegisterProtocol,
+    Registers,
+    ScriptAssembler,
+    StatementProgram,
+    command_args,
+    is_register_protocol,
     register_offset,
 )
 from hil.robot.emulator.tcp import TcpServer
 from hil.robot.kinematics import ArmModel, arm_for_series
-from hil.robot.modes import RobotMode, RobotStatusBits, RuntimeState, SafetyMode, safety_status_bits
+from hil.robot.modes import (
+    RobotMode,
+    RobotStatusBits,
+    RuntimeState,
+    SafetyMode,
+    safety_status_bits,
+)
 
 MAX_CATCH_UP_PERIODS = 25
 

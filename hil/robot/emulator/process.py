@@ -250,12 +250,12 @@ class EmulatorProcess:
         return self.request("safety_state")
 
     def can_fault(self, name: str, **args: Any) -> dict[str, Any]:
-        """Inject a fault in the emulated CAN world (`hil.can.faults.FAULTS`); needs can=True."""
+        """Inject a fault in the emulated CAN world (`hil.can.emulator.faults.FAULTS`); needs can=True."""
         return self.request("can_fault", name=name, **args)
 
     def can_state(self) -> dict[str, Any]:
         return self.request("can_state")
 
     def can_clear(self) -> dict[str, Any]:
-        """Lift the CAN faults (`hil.can.world.CanWorld.clear`)."""
+        """Lift the CAN faults (`hil.can.emulator.network.CanWorld.clear`)."""
         return self.request("can_clear")

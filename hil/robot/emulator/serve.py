@@ -10,9 +10,9 @@ stdin (the parent went away) stops the emulator, so it never outlives the proces
 from __future__ import annotations
 
 import argparse
-import os
 import ipaddress
 import json
+import os
 import shutil
 import signal
 import sys
@@ -104,8 +104,10 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: done.set())
     can_world = None
     if getattr(args, "can", False):
+        from hil.can.emulator.network import (
+            CanWorld,  # only an emulator with a CAN module pays for canopen
+        )
         from hil.can.params import ChannelParams
-        from hil.can.world import CanWorld    # only an emulator with a CAN module pays for canopen
         timing = {k: v for k, v in (("sct_ms", args.can_sct_ms), ("srvt_ms", args.can_srvt_ms)) if v is not None}
         try:
             params = ChannelParams(**timing)

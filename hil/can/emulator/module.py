@@ -35,7 +35,15 @@ from hil.can.eds import find, load_module_od
 from hil.can.params import GFC_COB_ID, ChannelParams
 from hil.can.signature import SrdoConfig, module_srdos
 from hil.can.srdo import (
-    Demand, DemandChecker, Fault, Outputs, State, Status, StatusFlags, outputs_for, pair,
+    Demand,
+    DemandChecker,
+    Fault,
+    Outputs,
+    State,
+    Status,
+    StatusFlags,
+    outputs_for,
+    pair,
 )
 from hil.errors import ConfigurationError
 

@@ -9,7 +9,7 @@ backend makes them (report id 0 is not sent, and comes back first in what a get 
 `OSError('read error')`, a send returns -1. Every method of a closed handle raises `ValueError('not open')`.
 Whoever stands behind it (the Python model, the firmware under simavr) supplies the four hooks: whether it is on
 the bus, whether it matches a VID/PID/serial, sending one report, and its three strings, and answers control
-requests (`mcu.control`, `hil.sequencer.control`); it hands reports back with `_deliver` and says it went away
+requests (`mcu.control`, `hil.sequencer.emulator.control`); it hands reports back with `_deliver` and says it went away
 with `_lost`.
 """
 
@@ -19,8 +19,8 @@ import abc
 import queue
 from typing import Any
 
-from hil.sequencer import control as c
 from hil.sequencer import protocol as p
+from hil.sequencer.emulator import control as c
 
 
 class HidHandle(abc.ABC):

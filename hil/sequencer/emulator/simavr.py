@@ -15,7 +15,7 @@ switch edge, `log` (switch edges with their simulated time). The model's firmwar
 Also: `descriptors` (what enumeration read: device, configuration, HID report and string descriptors, as pyusb
 would read them), `enumeration` (simulated and wall time), `gpio` (every output pin change, in simulated cycles),
 `resets` (each reset's MCUSR), `advance(ms)` (wait until that much simulated time has passed), `control(...)` (a
-control transfer from the harness's host, `hil.sequencer.control`), `pipe_writes` (the firmware's writes that
+control transfer from the harness's host, `hil.sequencer.emulator.control`), `pipe_writes` (the firmware's writes that
 stall, unstall or reset an endpoint: simavr models neither data toggles nor endpoint resets, so these show that
 the firmware asked for them). VID:PID are the firmware's own, as it enumerated; given ones must match them.
 
@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.errors import DeviceError
-from hil.sequencer import control as c
 from hil.sequencer import protocol as p
-from hil.sequencer.handle import HidHandle
+from hil.sequencer.emulator import control as c
+from hil.sequencer.emulator.handle import HidHandle
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware" / "sequencer"
 BUILD_DIR = FIRMWARE_DIR / "build"
@@ -190,7 +190,7 @@ class FirmwareSequencer:
 
     def control(self, request_type: int, request: int, value: int, index: int,
                 data_or_length: bytes | int = 0, timeout_s: float = 5.0) -> bytes:
-        """A control transfer on endpoint 0 (`hil.sequencer.control`): the IN stage's bytes, b"" without; a STALL
+        """A control transfer on endpoint 0 (`hil.sequencer.emulator.control`): the IN stage's bytes, b"" without; a STALL
         raises `ControlStall`, a firmware off the bus ENODEV, one that does not answer ETIMEDOUT."""
         to_host = bool(request_type & c.DIR_IN)
         if to_host != isinstance(data_or_length, int) and data_or_length != 0:
@@ -475,7 +475,7 @@ def _read_exactly(stream, n: int) -> bytes | None:
 
 
 class FirmwareHidDevice(HidHandle):
-    """A handle onto the simulated firmware with `hid.device`'s methods and failure modes (`hil.sequencer.handle`)."""
+    """A handle onto the simulated firmware with `hid.device`'s methods and failure modes (`hil.sequencer.emulator.handle`)."""
 
     _mcu: FirmwareSequencer
 

@@ -24,7 +24,13 @@ from pathlib import Path
 import serial
 
 from hil.errors import (
-    ConfigurationError, DeviceDisconnected, DeviceError, DeviceTimeout, FirmwareHalted, InputError, ProtocolError,
+    ConfigurationError,
+    DeviceDisconnected,
+    DeviceError,
+    DeviceTimeout,
+    FirmwareHalted,
+    InputError,
+    ProtocolError,
 )
 from hil.radar.check import check_text
 from hil.radar.firmware import Firmware, SensorState

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import usb.util
 
+from hil.board import Board
 from hil.usb.hub import LPSM_BITS, HubDescriptor
-from pcb_tools.board import Board
 
 DEVICE, CONFIGURATION, STRING, INTERFACE, ENDPOINT = 1, 2, 3, 4, 5
 HID, HID_REPORT = 0x21, 0x22

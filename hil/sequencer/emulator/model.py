@@ -13,7 +13,7 @@ in order and from a thread of their own (so no lock of the emulator is held), to
 the emulated rig powers the emulated radar modules.
 
 Its control pipe (`control`, and the handles' `get_input_report` & co.) answers what the firmware answers
-(`hil.sequencer.control`): the Halt feature of the two interrupt endpoints (a halted OUT endpoint fails writes, a
+(`hil.sequencer.emulator.control`): the Halt feature of the two interrupt endpoints (a halted OUT endpoint fails writes, a
 halted IN endpoint holds the reports until it is cleared; the firmware's queue holds 24, the model does not bound
 it), GET_REPORT(Input) and SET_REPORT(Output). Its VID:PID are the board file's unless given.
 
@@ -33,11 +33,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from hil.board import load_board
 from hil.errors import ProtocolError
-from hil.sequencer import control as c
 from hil.sequencer import protocol as p
-from hil.sequencer.handle import HidHandle
-from pcb_tools.board import load_board
+from hil.sequencer.emulator import control as c
+from hil.sequencer.emulator.handle import HidHandle
 
 DEFAULT_SERIAL = "RING-SEQ-0001"
 MANUFACTURER = "radar-ring"
@@ -197,7 +197,7 @@ class SequencerEmulator:
 
     def control(self, request_type: int, request: int, value: int, index: int,
                 data_or_length: bytes | int = 0) -> bytes:
-        """A control transfer (`hil.sequencer.control`): the IN stage's bytes, b"" without; a STALL raises
+        """A control transfer (`hil.sequencer.emulator.control`): the IN stage's bytes, b"" without; a STALL raises
         `ControlStall`, no USB power ENODEV, a silent MCU ETIMEDOUT."""
         to_host = bool(request_type & c.DIR_IN)
         if to_host != isinstance(data_or_length, int) and data_or_length != 0:
@@ -222,7 +222,7 @@ class SequencerEmulator:
         if kind != c.TYPE_STANDARD:
             return None
         if request == c.GET_DESCRIPTOR and to_host and recipient in (c.RECIPIENT_DEVICE, c.RECIPIENT_INTERFACE):
-            raise NotImplementedError("the model has no descriptors: the emulated USB tree has (hil.usb.devices)")
+            raise NotImplementedError("the model has no descriptors: the emulated USB tree has (hil.usb.emulator.devices)")
         if request == c.SET_ADDRESS and rt == 0:
             raise NotImplementedError("the model has no USB address")
         if request == c.SET_CONFIGURATION and rt == 0 and value <= 1:
@@ -490,7 +490,7 @@ class SequencerEmulator:
 
 
 class EmulatedHidDevice(HidHandle):
-    """A handle onto the emulated MCU with `hid.device`'s methods and failure modes (`hil.sequencer.handle`)."""
+    """A handle onto the emulated MCU with `hid.device`'s methods and failure modes (`hil.sequencer.emulator.handle`)."""
 
     _mcu: SequencerEmulator
 

@@ -26,11 +26,11 @@ from serial.tools.list_ports_common import ListPortInfo
 from hil.bringup import RigDevices
 from hil.errors import InputError
 from hil.radar.emulator.host import LocalModules, ModuleHost
-from hil.radar.scene import make_scene
 from hil.rig import RigDescription
-from hil.sequencer.emulator import DEFAULT_SERIAL, SequencerEmulator
-from hil.usb import devices
-from hil.usb.emulated import EmulatedUsb
+from hil.scenes.catalog import make_scene
+from hil.sequencer.emulator.model import DEFAULT_SERIAL, SequencerEmulator
+from hil.usb.emulator import devices
+from hil.usb.emulator.tree import EmulatedUsb
 
 
 def module_serial(slot: int) -> str:
@@ -65,7 +65,7 @@ class EmulatedRig:
         seq = board.sequencer
         serial = description.sequencer.serial or DEFAULT_SERIAL
         if e.sequencer == "firmware":
-            from hil.sequencer.firmware import FirmwareSequencer
+            from hil.sequencer.emulator.simavr import FirmwareSequencer
             self.sequencer: SequencerEmulator | FirmwareSequencer = FirmwareSequencer(
                 n, vid=seq.id.vid, pid=seq.id.pid, serial=serial, on_power=self._on_switch, speed=1.0)
             d = self.sequencer.descriptors

@@ -10,7 +10,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from pcb_tools.board import Board, rotation
+from hil.board import Board, rotation
 
 
 def seen_by(board: Board, points_ring: np.ndarray, slots: Iterable[int] | None = None) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 `CanWorld(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
 python-can `slcan` bus; `on_outputs(outputs, t)` is the module's wiring (the robot's safety inputs);
-`inject(name)` starts a fault (`hil.can.faults`) and returns when (`t`, time.monotonic(), comparable across
+`inject(name)` starts a fault (`hil.can.emulator.faults`) and returns when (`t`, time.monotonic(), comparable across
 processes on one host); `clear()` lifts the faults on the bus, plugs an unplugged adapter back in and takes the
 host's adapter out of bus-off, as a technician fixing the wiring would; the recorder writes every frame (and error
 frame) on the bus in a python-can log format (candump `.log`, `.asc`, `.blf` by the file's suffix).
@@ -19,12 +19,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hil.can import faults
-from hil.can.bus import EmulatedBus
-from hil.can.module import RESET_BY_SRDO, SafetyModule
+from hil.can.emulator import faults
+from hil.can.emulator.bus import EmulatedBus
+from hil.can.emulator.module import RESET_BY_SRDO, SafetyModule
+from hil.can.emulator.slcan import SlcanAdapter
 from hil.can.params import ChannelParams
 from hil.can.records import CanRecorder
-from hil.can.slcan import SlcanAdapter
 from hil.can.srdo import Outputs
 
 

@@ -22,20 +22,27 @@ from pathlib import Path
 from typing import Any
 
 from hil.bringup import Rig
-from hil.emulated_rig import EmulatedRig
+from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, DeviceDisconnected, InputError
 from hil.lab.layout import Layout
 from hil.lab.server import RigServer
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
 from hil.radar.port import DATA_BAUD, open_serial
-from hil.radar.scene import Scene, make_scene
 from hil.rig import RigDescription
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
 from hil.scenarios.motion import home
-from hil.scenarios.world import IDLE_SCENE, LOG_DECIMATION, READY_TIMEOUT_S, STATE_HZ, World
+from hil.scenarios.world import (
+    IDLE_SCENE,
+    LOG_DECIMATION,
+    READY_TIMEOUT_S,
+    STATE_HZ,
+    World,
+)
+from hil.scenes.catalog import make_scene
+from hil.scenes.scene import Scene
 
 CONTROL_TIMEOUT_S = 10.0
 

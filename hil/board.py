@@ -15,7 +15,7 @@ import numpy as np
 
 from hil.tomlfile import TomlTable, load_toml
 
-DEFAULT_BOARD = Path(str(resources.files("pcb_tools") / "boards" / "ring6.toml"))
+DEFAULT_BOARD = Path(str(resources.files("hil") / "boards" / "ring6.toml"))
 PROFILES_DIR = Path(str(resources.files("hil.radar") / "profiles"))
 _AXES = ("x", "y", "z")
 

@@ -32,11 +32,18 @@ import usb.backend
 import usb.core
 import usb.util
 
+from hil.board import Board
 from hil.usb import hub as ch11
-from hil.usb.devices import (
-    CONFIGURATION, DEVICE, HID_REPORT, STRING, DeviceModel, generic_hub, root_hub, xr22417,
+from hil.usb.emulator.devices import (
+    CONFIGURATION,
+    DEVICE,
+    HID_REPORT,
+    STRING,
+    DeviceModel,
+    generic_hub,
+    root_hub,
+    xr22417,
 )
-from pcb_tools.board import Board
 
 # libusb's error codes with the errno pyusb attaches to them
 _ERRORS = {

@@ -26,11 +26,11 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from hil.can.bus import Verdict
+from hil.can.emulator.bus import Verdict
 from hil.can.srdo import Demand, State, pair
 
 if TYPE_CHECKING:
-    from hil.can.world import CanWorld
+    from hil.can.emulator.network import CanWorld
 
 FAULTS = ("corruption", "repetition", "sequence", "loss", "delay", "insertion", "masquerade", "addressing",
           "bus_off", "adapter_unplugged", "module_reset")

@@ -25,7 +25,7 @@ import tty
 
 import can
 
-from hil.can.bus import EmulatedBus
+from hil.can.emulator.bus import EmulatedBus
 
 BITRATE_CODES = {"S0": 10_000, "S1": 20_000, "S2": 50_000, "S3": 100_000, "S4": 125_000, "S5": 250_000,
                  "S6": 500_000, "S7": 800_000, "S8": 1_000_000}

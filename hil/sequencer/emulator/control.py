@@ -18,7 +18,7 @@ the device is configured (the interface and its two interrupt endpoints exist on
     SET_IDLE, SET_PROTOCOL accepted
 
 and every other request STALLs. The model does not model descriptors (the emulated USB tree's, from
-`hil.usb.devices`, which the firmware's are generated from), the address or leaving the Configured state: it
+`hil.usb.emulator.devices`, which the firmware's are generated from), the address or leaving the Configured state: it
 raises `NotImplementedError` for GET_DESCRIPTOR, SET_ADDRESS and SET_CONFIGURATION other than 1.
 """
 
