@@ -43,7 +43,7 @@ class UsbLocation:
     interface: int | None = None
 
     @classmethod
-    def parse(cls, text: str) -> "UsbLocation":
+    def parse(cls, text: str) -> UsbLocation:
         """Parse `1-2.3`, `1-2.3:1.0`; anything else raises `InputError` saying what a location looks like."""
         def bad() -> InputError:
             return InputError(f"{text!r} is not a USB location (<bus>-<port>[.<port>...][:<config>.<interface>])")
@@ -72,7 +72,7 @@ class UsbLocation:
     def __str__(self) -> str:
         return self.device + (f":{self.config}.{self.interface}" if self.interface is not None else "")
 
-    def port_under(self, hub: "UsbLocation") -> int | None:
+    def port_under(self, hub: UsbLocation) -> int | None:
         """The hub port this location hangs on when it sits directly behind `hub`, else None."""
         if self.bus == hub.bus and len(self.ports) == len(hub.ports) + 1 and self.ports[:-1] == hub.ports:
             return self.ports[-1]

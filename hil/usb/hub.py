@@ -81,7 +81,7 @@ class HubDescriptor:
         return bytes([len(body) + 1]) + body
 
     @classmethod
-    def decode(cls, data: bytes) -> "HubDescriptor":
+    def decode(cls, data: bytes) -> HubDescriptor:
         if len(data) < 7:
             raise ProtocolError(f"hub descriptor of {len(data)} bytes, at least 7 expected")
         length, kind, ports, chars, pwr2good, current = struct.unpack_from("<BBBHBB", data)
@@ -122,7 +122,7 @@ class PortStatus:
         return struct.pack("<HH", self.status, self.change)
 
     @classmethod
-    def decode(cls, port: int, data: bytes) -> "PortStatus":
+    def decode(cls, port: int, data: bytes) -> PortStatus:
         if len(data) != 4:
             raise ProtocolError(f"port {port} status of {len(data)} bytes, expected 4")
         status, change = struct.unpack("<HH", bytes(data))
@@ -153,7 +153,7 @@ class UsbHub:
 
     @classmethod
     def find(cls, vid: int, pid: int, *, location: str | None = None, backend: object | None = None,
-             name: str | None = None) -> "UsbHub":
+             name: str | None = None) -> UsbHub:
         """The hub with this VID:PID (at `location` when given); `DeviceError` says what was there instead."""
         found = list(usb.core.find(find_all=True, idVendor=vid, idProduct=pid, backend=backend))
         at = [d for d in found if location is None or location_of(d) == location]

@@ -68,7 +68,7 @@ class _Ports:
     count: int
     mode: str                                   # "per-port", "ganged" or "none"
     power: dict[int, bool] = field(default_factory=dict)      # each port's logical power state
-    children: dict[int, "_Node"] = field(default_factory=dict)
+    children: dict[int, _Node] = field(default_factory=dict)
     seen_connected: dict[int, bool] = field(default_factory=dict)
     change: dict[int, int] = field(default_factory=dict)
     disabled: set[int] = field(default_factory=set)
@@ -89,7 +89,7 @@ class _Node:
     model: DeviceModel
     bus: int
     ports: tuple[int, ...]
-    parent: "_Node | None"
+    parent: _Node | None
     address: int
     ready_at: float
     enumeration_delay_s: float
@@ -98,6 +98,13 @@ class _Node:
     detached: set[int] = field(default_factory=set)
     claimed: set[int] = field(default_factory=set)
     alternate: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def downstream(self) -> _Ports:
+        """The hub side of this node; only hubs (`model.hub` set) have one."""
+        if self.hub is None:
+            raise TypeError(f"{self.model.strings.get(self.model.product, 'the device')} at {self.ports} is not a hub")
+        return self.hub
 
 
 @dataclass(eq=False)
@@ -136,27 +143,27 @@ class EmulatedUsb(usb.backend.IBackend):
     def unplug(self, port: int) -> None:
         with self._lock:
             self._check_port(port)
-            self.ring_hub.hub.children.pop(port, None)
+            self.ring_hub.downstream.children.pop(port, None)
 
     def plugged(self, port: int) -> tuple[DeviceModel, object] | None:
         """What is in the port, enumerated or not: (model, tag)."""
         with self._lock:
-            node = self.ring_hub.hub.children.get(port)
+            node = self.ring_hub.downstream.children.get(port)
             return (node.model, node.tag) if node else None
 
     def enumerated(self, port: int) -> tuple[DeviceModel, object] | None:
         """What the host sees at the port right now: (model, tag) or None."""
         with self._lock:
-            node = self.ring_hub.hub.children.get(port)
+            node = self.ring_hub.downstream.children.get(port)
             return (node.model, node.tag) if node is not None and self._visible(node) else None
 
     def vbus(self, port: int) -> bool:
         with self._lock:
-            return self.ring_hub.hub.vbus(port)
+            return self.ring_hub.downstream.vbus(port)
 
     @property
     def power_switching(self) -> str:
-        return self.ring_hub.hub.mode
+        return self.ring_hub.downstream.mode
 
     def location(self, port: int) -> str:
         return f"{self.bus}-{'.'.join(map(str, self.ring_hub_ports + (port,)))}"
@@ -164,8 +171,8 @@ class EmulatedUsb(usb.backend.IBackend):
     # -- tree plumbing -----------------------------------------------------------------------------------------
 
     def _check_port(self, port: int) -> None:
-        if not 1 <= port <= self.ring_hub.hub.count:
-            raise ValueError(f"the ring hub has ports 1..{self.ring_hub.hub.count}, not {port}")
+        if not 1 <= port <= self.ring_hub.downstream.count:
+            raise ValueError(f"the ring hub has ports 1..{self.ring_hub.downstream.count}, not {port}")
 
     def _node(self, model: DeviceModel, ports: tuple[int, ...], parent: _Node | None, now: float,
               delay_s: float, tag: object = None) -> _Node:
@@ -175,7 +182,7 @@ class EmulatedUsb(usb.backend.IBackend):
     def _attach(self, parent: _Node, port: int, model: DeviceModel, now: float, delay_s: float,
                 tag: object = None) -> _Node:
         node = self._node(model, parent.ports + (port,), parent, now, delay_s, tag)
-        parent.hub.children[port] = node
+        parent.downstream.children[port] = node
         return node
 
     def _visible(self, node: _Node, now: float | None = None) -> bool:
@@ -183,7 +190,7 @@ class EmulatedUsb(usb.backend.IBackend):
         while node.parent is not None:
             parent = node.parent
             port = node.ports[-1]
-            if parent.hub.children.get(port) is not node or not parent.hub.vbus(port) or now < node.ready_at:
+            if parent.downstream.children.get(port) is not node or not parent.downstream.vbus(port) or now < node.ready_at:
                 return False
             node = parent
         return True
@@ -196,7 +203,7 @@ class EmulatedUsb(usb.backend.IBackend):
 
     def _set_port_power(self, node: _Node, port: int, on: bool) -> list[tuple[int, bool]]:
         """Switch a port's logical power; returns the ring-hub VBUS edges to announce."""
-        ports = node.hub
+        ports = node.downstream
         before = {p: ports.vbus(p) for p in range(1, ports.count + 1)}
         ports.power[port] = on
         now = time.monotonic()
@@ -408,7 +415,8 @@ class EmulatedUsb(usb.backend.IBackend):
             elif request in (1, 3, 9, 11) and not rt & 0x80:       # CLEAR/SET_FEATURE, SET_CONFIGURATION, SET_INTERFACE
                 return b""
         elif kind == 0x20 and node.hub is not None:                # hub class
-            if rt == ch11.RT_HUB_IN and request == ch11.GET_DESCRIPTOR and value >> 8 == ch11.HUB_DESCRIPTOR_TYPE:
+            if (rt == ch11.RT_HUB_IN and request == ch11.GET_DESCRIPTOR and value >> 8 == ch11.HUB_DESCRIPTOR_TYPE
+                    and m.hub is not None):                        # a node has `hub` exactly when its model does
                 return m.hub.encode()
             if rt == ch11.RT_HUB_IN and request == ch11.GET_STATUS:
                 return bytes(4)
@@ -423,7 +431,7 @@ class EmulatedUsb(usb.backend.IBackend):
         raise _usb_error(errno.EPIPE, f"request 0x{rt:02x}/{request} value 0x{value:04x} index {index}")
 
     def _port_status(self, node: _Node, port: int) -> ch11.PortStatus:
-        ports = node.hub
+        ports = node.downstream
         vbus = ports.vbus(port)
         child = ports.children.get(port)
         connected = bool(vbus and child is not None and time.monotonic() >= child.ready_at)
@@ -434,7 +442,7 @@ class EmulatedUsb(usb.backend.IBackend):
                 ports.disabled.discard(port)
                 ports.suspended.discard(port)
         status = ch11.ST_POWER if vbus else 0
-        if connected:
+        if connected and child is not None:
             status |= ch11.ST_CONNECTION
             if port not in ports.disabled:
                 status |= ch11.ST_ENABLE
@@ -447,7 +455,7 @@ class EmulatedUsb(usb.backend.IBackend):
         return ch11.PortStatus(port, status, ports.change.get(port, 0))
 
     def _port_feature(self, node: _Node, port: int, feature: int, on: bool, edges: list[tuple[int, bool]]) -> bool:
-        ports = node.hub
+        ports = node.downstream
         change_bits = {ch11.C_PORT_CONNECTION: 0x01, ch11.C_PORT_ENABLE: 0x02, ch11.C_PORT_SUSPEND: 0x04,
                        ch11.C_PORT_OVER_CURRENT: 0x08, ch11.C_PORT_RESET: 0x10}
         if feature == ch11.PORT_POWER:
