@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from hil.bringup import Rig
 from hil.rig import load_rig
+from hil.rigs import open_rig
 from hil.sequencer.driver import Sequencer
 from hil.sequencer.emulator.model import SequencerEmulator
 from hil.usb.hub import UsbHub
@@ -56,7 +56,7 @@ def main() -> None:
     description = load_rig()
     boot_s, enum_s, banner_s, gap_s = [], [], [], []
     for _ in range(args.boots):
-        with Rig.open(description) as rig:
+        with open_rig(description) as rig:
             report = rig.boot()
             assert report.ok, [s.line() for s in report.slots if not s.ok]
             boot_s.append(report.boot_s)

@@ -12,7 +12,7 @@ import os
 import statistics
 import time
 
-from hil.can.emulator.network import CanWorld
+from hil.can.emulator.network import CanNetwork
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.params import ChannelParams
 from hil.can.resource import CanResource
@@ -31,7 +31,7 @@ def pct(values: list[float]) -> str:
 
 def demand_latency(n: int = 60) -> list[float]:
     lows: list[float] = []
-    world = CanWorld(RES.params, on_outputs=lambda o, t: lows.append(t) if int(o) == 0 else None)
+    world = CanNetwork(RES.params, on_outputs=lambda o, t: lows.append(t) if int(o) == 0 else None)
     ch = SafetyChannel(open_bus(RES, world.channel), RES)
     ch.bring_up(5.0)
     out = []

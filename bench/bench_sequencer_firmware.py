@@ -16,8 +16,8 @@ import time
 import numpy as np
 
 from hil.board import load_board
-from hil.bringup import Rig
 from hil.rig import DEFAULT_RIG, RIGS_DIR, load_rig
+from hil.rigs import open_rig
 from hil.sequencer.driver import Sequencer
 from hil.sequencer.emulator import simavr as firmware
 from hil.sequencer.emulator.model import SequencerEmulator
@@ -99,7 +99,7 @@ def main() -> None:
         times, opens = [], []
         for _ in range(args.boots):
             t = time.perf_counter()
-            ring = Rig.open(load_rig(path))
+            ring = open_rig(load_rig(path))
             opens.append(time.perf_counter() - t)
             try:
                 t = time.perf_counter()

@@ -1,7 +1,7 @@
 """Ring bring-up: power the modules one at a time and find where each one enumerated.
 
-`Rig.open(description)` takes the devices the rig description points at (the bench's hidapi, libusb and
-`comports()`, or the emulated rig's) and `Rig.boot()` brings the ring up: every channel off, then slot by slot in
+`Rig(description, devices)` holds the devices the rig description points at (the bench's hidapi, libusb and
+`comports()`, a place's or the emulated rig's: `hil.rigs.open_rig` chooses) and `Rig.boot()` brings the ring up: every channel off, then slot by slot in
 the board's order: power on through the sequencer, wait for the CP2105 at the slot's hub port (the rig's
 enumeration timeout), open the CLI, read the banner and `version` (the banner timeout), switch a module that failed
 off again, settle (`dwell_s`), next slot. So two modules are never in their boot transient at once, and a CP2105 that
@@ -26,7 +26,7 @@ import re
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from hil.errors import (
     BringUpError,
@@ -37,10 +37,10 @@ from hil.errors import (
     HilError,
 )
 from hil.radar.console import RadarCli
-from hil.rig import RigDescription
-from hil.sequencer.driver import ChannelOverridden, HidFactory, Sequencer
+from hil.rig import RigDescription, RigDevices
+from hil.sequencer.driver import ChannelOverridden, Sequencer
 from hil.sequencer.protocol import Fault, Snapshot
-from hil.usb.discovery import Discovery, PortProvider, SlotPorts, discover
+from hil.usb.discovery import Discovery, SlotPorts, discover
 from hil.usb.hub import UsbHub
 
 STATES = ("ok", "no-enumeration", "wrong-port", "no-banner", "no-answer", "forced-by-DIP")
@@ -51,22 +51,6 @@ VERSION_TIMEOUT_S = 2.0
 MISSED_BANNER_VERSION_TIMEOUT_S = 1.0   # after a missed banner, a short try whether the firmware answers anyway
 BANNER_MISSED = "its banner went by before the port was open; `version` answered"
 OFF_S = 0.05                     # the least time a module stays off when power-cycled (its rail discharges)
-
-
-@dataclass(frozen=True)
-class RigDevices:
-    """How the drivers reach a rig's devices: chosen from the rig description, never inside a driver."""
-
-    hid_factory: HidFactory          # makes an unopened hid.device-like handle
-    usb_backend: object | None       # a pyusb backend; None: pyusb's default (libusb) on the bench
-    port_provider: PortProvider      # lists serial ports as pyserial's ListPortInfo records
-
-
-def bench_devices() -> RigDevices:
-    """The host's own: hidapi's `hid.device`, libusb through pyusb, pyserial's `comports()`."""
-    import hid
-    from serial.tools import list_ports
-    return RigDevices(hid.device, None, list_ports.comports)
 
 
 @dataclass
@@ -139,16 +123,22 @@ class BootReport:
         }
 
 
+class Closeable(Protocol):
+    """What the rig closes with it: the emulated devices behind an emulated rig."""
+
+    def close(self) -> None: ...
+
+
 class Rig:
     """A rig's devices and the bring-up over them."""
 
-    def __init__(self, description: RigDescription, devices: RigDevices, *, emulation: Any = None,
+    def __init__(self, description: RigDescription, devices: RigDevices, *, emulator: Closeable | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.description = description
         self.board = description.board
         self.timing = description.timing
         self.devices = devices
-        self.emulation = emulation           # the EmulatedRig behind an emulated rig (fault injection), else None
+        self.emulator = emulator             # the emulated devices behind the rig (fault injection), closed with it
         self.clock = clock
         self._t0 = clock()
         self._events: list[PowerEvent] = []
@@ -157,24 +147,12 @@ class Rig:
         self._hub: UsbHub | None = None
         self.report: BootReport | None = None
 
-    @classmethod
-    def open(cls, description: RigDescription, **emulation_options: Any) -> "Rig":
-        """The rig the description points at: a labgrid place's devices when it came from one, the emulated devices
-        for an emulated rig, the host's on a bench."""
-        if description.remote is not None:
-            return cls(description, description.remote.devices())
-        if description.emulated:
-            from hil.emulation.rig import EmulatedRig
-            emulated = EmulatedRig(description, **emulation_options)
-            return cls(description, emulated.devices, emulation=emulated)
-        return cls(description, bench_devices())
-
     def close(self) -> None:
         if self._sequencer is not None:
             self._sequencer.close()
             self._sequencer = None
-        if self.emulation is not None:
-            self.emulation.close()
+        if self.emulator is not None:
+            self.emulator.close()
 
     def __enter__(self) -> "Rig":
         return self

@@ -46,7 +46,7 @@ class Injected:
 class FaultInjector(Protocol):
     """What the scenarios and the tests inject faults through, whichever emulator is behind it."""
 
-    def inject(self, name: str, **params: Any) -> Injected: ...
+    def inject(self, name: str, /, **params: Any) -> Injected: ...
 
     def clear(self) -> None: ...
 
@@ -79,13 +79,19 @@ class FaultRegistry:
         if handler is None:
             raise InputError(f"unknown fault {name!r}; known: {', '.join(self._handlers) or 'none'}",
                              path=self.where)
-        try:
-            inspect.signature(handler).bind(**params)
-        except TypeError as err:
-            raise InputError(f"fault {name!r}: {err}", path=self.where) from None
+        taken = {p.name: p for p in inspect.signature(handler).parameters.values()
+                 if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+        extra = sorted(set(params) - set(taken))
+        if extra:
+            raise InputError(f"fault {name!r} takes no parameter {', '.join(extra)} "
+                             f"(parameters: {', '.join(taken) or 'none'})", path=self.where)
+        missing = [n for n, p in taken.items() if p.default is p.empty and n not in params]
+        if missing:
+            raise InputError(f"fault {name!r} needs {', '.join(missing)}", path=self.where)
         return handler
 
-    def inject(self, name: str, **params: Any) -> Injected:
+    def inject(self, name: str, /, **params: Any) -> Injected:
         handler = self.check(name, params)
+        t = time.monotonic()
         detail = handler(**params) or {}
-        return Injected(name, self.where, dict(params), time.monotonic(), dict(detail))
+        return Injected(name, self.where, dict(params), t, dict(detail))

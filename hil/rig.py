@@ -4,25 +4,23 @@ A rig file (`rigs/emulated.toml` is the default, `rigs/bench.toml` a template) s
 description it carries, the USB location of the hub, each slot's serial ports and CP2105 serial, the sequencer, and
 the robot's address. Drivers say *how* to talk to them. Tests and the `hil` command ask for a device by what it is.
 An optional `[timing]` table overrides the board's bring-up timing for this rig (a slow host, or emulators that need
-no settle time); an optional `[can]` table names the safety channel's bus (`hil.can.resource`); the bring-up itself (`Rig`) lives in `hil.bringup`.
+no settle time); an optional `[can]` table names the safety channel's bus (`hil.can.resource`). `RigDevices` is what
+the drivers are handed to reach the devices; `hil.rigs` chooses them, the bring-up itself (`Rig`) is `hil.bringup`.
 """
 
 from __future__ import annotations
 
 import ipaddress
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 from hil.board import POWER_SWITCHING, Board, Timing, load_board
 from hil.can.resource import CanResource, parse_can
 from hil.errors import InputError
+from hil.sequencer.driver import HidFactory
 from hil.tomlfile import TomlTable, load_toml
-
-if TYPE_CHECKING:
-    from hil.bringup import RigDevices
+from hil.usb.discovery import PortProvider
 
 RIGS_DIR = Path(__file__).resolve().parent.parent / "rigs"
 DEFAULT_RIG = RIGS_DIR / "emulated.toml"
@@ -68,12 +66,21 @@ class Emulation:
     sequencer: str = "model"             # "model": hil.sequencer.emulator.model; "firmware": the C firmware under simavr
 
 
+@dataclass(frozen=True)
+class RigDevices:
+    """How the drivers reach a rig's devices: chosen from the rig description (`hil.rigs`), never inside a driver."""
+
+    hid_factory: HidFactory          # makes an unopened hid.device-like handle
+    usb_backend: object | None       # a pyusb backend; None: pyusb's default (libusb) on the bench
+    port_provider: PortProvider      # lists serial ports as pyserial's ListPortInfo records
+
+
 class RemoteRig(Protocol):
     """How the drivers reach a rig whose devices are served elsewhere (a labgrid place: `hil.lab.place`)."""
 
     where: str
 
-    def devices(self) -> "RigDevices": ...
+    def devices(self) -> RigDevices: ...
 
 
 @dataclass(frozen=True)
@@ -201,19 +208,6 @@ def _is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
-
-
-@contextmanager
-def held_rig(spec: str | Path | None) -> Iterator[RigDescription]:
-    """The rig `--rig` names for as long as a command runs: a rig file, or a labgrid place (`labgrid://HOST:PORT/
-    PLACE`, `place:NAME`; `hil.lab.spec`) acquired for the duration and released after, also on failure or Ctrl-C."""
-    from hil.lab.spec import is_place
-    if is_place(spec):
-        from hil.lab.place import held_place
-        with held_place(str(spec)) as rig:
-            yield rig
-    else:
-        yield load_rig(spec)
 
 
 def rig_from_option(path: str | None, hw: bool) -> RigDescription:

@@ -8,9 +8,10 @@ import pytest
 import hil.bringup
 from fixtures.sequencer import model_only
 from fixtures.waits import wait_for
-from hil.bringup import BANNER_MISSED, STATES, Rig
+from hil.bringup import BANNER_MISSED, STATES
 from hil.errors import BringUpError, FirmwareHalted, InputError
 from hil.rig import DEFAULT_RIG, load_rig
+from hil.rigs import open_rig
 
 #: Each test boots an emulated ring (one module at a time, as the sequencer does): seconds each, so not in test-fast
 pytestmark = pytest.mark.slow
@@ -50,7 +51,7 @@ def make_ring(tmp_path: Path, pytestconfig, sequencer_kind):
         text = text.replace('[radar]\nfirmware = "xwr64xx-aop"\n', '[radar]\nfirmware = "xwr64xx-aop"\n', 1)
         path = tmp_path / f"rig{len(made)}.toml"
         path.write_text(_move_radar_slots(text))
-        ring = Rig.open(load_rig(path), **options)
+        ring = open_rig(load_rig(path), **options)
         made.append(ring)
         return ring
 
@@ -119,13 +120,13 @@ def test_the_report_serialises_as_the_issue_says(booted_ring):
 
 def test_a_dead_module_is_reported_and_switched_off_and_the_rest_come_up(make_ring):
     ring = make_ring()
-    ring.emulation.fail_slot(2, "dead", power_ons=None)
+    ring.emulator.fail_slot(2, "dead", power_ons=None)
     report = ring.boot(retries=0)
     bad = report.slot(2)
     assert bad.state == "no-banner" and bad.enumerated_t is not None
     assert "no banner within 1 s of enumeration and no answer to `version` (nothing received)" in bad.reason
     assert all(s.ok for s in report.slots if s.slot != 2)
-    assert not ring.emulation.module_powered(2)
+    assert not ring.emulator.module_powered(2)
     assert [(e.slot, e.on) for e in report.power_events if e.slot == 2] == [(2, True), (2, False)]
     assert not report.ok
 
@@ -153,7 +154,7 @@ def test_a_banner_that_went_by_before_the_port_opened_is_forgiven_when_version_a
 
 def test_a_module_that_never_enumerates(make_ring):
     ring = make_ring(enumeration_timeout_s=0.5)
-    ring.emulation.no_enumeration(4)
+    ring.emulator.no_enumeration(4)
     report = ring.boot()
     bad = report.slot(4)
     assert bad.state == "no-enumeration" and bad.enumerated_t is None and bad.cli is None
@@ -163,9 +164,9 @@ def test_a_module_that_never_enumerates(make_ring):
 
 def test_a_power_fault_the_sequencer_saw_is_named(make_ring):
     ring = make_ring(enumeration_timeout_s=0.5)
-    model_only(ring.emulation.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
-    ring.emulation.sequencer.pgood_timeout_s = 0.02     # trips before the CP2105 would enumerate
-    ring.emulation.sequencer.inject("no_power_good", channel=1)
+    model_only(ring.emulator.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
+    ring.emulator.sequencer.pgood_timeout_s = 0.02     # trips before the CP2105 would enumerate
+    ring.emulator.sequencer.inject("no_power_good", channel=1)
     report = ring.boot(retries=0)
     assert report.slot(1).state == "no-enumeration"
     assert "the sequencer reports POWER_GOOD_TIMEOUT on channel 1" in report.slot(1).reason
@@ -173,9 +174,9 @@ def test_a_power_fault_the_sequencer_saw_is_named(make_ring):
 
 def test_a_module_that_loses_power_while_booting(make_ring):
     ring = make_ring()
-    model_only(ring.emulation.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
-    ring.emulation.sequencer.pgood_timeout_s = 0.08     # trips after the CP2105 enumerated, before the banner
-    ring.emulation.sequencer.inject("no_power_good", channel=1)
+    model_only(ring.emulator.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
+    ring.emulator.sequencer.pgood_timeout_s = 0.08     # trips after the CP2105 enumerated, before the banner
+    ring.emulator.sequencer.inject("no_power_good", channel=1)
     s = ring.boot(retries=0).slot(1)
     assert s.state == "no-banner" and s.enumerated_t is not None
     assert "its CLI port went away while it booted" in s.reason
@@ -184,8 +185,8 @@ def test_a_module_that_loses_power_while_booting(make_ring):
 
 def test_modules_in_swapped_hub_ports_are_caught(make_ring):
     ring = make_ring()
-    ring.emulation.cable(2, 5)
-    ring.emulation.cable(4, 3)
+    ring.emulator.cable(2, 5)
+    ring.emulator.cable(4, 3)
     report = ring.boot()
     assert report.slot(2).state == "wrong-port"
     assert report.slot(2).reason == "its CP2105 enumerated at hub port 5, not at its own port 3: check the cable"
@@ -195,7 +196,7 @@ def test_modules_in_swapped_hub_ports_are_caught(make_ring):
 
 def test_a_module_with_another_serial_than_the_rig_expects(make_ring):
     ring = make_ring(serials={1: "00E2FFFF"})
-    ring.emulation.serials[1] = "00E24283"           # slot 3's module sits in slot 1
+    ring.emulator.serials[1] = "00E24283"           # slot 3's module sits in slot 1
     report = ring.boot()
     assert report.slot(1).state == "wrong-port"
     assert "hub port 2 has CP2105 00E24283, the rig expects 00E2FFFF in slot 1: modules swapped?" == report.slot(1).reason
@@ -209,22 +210,22 @@ def enumerated(ring, slot: int) -> None:
 
 def test_dip_switches_override_the_sequence(make_ring):
     ring = make_ring()
-    ring.emulation.set_dip(1, False)
-    ring.emulation.set_dip(3, True)
+    ring.emulator.set_dip(1, False)
+    ring.emulator.set_dip(3, True)
     enumerated(ring, 3)                               # the forced-on module enumerates before the bring-up
     report = ring.boot()
     off, on = report.slot(1), report.slot(3)
     assert off.state == on.state == "forced-by-DIP"
     assert off.reason == "the DIP switch holds channel 1 off: the module is not powered"
     assert on.reason.startswith("the DIP switch holds channel 3 on: powered outside the sequence; enumerated at hub port 4")
-    assert on.cli is not None and on.serial == ring.emulation.serials[3]
+    assert on.cli is not None and on.serial == ring.emulator.serials[3]
     assert {s.slot for s in report.slots if s.ok} == {0, 2, 4, 5}
 
 
 def test_a_sequencer_that_does_not_answer_stops_the_bring_up_clearly(make_ring):
     ring = make_ring()
-    model_only(ring.emulation.sequencer, "a silent MCU that no watchdog resets")
-    ring.emulation.sequencer.inject("silent")
+    model_only(ring.emulator.sequencer, "a silent MCU that no watchdog resets")
+    ring.emulator.sequencer.inject("silent")
     with pytest.raises(BringUpError) as err:
         ring.boot()
     text = str(err.value)
@@ -235,15 +236,15 @@ def test_a_sequencer_that_does_not_answer_stops_the_bring_up_clearly(make_ring):
 
 def test_a_sequencer_that_is_not_there(make_ring):
     ring = make_ring()
-    ring.emulation.usb.ring_hub.hub.power[7] = False      # as if its port were dark from the start
-    ring.emulation.sequencer.usb_power(False)
+    ring.emulator.usb.ring_hub.hub.power[7] = False      # as if its port were dark from the start
+    ring.emulator.sequencer.usb_power(False)
     with pytest.raises(BringUpError, match="cannot open it"):
         ring.boot()
 
 
 def test_a_hung_module_is_retried_once_by_default(make_ring):
     ring = make_ring()
-    ring.emulation.fail_slot(3, "hang_after_boot", power_ons=1)
+    ring.emulator.fail_slot(3, "hang_after_boot", power_ons=1)
     report = ring.boot()
     s = report.slot(3)
     assert s.ok and s.attempts == 2
@@ -252,7 +253,7 @@ def test_a_hung_module_is_retried_once_by_default(make_ring):
 
 def test_a_module_that_hangs_after_boot_is_recovered_through_the_sequencer(make_ring):
     ring = make_ring()
-    ring.emulation.fail_slot(3, "hang_after_boot", power_ons=1)
+    ring.emulator.fail_slot(3, "hang_after_boot", power_ons=1)
     report = ring.boot(retries=0)
     assert report.slot(3).state == "no-answer"
     recovered = ring.recover(3)
@@ -266,22 +267,22 @@ def test_a_halted_module_is_recovered(make_ring):
     ring = make_ring()
     assert ring.boot().ok
     with ring.cli(0) as cli:
-        ring.emulation.fail_slot(0, "halt")
+        ring.emulator.fail_slot(0, "halt")
         with pytest.raises(FirmwareHalted):
             cli.version()
-    boots = ring.emulation.host.module(0).power_ons
+    boots = ring.emulator.host.module(0).power_ons
     assert ring.recover(0).ok
-    assert ring.emulation.host.module(0).power_ons == boots + 1       # it was really power-cycled
+    assert ring.emulator.host.module(0).power_ons == boots + 1       # it was really power-cycled
     with ring.cli(0) as cli:
         assert cli.version().platform
 
 
 def test_a_dip_held_module_is_recovered_through_hub_port_power(make_ring):
     ring = make_ring()
-    ring.emulation.set_dip(2, True)
+    ring.emulator.set_dip(2, True)
     enumerated(ring, 2)
     ring.boot()
-    ring.emulation.fail_slot(2, "halt")
+    ring.emulator.fail_slot(2, "halt")
     r = ring.recover(2)
     assert r.ok and r.reason == "power-cycled through the hub port 3 power"
     assert r.banner is not None                          # it really rebooted
@@ -290,16 +291,16 @@ def test_a_dip_held_module_is_recovered_through_hub_port_power(make_ring):
 
 def test_a_silent_sequencer_falls_back_to_hub_port_power(make_ring):
     ring = make_ring()
-    model_only(ring.emulation.sequencer, "a silent MCU that no watchdog resets")
+    model_only(ring.emulator.sequencer, "a silent MCU that no watchdog resets")
     assert ring.boot().ok
-    ring.emulation.sequencer.inject("silent")
+    ring.emulator.sequencer.inject("silent")
     assert ring.recover(5).reason == "power-cycled through the hub port 6 power"
 
 
 def test_without_per_port_switching_recovery_says_why_it_cannot(make_ring):
     ring = make_ring(hub_power_switching="ganged")
     assert ring.hub().power_switching == "ganged"
-    ring.emulation.set_dip(4, True)
+    ring.emulator.set_dip(4, True)
     enumerated(ring, 4)
     report = ring.boot()                                 # the bring-up itself needs no port power
     assert {s.slot for s in report.slots if s.ok} == {0, 1, 2, 3, 5}
@@ -315,9 +316,9 @@ def test_cutting_a_hub_port_powers_its_module_off_and_back(make_ring):
     assert ring.boot().ok
     hub = ring.hub()
     hub.set_port_power(2, False)
-    assert not ring.emulation.module_powered(1) and ring.discover().at_hub_port(2) is None
+    assert not ring.emulator.module_powered(1) and ring.discover().at_hub_port(2) is None
     hub.set_port_power(2, True, settle=False)
-    assert ring.emulation.module_powered(1)
+    assert ring.emulator.module_powered(1)
     wait_for(lambda: (found := ring.discover().at_hub_port(2)) is not None and found.complete, 5.0,
              "the module at hub port 2 again, both its ports")
 

@@ -29,8 +29,8 @@ SIMAVR_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr)
 SRCS    := $(wildcard src/*.c)
 OBJS    := $(SRCS:src/%.c=$(B)/obj/%.o)
 HEADERS := $(GEN)/protocol.h $(GEN)/pins.h $(GEN)/descriptors.h $(GEN)/version.h
-GEN_DEPS := gen_headers.py $(ROOT)/hil/sequencer/protocol.py $(ROOT)/hil/sequencer/emulator.py \
-            $(ROOT)/hil/usb/devices.py $(ROOT)/pcb_tools/board.py $(or $(BOARD),$(ROOT)/hil/boards/ring6.toml)
+GEN_DEPS := gen_headers.py $(ROOT)/hil/sequencer/protocol.py $(ROOT)/hil/sequencer/emulator/model.py \
+            $(ROOT)/hil/usb/emulator/devices.py $(ROOT)/hil/board.py $(or $(BOARD),$(ROOT)/hil/boards/ring6.toml)
 
 .PHONY: all flash fuses clean size
 all: $(B)/sequencer.hex $(B)/sequencer.eep $(B)/harness size

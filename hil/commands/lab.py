@@ -58,9 +58,9 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from hil.bringup import Rig
     from hil.lab.server import RigServer
     from hil.rig import load_rig
+    from hil.rigs import open_rig
     description = load_rig(args.rig)
     try:
         from hil.lab.layout import Layout
@@ -81,7 +81,7 @@ def run_serve(args: argparse.Namespace) -> int:
         finally:
             bench.close()
         return 0
-    with Rig.open(description) as rig:
+    with open_rig(description) as rig:
         server = RigServer(description, rig.devices, host=args.host, base_port=args.base_port).start()
         try:
             print(json.dumps({"rig": description.name, "serving": server.urls(), "robot": description.robot.host}),

@@ -9,7 +9,8 @@ true` plus the command's fields, or `"ok": false, "error": "...", "kind": "input
     {"cmd": "power", "slot": k, "on": true}           -> {"ok": true, "slot": k, "cli": ..., "data": ...}
     {"cmd": "ports"}                                   -> {"ok": true, "ports": [{"slot": k, "cli": ..., "data": ...}]}
     {"cmd": "ports", "slot": k}                        -> {"ok": true, "slot": k, "cli": ..., "data": ...}
-    {"cmd": "inject", "slot": k, "fault": F, "params": {...}}   -> {"ok": true}
+    {"cmd": "inject", "slot": k, "fault": F, "params": {...}}   -> {"ok": true, "injected": {name, where, params, t, ...}}
+    {"cmd": "clear", "slot": k}                        -> {"ok": true}      (every slot without "slot"; also fault "clear")
     {"cmd": "frames", "slot": k, "last": n}            -> {"ok": true, "frames": [{frame_number, last_byte_s, ...}]}
     {"cmd": "pose", "matrix": [[4x4]]}                 -> {"ok": true}      (a new static flange pose)
     {"cmd": "scene", "name": NAME, "t0": T}            -> {"ok": true}      (another named scene, its clock at t0)
@@ -36,7 +37,6 @@ import numpy as np
 
 from hil.board import load_board
 from hil.errors import HilError, InputError
-from hil.radar.emulator.faults import FAULTS
 from hil.radar.emulator.host import LocalModules
 from hil.radar.grammar import Firmware
 from hil.realtime import ThreadPolicy
@@ -276,10 +276,14 @@ def _execute(modules: LocalModules, request: dict[str, Any]) -> dict[str, Any]:
             return {"ok": True, **_ports(modules, _field(request, "slot", int))}
         return {"ok": True, "ports": [_ports(modules, s) for s in sorted(modules.modules)]}
     if cmd == "inject":
-        fault = _field(request, "fault", str)
-        if fault not in FAULTS:
-            raise InputError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
-        modules.inject(_field(request, "slot", int), fault, **_field(request, "params", dict, {}))
+        fault, slot = _field(request, "fault", str), _field(request, "slot", int)
+        if fault == "clear":
+            modules.clear(slot)
+            return {"ok": True}
+        injected = modules.module(slot).inject(fault, **_field(request, "params", dict, {}))
+        return {"ok": True, "injected": injected.as_dict()}
+    if cmd == "clear":
+        modules.clear(_field(request, "slot", int, None))
         return {"ok": True}
     if cmd == "frames":
         last = _field(request, "last", int, None)
@@ -301,4 +305,4 @@ def _execute(modules: LocalModules, request: dict[str, Any]) -> dict[str, Any]:
         return {"ok": True}
     if cmd == "quit":
         return {"ok": True, "quit": True}
-    raise InputError(f"unknown command {cmd!r}; known: power, ports, inject, frames, pose, scene, quit")
+    raise InputError(f"unknown command {cmd!r}; known: power, ports, inject, clear, frames, pose, scene, quit")

@@ -12,9 +12,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from hil.bringup import Rig
 from hil.errors import InputError
-from hil.rig import RigDescription, held_rig
+from hil.lab.place import held_rig
+from hil.rig import RigDescription
+from hil.rigs import open_rig
 
 
 def register(tree) -> None:
@@ -47,9 +48,9 @@ def _boot(args: argparse.Namespace, description: RigDescription) -> int:
     for k in args.fail_slot:
         if not 0 <= k < len(description.board.slots):
             raise InputError(f"--fail-slot {k}: the board has slots 0..{len(description.board.slots) - 1}")
-    with Rig.open(description) as rig:
+    with open_rig(description) as rig:
         for k in args.fail_slot:
-            rig.emulation.fail_slot(k, "dead", power_ons=None)
+            rig.emulator.fail_slot(k, "dead", power_ons=None)
         progress = None if args.json else (lambda r: print(r.line(), flush=True))
         report = rig.boot(retries=args.retries, on_slot=progress)
     if args.json:

@@ -23,10 +23,9 @@ import threading
 
 from serial.tools.list_ports_common import ListPortInfo
 
-from hil.bringup import RigDevices
 from hil.errors import InputError
 from hil.radar.emulator.host import LocalModules, ModuleHost
-from hil.rig import RigDescription
+from hil.rig import RigDescription, RigDevices
 from hil.scenes.catalog import make_scene
 from hil.sequencer.emulator.model import DEFAULT_SERIAL, SequencerEmulator
 from hil.usb.emulator import devices
@@ -113,7 +112,7 @@ class EmulatedRig:
     def fail_slot(self, slot: int, fault: str = "dead", **params: object) -> None:
         """A module fault through the module host (`dead`, `hang_after_boot`, `halt`, ...; see its faults)."""
         self._check_slot(slot)
-        self.host.inject(slot, fault, **params)
+        self.host.inject(fault, slot=slot, **params)
 
     def no_enumeration(self, slot: int, on: bool = True) -> None:
         """The module's CP2105 never enumerates (a broken bridge or cable): it powers up but the host sees nothing."""

@@ -3,7 +3,7 @@
 `EmulatedBench` is what a bench host of an emulated place runs (`hil lab serve RIG --world DIR`): the UR emulator,
 the six modules riding its arm (`FollowRobot`, frame log), the emulated rig around them and a `RigServer` serving
 it all, plus the `emulation` service the scenarios need and a real bench does not have: one JSON line per request
-on a connection, `{"cmd": "scene", "name", "t0"}`, `{"cmd": "inject", "slot", "fault", "params"}`,
+on a connection, `{"cmd": "scene", "name", "t0"}`, `{"cmd": "inject", "slot", "fault", "params"}` (answered with the `Injected` record), `{"cmd": "clear", "slot"}`,
 `{"cmd": "robot", "op", "args"}` (the UR emulator's requests), `{"cmd": "info"}` (where its logs are), each
 answered `{"ok": true, ...}` or `{"ok": false, "error"}`. The logs are files on the bench host: the judge reads
 them there, so this plays where the bench host's files are visible (CI's loopback lab).
@@ -21,15 +21,16 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from hil.bringup import Rig
 from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, DeviceDisconnected, InputError
+from hil.faults import Injected
 from hil.lab.layout import Layout
 from hil.lab.server import RigServer
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
 from hil.radar.port import DATA_BAUD, open_serial
 from hil.rig import RigDescription
+from hil.rigs import open_rig
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
@@ -91,7 +92,11 @@ class EmulatedBench:
             self.modules.set_scene(make_scene(str(request["name"]), t0=float(request["t0"])))
             return {"ok": True}
         if cmd == "inject":
-            self.modules.inject(int(request["slot"]), str(request["fault"]), **dict(request.get("params") or {}))
+            injected = self.modules.inject(str(request["fault"]), slot=int(request["slot"]),
+                                           **dict(request.get("params") or {}))
+            return {"ok": True, "injected": injected.as_dict()}
+        if cmd == "clear":
+            self.modules.clear(None if request.get("slot") is None else int(request["slot"]))
             return {"ok": True}
         if cmd == "robot":
             return {"ok": True, "answer": self.emulator.request(str(request["op"]), **dict(request.get("args") or {}))}
@@ -165,8 +170,11 @@ class RemoteModules:
         self.control.request("scene", name=scene.name, t0=scene.t0)
         self.scene = scene
 
-    def inject(self, slot: int, fault: str, **params: object) -> None:
-        self.control.request("inject", slot=slot, fault=fault, params=params)
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected:
+        return Injected.from_dict(self.control.request("inject", slot=slot, fault=name, params=params)["injected"])
+
+    def clear(self, slot: int | None = None) -> None:
+        self.control.request("clear", slot=slot)
 
     def close(self) -> None:
         """The bench's modules are the bench host's to stop."""
@@ -214,7 +222,7 @@ class PlaceWorld(World):
         self.say(f"robot link up to the place's robot {self.description.robot.host}")
 
     def _start_ring(self) -> None:
-        self.rig = Rig.open(self.description)
+        self.rig = open_rig(self.description)
         self.boot = self.rig.boot(on_slot=lambda r: self.say(r.line()))
         if not self.boot.ok:
             broken = "; ".join(s.line() for s in self.boot.slots if not s.ok)

@@ -7,7 +7,7 @@ each device is (see `hil.lab.export`): `slot<k>-cli` and `slot<k>-data` (Network
 the drivers open), `sequencer` and `ports` (NetworkService: the bench host's hidtcp and portlist servers), `robot`
 (NetworkService: the controller's address), optionally `can`, `hub-port<k>` (USBPowerPort) and, on an emulated
 place, `emulation` (the scene and faults, `hil.lab.emulated_bench`). The rig description
-built here is the rig file's with those locations, and `remote` set, so `Rig.open` reaches the devices through the
+built here is the rig file's with those locations, and `remote` set, so `hil.rigs.open_rig` reaches the devices through the
 place instead of the host's own.
 
 `held_place(spec)` acquires the place (waiting up to the spec's `wait` while someone else holds it), yields the rig
@@ -26,19 +26,12 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from hil.bringup import RigDevices
 from hil.errors import BringUpError, InputError
-from hil.lab.spec import PlaceSpec, parse_place
-from hil.rig import (
-    RIGS_DIR,
-    RadarPorts,
-    RigDescription,
-    RobotResource,
-    SequencerResource,
-    load_rig,
-)
+from hil.lab.spec import PlaceSpec, is_place, parse_place
+from hil.rig import RIGS_DIR, RadarPorts, RigDescription, RigDevices, RobotResource, SequencerResource, load_rig
 
 CONNECT_TIMEOUT_S = 5.0
 CALL_TIMEOUT_S = 10.0
@@ -366,3 +359,14 @@ class HeldPlace:
 
 
 Opener = Callable[[str], RigDescription]
+
+
+@contextmanager
+def held_rig(spec: str | Path | None) -> Iterator[RigDescription]:
+    """The rig `--rig` names for as long as a command runs: a rig file, or a labgrid place (`labgrid://HOST:PORT/
+    PLACE`, `place:NAME`; `hil.lab.spec`) acquired for the duration and released after, also on failure or Ctrl-C."""
+    if is_place(spec):
+        with held_place(str(spec)) as rig:
+            yield rig
+    else:
+        yield load_rig(spec)

@@ -4,7 +4,7 @@
 CLI and data port over RFC 2217 (`hil.lab.rfc2217`; a connection opens whatever port the slot has at that moment,
 found by its USB location as bring-up finds it, and is refused while the module is off), the sequencer's raw HID
 (`hil.lab.hidtcp`) and the host's serial ports with their locations (`hil.lab.portlist`). The devices are the
-bench host's own (`hil.bringup.bench_devices`) or an emulated rig's (`EmulatedRig.devices`): the server never asks
+bench host's own (`hil.rigs.bench_devices`) or an emulated rig's (`EmulatedRig.devices`): the server never asks
 which. The labgrid exporter then exports these ports as NetworkSerialPort and NetworkService resources
 (`hil.lab.export`), so the coordinator can hand the rig to whoever acquires its place.
 """
@@ -17,13 +17,12 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from hil.bringup import RigDevices
 from hil.errors import InputError
 from hil.lab.hidtcp import serve_hid
 from hil.lab.layout import Layout
 from hil.lab.portlist import serve_ports
 from hil.lab.rfc2217 import Rfc2217Port
-from hil.rig import RigDescription
+from hil.rig import RigDescription, RigDevices
 from hil.usb.discovery import discover
 
 

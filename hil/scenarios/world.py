@@ -208,7 +208,7 @@ class World:
             wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, self.series),
             frame_log_path=self.frame_log, realtime=self.config.realtime.emulators)
         emulated = EmulatedRig(self.description, host=self.modules)
-        self.rig = Rig(self.description, emulated.devices, emulation=emulated)
+        self.rig = Rig(self.description, emulated.devices, emulator=emulated)
         self.boot = self.rig.boot(on_slot=lambda r: self.say(r.line()))
         if not self.boot.ok:
             broken = "; ".join(s.line() for s in self.boot.slots if not s.ok)
@@ -295,8 +295,7 @@ class World:
 
     def _idle(self) -> None:
         assert self.modules is not None
-        for slot in self.board.slots:
-            self.modules.inject(slot.index, "clear")
+        self.modules.clear()
         self.modules.set_scene(make_scene(IDLE_SCENE))
         if self._can_faulted and self.emulator is not None and self.safety_io is not None:
             self.emulator.can_clear()       # an unplugged adapter plugged back in: the channel reopens its port
@@ -345,7 +344,7 @@ class World:
             getattr(self.path, fault.name)(**fault.params)
         elif fault.target == "radar":
             for slot in fault.slots:
-                self.modules.inject(slot, fault.name, **fault.params)
+                self.modules.inject(fault.name, slot=slot, **fault.params)
         elif fault.target == "can":
             if self.safety_io is None:
                 raise HilError(f"{fault.describe()} needs the CAN stop channel (this world runs "

@@ -8,7 +8,7 @@ import pytest
 from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
 
 from fixtures.waits import wait_for
-from hil.can.emulator.network import CanWorld
+from hil.can.emulator.network import CanNetwork
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
 
@@ -46,7 +46,7 @@ def resource() -> CanResource:
 def cell(tmp_path, resource):
     """(world, channel, outputs): the channel brought up and demanding RUN."""
     outputs = Outputs()
-    world = CanWorld(resource.params, on_outputs=outputs, log_path=tmp_path / "can.log")
+    world = CanNetwork(resource.params, on_outputs=outputs, log_path=tmp_path / "can.log")
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:
         channel.bring_up(timeout_s=10.0)

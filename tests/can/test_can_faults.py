@@ -102,9 +102,9 @@ def test_a_module_configured_for_its_reset_input_ignores_the_reset_request(resou
     from can_cell import SDO_TIMEOUT_S
 
     from hil.can.emulator.module import RESET_BY_INPUT
-    from hil.can.emulator.network import CanWorld
+    from hil.can.emulator.network import CanNetwork
     from hil.can.host import SafetyChannel, open_bus
-    world = CanWorld(resource.params, reset_source=RESET_BY_INPUT)
+    world = CanNetwork(resource.params, reset_source=RESET_BY_INPUT)
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S)
     try:
         channel.check_module()

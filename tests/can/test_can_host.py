@@ -15,7 +15,7 @@ from fixtures.waits import wait_for
 from hil.can.eds import DEFAULT_EDS, load_module_od
 from hil.can.emulator.bus import EmulatedBus
 from hil.can.emulator.module import SafetyModule
-from hil.can.emulator.network import CanWorld
+from hil.can.emulator.network import CanNetwork
 from hil.can.emulator.slcan import SlcanAdapter, wait_closed
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
@@ -149,7 +149,7 @@ def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path,
     """Pulled out, the adapter's port vanishes and the module latches its safe state; plugged back in (a new pty
     behind the same link, as udev's by-id link), the channel opens it again, and only the host's reset releases the
     module."""
-    world = CanWorld(resource.params, link_path=tmp_path / "usb-slcan")
+    world = CanNetwork(resource.params, link_path=tmp_path / "usb-slcan")
     first = world.adapter.path
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
                             reopen=lambda: open_bus(resource, world.channel))

@@ -82,7 +82,10 @@ def test_control_commands_drive_power_faults_and_the_frame_log():
                 FrameReader(powered["data"]) as reader:
             cli.configure(RING_CFG)
             reader.get(10.0)
-            assert ask(cmd="inject", slot=4, fault="stall", params={"seconds": 0.1}) == {"ok": True}
+            injected = ask(cmd="inject", slot=4, fault="stall", params={"seconds": 0.1})
+            assert injected["ok"] and injected["injected"]["name"] == "stall"
+            assert injected["injected"]["params"] == {"seconds": 0.1} and injected["injected"]["where"] == "radar module 4"
+            assert ask(cmd="clear", slot=4) == {"ok": True}
             # a frame is logged once its last byte is written: the reader may have it first
             frames = wait_for(lambda: ask(cmd="frames", slot=4, last=1)["frames"], TIMEOUT_S, "the frame log")
             assert len(frames) == 1 and frames[0]["slot"] == 4 and frames[0]["last_byte_s"] > 0

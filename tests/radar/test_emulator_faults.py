@@ -10,6 +10,7 @@ import serial
 
 from hil.board import PROFILES_DIR
 from hil.errors import DeviceDisconnected, DeviceTimeout, FirmwareHalted, InputError
+from hil.faults import FaultRegistry
 from hil.radar.console import RadarCli
 from hil.radar.emulator.faults import FAULTS, FaultState
 from hil.radar.reader import FrameReader
@@ -185,7 +186,7 @@ def test_a_module_that_hangs_after_boot_banners_then_stays_silent(emulated_radar
         with RadarCli(emulator.ports()[0], timeout_s=0.5) as cli:
             with pytest.raises(DeviceTimeout):
                 cli.sync()
-    emulator.inject("clear")
+    emulator.clear()
     emulator.set_power(False)
     emulator.set_power(True)
     assert emulator.wait_booted(TIMEOUT_S)
@@ -211,8 +212,8 @@ def test_bad_faults_are_input_errors(emulated_radar, fault, params, match):
 
 
 def test_every_documented_fault_is_known():
-    state = FaultState()
+    faults = FaultRegistry("radar", FaultState().handlers())
     for fault in FAULTS:
         if fault not in ("disconnect", "halt"):
             params = {"stall": {"seconds": 0.1}, "drop_bytes": {"count": 1}, "slow_cli": {"seconds": 0.0}}.get(fault, {})
-            state.inject(fault, params)
+            assert faults.inject(fault, **params).name == fault

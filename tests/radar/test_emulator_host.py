@@ -114,11 +114,11 @@ def test_a_child_process_hosts_the_same_modules(tmp_path):
             # a frame is logged once its last byte is written: the reader can have it before the log does
             wait_for(lambda: len(host.sent_frames(0)) >= len(frames), TIMEOUT_S, "the log to hold the frames read")
             sent = host.sent_frames(0)
-            host.inject(0, "halt", line=77)
+            host.inject("halt", slot=0, line=77)
             with pytest.raises(FirmwareHalted, match="line 77"):
                 cli.command("queryDemoStatus")
         with pytest.raises(InputError, match="unknown fault"):
-            host.inject(0, "explode")
+            host.inject("explode", slot=0)
         with pytest.raises(InputError, match="no emulated module in slot 4"):
             host.set_power(4, True)
         host.set_power(0, False)

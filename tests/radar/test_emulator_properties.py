@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from hil.commands.radar_emulate import _execute
 from hil.errors import HilError, InputError
+from hil.faults import FaultRegistry
 from hil.radar.emulator.faults import FAULTS, FaultState
 from hil.radar.emulator.host import LocalModules
 from hil.scenes.catalog import make_scene
@@ -83,9 +84,9 @@ def test_random_control_commands_are_answered_or_refused(unpaced, request):
        st.dictionaries(st.sampled_from(["seconds", "count", "rate", "bytes", "frames", "keep_fraction",
                                         "power_ons", "junk"]), json_values, max_size=3))
 def test_random_faults_are_taken_or_refused_with_an_input_error(fault, params):
-    state = FaultState()
+    faults = FaultRegistry("radar", FaultState().handlers())
     try:
-        state.inject(fault, params)
+        faults.inject(fault, **params)
     except InputError:
         return
     assert fault in FAULTS

@@ -70,7 +70,7 @@ def test_power_good_timeout_trips_the_switch_and_latches_the_fault():
         s = wait_for(lambda: (s := mcu.snapshot()).fault(2) is not p.Fault.NONE and s, 5.0, "channel 2's fault")
         assert not s.powered(2) and s.fault(2) is p.Fault.POWER_GOOD_TIMEOUT
         assert mcu.wait_idle() and edges == [(2, True), (2, False)]
-        mcu.clear_faults()
+        mcu.clear()
         exchange(dev, p.encode_request(p.Request(p.Command.POWER_ON, 2, p.channel_args(2))))
         s = wait_for(lambda: (s := mcu.snapshot()).power_good(2) and s, 5.0, "channel 2's power-good")
         assert s.powered(2) and s.fault(2) is p.Fault.NONE    # switching on clears the latch

@@ -146,7 +146,7 @@ def test_power_good_that_never_comes_trips_the_channel_at_the_timeout(fw, driver
     assert abs((t_off - t_on) * 1000 - p.POWER_GOOD_TIMEOUT_MS) <= 2.0, (t_off - t_on)
     s = driver.status()
     assert s.fault(3) is p.Fault.POWER_GOOD_TIMEOUT and not s.powered(3)
-    fw.clear_faults()
+    fw.clear()
     assert driver.power_on(3).fault(3) is p.Fault.NONE               # switching on again clears the latch
 
 

@@ -1,6 +1,7 @@
 """Fault injection on the emulated safety channel: IEC 61784-3's communication errors, and the cell's own.
 
-`inject(world, name)` starts one fault on a running `CanWorld` and returns what it did; `FAULTS` lists the names.
+`can_faults(network)` is the registry (`hil.faults`) of a running network's faults, one handler each; `FAULTS` lists
+the names.
 Each is made where it happens in a real cell: in the bus (a tap on the wire), in the adapter, in the module, or by
 a rogue node on the bus.
 
@@ -22,18 +23,39 @@ a rogue node on the bus.
 from __future__ import annotations
 
 import threading
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from functools import partial
+from typing import Any, Protocol
 
 import can
 
-from hil.can.emulator.bus import Verdict
+from hil.can.emulator.bus import EmulatedBus, Verdict
+from hil.can.params import ChannelParams
 from hil.can.srdo import Demand, State, pair
+from hil.faults import FaultRegistry
 
-if TYPE_CHECKING:
-    from hil.can.emulator.network import CanWorld
 
-FAULTS = ("corruption", "repetition", "sequence", "loss", "delay", "insertion", "masquerade", "addressing",
-          "bus_off", "adapter_unplugged", "module_reset")
+class Network(Protocol):
+    """What the faults reach of a running network: where each one happens in a real cell."""
+
+    @property
+    def params(self) -> ChannelParams: ...
+
+    @property
+    def bus(self) -> EmulatedBus: ...
+
+    @property
+    def recorder_tap(self) -> DemandRecorder: ...
+
+    @property
+    def rogue(self) -> can.BusABC: ...         # a node of the network's own, on the same bus
+
+    @property
+    def host_port(self) -> str: ...            # the bus port name of the host's adapter
+
+    def unplug(self) -> None: ...
+
+    def reset_module(self) -> None: ...
 
 
 class DemandRecorder:
@@ -61,90 +83,128 @@ def _message(cob_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False)
 
 
-def inject(world: CanWorld, name: str, **args: Any) -> dict[str, Any]:
-    """Start fault `name` (see the table); ValueError for an unknown name."""
-    p = world.params
-    cob1, cob2 = p.demand_cob_ids
-    demand_ids = {cob1, cob2}
-    bus = world.bus
-    host = world.adapter.port_name
-    if name == "corruption":
-        state = {"n": 0}
+def _demand_tap(net: Network, verdict: Callable[[can.Message], Verdict | None]) -> None:
+    """A tap applying `verdict` to the host's demand frames only."""
+    ids, host = set(net.params.demand_cob_ids), net.host_port
 
-        def corrupt(msg: can.Message, source: str) -> Verdict | None:
-            if source != host or msg.arbitration_id != cob2 or state["n"] >= 2:
-                return None
-            state["n"] += 1
-            if state["n"] == 1:
-                return Verdict(error=True)
-            data = bytearray(msg.data)
-            data[0] ^= 0x01
-            return Verdict(deliver=[_message(msg.arbitration_id, bytes(data))])
-        bus.add_tap(corrupt)
-        return {"error_frames": 1, "undetected": 1}
-    if name == "repetition":
-        stuck: dict[int, can.Message] = {}
+    def tap(msg: can.Message, source: str) -> Verdict | None:
+        return verdict(msg) if source == host and msg.arbitration_id in ids else None
+    net.bus.add_tap(tap)
 
-        def repeat(msg: can.Message, source: str) -> Verdict | None:
-            if source != host or msg.arbitration_id not in demand_ids:
-                return None
-            if len(stuck) < 2:
-                stuck.setdefault(msg.arbitration_id, msg)
-                return None
-            return Verdict(deliver=[stuck[msg.arbitration_id]])
-        bus.add_tap(repeat)
-        return {}
-    if name == "sequence":
-        held: list[can.Message] = []
-        done = {"v": False}
 
-        def reorder(msg: can.Message, source: str) -> Verdict | None:
-            if done["v"] or source != host or msg.arbitration_id not in demand_ids:
-                return None
-            if not held and msg.arbitration_id != cob1:
-                return None                   # start with a whole pair
-            if len(held) < 2:
-                held.append(msg)
-                return Verdict(deliver=[])
-            if msg.arbitration_id == cob2:
-                done["v"] = True
-                return Verdict(deliver=[msg, *held])
+def corruption(net: Network) -> dict[str, Any]:
+    """A bit error the CRC catches (an error frame, the frame resent), then one bit flip it misses."""
+    cob2, n = net.params.demand_cob_ids[1], [0]
+
+    def corrupt(msg: can.Message) -> Verdict | None:
+        if msg.arbitration_id != cob2 or n[0] >= 2:
             return None
-        bus.add_tap(reorder)
-        return {}
-    if name == "loss":
-        bus.add_tap(lambda msg, source: Verdict(deliver=[]) if source == host and msg.arbitration_id in demand_ids
-                    else None)
-        return {}
-    if name == "delay":
-        delay_s = float(args.get("delay_s", 3 * p.sct_ms / 1000.0))
-        bus.add_tap(lambda msg, source: Verdict(delay_s=delay_s) if source == host and msg.arbitration_id in
-                    demand_ids else None)
-        return {"delay_s": delay_s}
-    if name == "insertion":
-        stale = world.recorder_tap.oldest()
-        if stale is None:
-            raise ValueError("insertion needs a demand pair seen on the bus first")
-        for cob_id, data in pair(p.demand_cob_ids, stale):
-            world.rogue.send(_message(cob_id, data))
-        return {"counter": stale[1]}
-    if name in ("masquerade", "addressing"):
-        last = world.recorder_tap.pairs[-1] if world.recorder_tap.pairs else bytes(5)
-        counter = (last[1] + 1) & 0xFF
-        if name == "masquerade":
-            demand = Demand(State.RUN, counter, p.module_node_id, (p.host_address + 1) & 0xFF)
-        else:
-            demand = Demand(State.RUN, counter, (p.module_node_id % 127) + 1, p.host_address)
-        for cob_id, data in pair(p.demand_cob_ids, demand.payload()):
-            world.rogue.send(_message(cob_id, data))
-        return {"payload": demand.payload().hex()}
-    if name == "bus_off":
-        bus.add_tap(lambda msg, source: Verdict(error=True) if source == host else None)
-        return {}
-    if name == "adapter_unplugged":
-        world.unplug()
-        return {}
-    if name == "module_reset":
-        world.module.power_cycle()
-        return {}
-    raise ValueError(f"unknown CAN fault {name!r}: expected one of {', '.join(FAULTS)}")
+        n[0] += 1
+        if n[0] == 1:
+            return Verdict(error=True)
+        data = bytearray(msg.data)
+        data[0] ^= 0x01
+        return Verdict(deliver=[_message(msg.arbitration_id, bytes(data))])
+    _demand_tap(net, corrupt)
+    return {"error_frames": 1, "undetected": 1}
+
+
+def repetition(net: Network) -> dict[str, Any]:
+    """A stuck producer: the first demand pair seen is delivered in place of every later one."""
+    stuck: dict[int, can.Message] = {}
+
+    def repeat(msg: can.Message) -> Verdict | None:
+        if len(stuck) < 2:
+            stuck.setdefault(msg.arbitration_id, msg)
+            return None
+        return Verdict(deliver=[stuck[msg.arbitration_id]])
+    _demand_tap(net, repeat)
+    return {}
+
+
+def sequence(net: Network) -> dict[str, Any]:
+    """One whole demand pair held back and delivered after the next one."""
+    cob1, cob2 = net.params.demand_cob_ids
+    held: list[can.Message] = []
+    done = [False]
+
+    def reorder(msg: can.Message) -> Verdict | None:
+        if done[0] or (not held and msg.arbitration_id != cob1):    # start with a whole pair
+            return None
+        if len(held) < 2:
+            held.append(msg)
+            return Verdict(deliver=[])
+        if msg.arbitration_id == cob2:
+            done[0] = True
+            return Verdict(deliver=[msg, *held])
+        return None
+    _demand_tap(net, reorder)
+    return {}
+
+
+def loss(net: Network) -> dict[str, Any]:
+    _demand_tap(net, lambda msg: Verdict(deliver=[]))
+    return {}
+
+
+def delay(net: Network, delay_s: float | None = None) -> dict[str, Any]:
+    """Demand frames held for `delay_s` (default 3 SCT), as a gateway's queue would."""
+    held_s = 3 * net.params.sct_ms / 1000.0 if delay_s is None else float(delay_s)
+    _demand_tap(net, lambda msg: Verdict(delay_s=held_s))
+    return {"delay_s": held_s}
+
+
+def insertion(net: Network) -> dict[str, Any]:
+    """A stale demand pair, recorded earlier on the wire, sent again by a rogue node."""
+    stale = net.recorder_tap.oldest()
+    if stale is None:
+        raise ValueError("insertion needs a demand pair seen on the bus first")
+    for cob_id, data in pair(net.params.demand_cob_ids, stale):
+        net.rogue.send(_message(cob_id, data))
+    return {"counter": stale[1]}
+
+
+def _rogue_demand(net: Network, destination: int, source: int) -> dict[str, Any]:
+    """A well-formed RUN demand with the next counter, from `source` to `destination`, sent by the rogue node."""
+    p, pairs = net.params, net.recorder_tap.pairs
+    counter = ((pairs[-1] if pairs else bytes(5))[1] + 1) & 0xFF
+    demand = Demand(State.RUN, counter, destination, source)
+    for cob_id, data in pair(p.demand_cob_ids, demand.payload()):
+        net.rogue.send(_message(cob_id, data))
+    return {"payload": demand.payload().hex()}
+
+
+def masquerade(net: Network) -> dict[str, Any]:
+    return _rogue_demand(net, net.params.module_node_id, (net.params.host_address + 1) & 0xFF)
+
+
+def addressing(net: Network) -> dict[str, Any]:
+    return _rogue_demand(net, (net.params.module_node_id % 127) + 1, net.params.host_address)
+
+
+def bus_off(net: Network) -> dict[str, Any]:
+    """Every frame of the host's adapter fails, so its error counter passes 255."""
+    host = net.host_port
+    net.bus.add_tap(lambda msg, source: Verdict(error=True) if source == host else None)
+    return {}
+
+
+def adapter_unplugged(net: Network) -> dict[str, Any]:
+    net.unplug()
+    return {}
+
+
+def module_reset(net: Network) -> dict[str, Any]:
+    net.reset_module()
+    return {}
+
+
+_HANDLERS: dict[str, Callable[..., dict[str, Any]]] = {
+    f.__name__: f for f in (corruption, repetition, sequence, loss, delay, insertion, masquerade, addressing,
+                            bus_off, adapter_unplugged, module_reset)}
+FAULTS = tuple(_HANDLERS)
+
+
+def can_faults(net: Network) -> FaultRegistry:
+    """The registry of `net`'s faults, each handler bound to it."""
+    return FaultRegistry("CAN network", {name: partial(f, net) for name, f in _HANDLERS.items()})

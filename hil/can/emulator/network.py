@@ -1,6 +1,6 @@
 """The emulated CAN side of a cell: bus, USB-CAN adapter on a pty, safety I/O module, a rogue node and a recorder.
 
-`CanWorld(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
+`CanNetwork(params, on_outputs=..., log_path=...)` starts them; `channel` is the adapter's pty for the host's
 python-can `slcan` bus; `on_outputs(outputs, t)` is the module's wiring (the robot's safety inputs);
 `inject(name)` starts a fault (`hil.can.emulator.faults`) and returns when (`t`, time.monotonic(), comparable across
 processes on one host); `clear()` lifts the faults on the bus, plugs an unplugged adapter back in and takes the
@@ -14,28 +14,28 @@ plugged back in (a new pty), as udev's `/dev/serial/by-id/` link follows a real 
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hil.can.emulator import faults
-from hil.can.emulator.bus import EmulatedBus
+from hil.can.emulator.bus import EmulatedBus, Tap
+from hil.can.emulator.faults import DemandRecorder, can_faults
 from hil.can.emulator.module import RESET_BY_SRDO, SafetyModule
 from hil.can.emulator.slcan import SlcanAdapter
 from hil.can.params import ChannelParams
 from hil.can.records import CanRecorder
 from hil.can.srdo import Outputs
+from hil.faults import Injected
 
 
-class CanWorld:
+class CanNetwork:
     def __init__(self, params: ChannelParams | None = None, *,
                  on_outputs: Callable[[Outputs, float], None] | None = None, log_path: str | Path | None = None,
                  eds: str | Path | None = None, reset_source: int = RESET_BY_SRDO,
                  link_path: str | Path | None = None) -> None:
         self.params = params or ChannelParams()
         self.bus = EmulatedBus(self.params.bitrate)
-        self.recorder_tap = faults.DemandRecorder(self.params.demand_cob_ids)
+        self.recorder_tap = DemandRecorder(self.params.demand_cob_ids)
         self.bus.add_tap(self.recorder_tap)
         self.recorder = CanRecorder(self.bus.attach("recorder"), log_path) if log_path else None
         self.module = SafetyModule(self.bus.attach("module"), self.params, eds=eds, on_outputs=on_outputs,
@@ -45,7 +45,8 @@ class CanWorld:
         self._link()
         self.rogue = self.bus.attach("rogue")
         self.injected: list[str] = []
-        self._fault_taps: list[Any] = []
+        self._fault_taps: list[Tap] = []
+        self.faults = can_faults(self)
 
     @property
     def channel(self) -> str:
@@ -72,15 +73,22 @@ class CanWorld:
         self.adapter = SlcanAdapter(self.bus, old.port_name, serial=old.serial, version=old.version)
         self._link()
 
-    def inject(self, name: str, **args: Any) -> dict[str, Any]:
-        t = time.monotonic()
+    @property
+    def host_port(self) -> str:
+        return self.adapter.port_name
+
+    def reset_module(self) -> None:
+        self.module.power_cycle()
+
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        """Start fault `name` (`hil.can.emulator.faults`); `Injected.t` is when, comparable across processes."""
         before = list(self.bus.taps)
-        result = faults.inject(self, name, **args)
+        injected = self.faults.inject(name, **params)
         self._fault_taps += [tap for tap in self.bus.taps if tap not in before]
         self.injected.append(name)
-        return {**result, "t": t}
+        return injected
 
-    def clear(self) -> dict[str, Any]:
+    def clear(self) -> None:
         """Lift every fault on the bus, plug the adapter back in and recover its controller from bus-off; the module
         keeps its latch (the host's reset clears it)."""
         for tap in self._fault_taps:
@@ -91,7 +99,6 @@ class CanWorld:
         else:
             self.replug()
         self.injected.clear()
-        return self.state()
 
     def state(self) -> dict[str, Any]:
         m = self.module

@@ -17,10 +17,10 @@
 |                   |                                              | banner or answer                                     |
 | `hang_after_boot` | `power_ons` (int, 1; null: until cleared)    | the next power-on(s) print the banner, then never    |
 |                   |                                              | answer                                               |
-| `clear`           | -                                            | every lasting fault above is lifted                  |
 
-`FaultState` holds what was injected and is consulted by the ports; `disconnect` and `halt` act on the module at
-once and are carried out by `RadarEmulator.inject`. Unknown names and bad parameters raise `InputError`.
+`clear()` lifts every lasting fault above. `FaultState` holds what was injected and is consulted by the ports, one
+method per fault; `disconnect` and `halt` act on the module at once and are `RadarEmulator`'s. Both go in the
+module's registry (`hil.faults`): unknown names and bad parameters raise `InputError`.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,45 +36,21 @@ import numpy as np
 from hil.errors import InputError
 from hil.radar.frames import MAGIC
 
-FAULTS = ("stall", "drop_bytes", "garbage", "truncate", "disconnect", "halt", "slow_cli", "dead",
-          "hang_after_boot", "clear")
-_PARAMS = {
-    "stall": {"seconds"},
-    "drop_bytes": {"count", "rate"},
-    "garbage": {"bytes"},
-    "truncate": {"frames", "keep_fraction"},
-    "disconnect": set(),
-    "halt": {"file", "line"},
-    "slow_cli": {"seconds"},
-    "dead": {"power_ons"},
-    "hang_after_boot": {"power_ons"},
-    "clear": set(),
-}
+FAULTS = ("stall", "drop_bytes", "garbage", "truncate", "disconnect", "halt", "slow_cli", "dead", "hang_after_boot")
 
 
-def check_fault(fault: str, params: dict[str, object]) -> None:
-    """Raise `InputError` unless `fault` is a known name and `params` are its parameters."""
-    if fault not in _PARAMS:
-        raise InputError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
-    extra = set(params) - _PARAMS[fault]
-    if extra:
-        allowed = ", ".join(sorted(_PARAMS[fault])) or "none"
-        raise InputError(f"fault {fault!r} takes no parameter {', '.join(sorted(extra))} (parameters: {allowed})")
-
-
-def _number(params: dict[str, object], key: str, default: float | None, lo: float, hi: float = math.inf,
-            *, integer: bool = False, nullable: bool = False) -> float | None:
-    """`params[key]` checked to be a number in lo..hi (`default` when absent; None allowed only if `nullable`)."""
-    if key not in params:
-        return default
-    value = params[key]
-    if value is None and nullable:
-        return None
-    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok_type or not lo <= value <= hi:
+def _checked(key: str, value: object, lo: float, hi: float = math.inf, *, integer: bool = False) -> float:
+    """A fault parameter checked to be a number (an integer if `integer`) in lo..hi."""
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int))
+            or not lo <= value <= hi):
         kind = "an integer" if integer else "a number"
         raise InputError(f"fault parameter {key}={value!r} must be {kind} in {lo:g}..{hi:g}")
-    return value
+    return float(value)
+
+
+def _count(power_ons: int | None) -> int | None:
+    """How many power-ons a boot fault lasts: a positive count, or None for every one until cleared."""
+    return None if power_ons is None else int(_checked("power_ons", power_ons, 1, 1 << 20, integer=True))
 
 
 @dataclass
@@ -91,43 +68,53 @@ class FaultState:
     hang_power_ons: int | None = 0     # power-ons still to hang after the banner (None: every one)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
-    def inject(self, fault: str, params: dict[str, object]) -> None:
-        """Record a fault that the ports carry out (`disconnect` and `halt` are the module's to do)."""
-        check_fault(fault, params)
+    def stall(self, seconds: float) -> None:
+        until = time.monotonic() + _checked("seconds", seconds, 0.0, 3600.0)
         with self._lock:
-            if fault == "stall":
-                seconds = _number(params, "seconds", None, 0.0, 3600.0)
-                if seconds is None:
-                    raise InputError("fault 'stall' needs seconds")
-                self.stall_until = max(self.stall_until, time.monotonic() + seconds)
-            elif fault == "drop_bytes":
-                if ("count" in params) == ("rate" in params):
-                    raise InputError("fault 'drop_bytes' needs exactly one of count or rate")
-                if "count" in params:
-                    self.drop_count += int(_number(params, "count", None, 0, 1 << 30, integer=True))
-                else:
-                    self.drop_rate = float(_number(params, "rate", None, 0.0, 1.0))
-            elif fault == "garbage":
-                self.garbage_bytes += int(_number(params, "bytes", 64, 1, 1 << 20, integer=True))
-            elif fault == "truncate":
-                self.truncate_frames += int(_number(params, "frames", 1, 1, 1 << 20, integer=True))
-                self.keep_fraction = float(_number(params, "keep_fraction", 0.5, 0.0, 0.999))
-            elif fault == "slow_cli":
-                seconds = _number(params, "seconds", None, 0.0, 3600.0)
-                if seconds is None:
-                    raise InputError("fault 'slow_cli' needs seconds")
-                self.slow_cli_s = float(seconds)
-            elif fault in ("dead", "hang_after_boot"):
-                count = _number(params, "power_ons", 1, 1, 1 << 20, integer=True, nullable=True)
-                if fault == "dead":
-                    self.dead_power_ons = None if count is None else int(count)
-                else:
-                    self.hang_power_ons = None if count is None else int(count)
-            elif fault == "clear":
-                self.stall_until = 0.0
-                self.drop_count, self.drop_rate, self.garbage_bytes, self.truncate_frames = 0, 0.0, 0, 0
-                self.slow_cli_s = 0.0
-                self.dead_power_ons = self.hang_power_ons = 0
+            self.stall_until = max(self.stall_until, until)
+
+    def drop_bytes(self, count: int | None = None, rate: float | None = None) -> None:
+        if (count is None) == (rate is None):
+            raise InputError("fault 'drop_bytes' needs exactly one of count or rate")
+        with self._lock:
+            if count is not None:
+                self.drop_count += int(_checked("count", count, 0, 1 << 30, integer=True))
+            else:
+                self.drop_rate = _checked("rate", rate, 0.0, 1.0)
+
+    def garbage(self, bytes: int = 64) -> None:
+        n = int(_checked("bytes", bytes, 1, 1 << 20, integer=True))
+        with self._lock:
+            self.garbage_bytes += n
+
+    def truncate(self, frames: int = 1, keep_fraction: float = 0.5) -> None:
+        n = int(_checked("frames", frames, 1, 1 << 20, integer=True))
+        keep = _checked("keep_fraction", keep_fraction, 0.0, 0.999)
+        with self._lock:
+            self.truncate_frames += n
+            self.keep_fraction = keep
+
+    def slow_cli(self, seconds: float) -> None:
+        self.slow_cli_s = _checked("seconds", seconds, 0.0, 3600.0)
+
+    def dead(self, power_ons: int | None = 1) -> None:
+        self.dead_power_ons = _count(power_ons)
+
+    def hang_after_boot(self, power_ons: int | None = 1) -> None:
+        self.hang_power_ons = _count(power_ons)
+
+    def clear(self) -> None:
+        with self._lock:
+            self.stall_until = 0.0
+            self.drop_count, self.drop_rate, self.garbage_bytes, self.truncate_frames = 0, 0.0, 0, 0
+            self.slow_cli_s = 0.0
+            self.dead_power_ons = self.hang_power_ons = 0
+
+    def handlers(self) -> dict[str, Callable[..., None]]:
+        """The faults the ports carry out, by name (the module adds `disconnect` and `halt`)."""
+        return {"stall": self.stall, "drop_bytes": self.drop_bytes, "garbage": self.garbage,
+                "truncate": self.truncate, "slow_cli": self.slow_cli, "dead": self.dead,
+                "hang_after_boot": self.hang_after_boot}
 
     def stalled(self, now: float | None = None) -> bool:
         return (time.monotonic() if now is None else now) < self.stall_until

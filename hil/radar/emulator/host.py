@@ -2,7 +2,8 @@
 
 `ModuleHost` is what the emulated boot sequencer switches: `set_power(slot, on)` (on: a fresh pty pair and the banner
 after `boot_delay_s`; off: the ptys close), `ports(slot)` (the (cli, data) pty paths while powered, else None),
-`inject(slot, fault, **params)` (names and parameters in `faults`) and `close()`. `LocalModules` runs the modules
+`inject(name, slot=k, **params)` and `clear(slot)` (the fault protocol of `hil.faults`; names and parameters in
+`faults`) and `close()`. `LocalModules` runs the modules
 as threads here. `ModuleProcess` runs the same modules in a child process (`hil emulate radar --control`), so six
 streaming modules never compete with the caller for its interpreter lock; it speaks JSON lines with the child over
 its stdin and stdout (one command, one answer; the protocol is in `hil.commands.radar_emulate`). Both agree on the
@@ -21,12 +22,13 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from hil.board import Board, load_board
 from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
+from hil.faults import Injected
 from hil.radar.emulator.framelog import FrameLog, JsonLinesSink, SentFrame
 from hil.radar.emulator.module import RadarEmulator
 from hil.radar.emulator.replay import recording
@@ -57,7 +59,8 @@ class ModuleHost(Protocol):
 
     def set_power(self, slot: int, on: bool) -> None: ...
     def ports(self, slot: int) -> tuple[str, str] | None: ...
-    def inject(self, slot: int, fault: str, **params: object) -> None: ...
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected: ...
+    def clear(self, slot: int | None = None) -> None: ...
     def close(self) -> None: ...
 
 
@@ -98,8 +101,13 @@ class LocalModules:
     def ports(self, slot: int) -> tuple[str, str] | None:
         return self.module(slot).ports()
 
-    def inject(self, slot: int, fault: str, **params: object) -> None:
-        self.module(slot).inject(fault, **params)
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected:
+        return self.module(slot).inject(name, **params)
+
+    def clear(self, slot: int | None = None) -> None:
+        """Lift the lasting faults of one module, or of every module."""
+        for m in self.modules.values() if slot is None else (self.module(slot),):
+            m.clear()
 
     def sent_frames(self, slot: int, last: int | None = None) -> list[SentFrame]:
         """When each of the module's frames left it (see `framelog`)."""
@@ -237,8 +245,11 @@ class ModuleProcess:
         answer = self.request("ports", slot=slot)
         return (answer["cli"], answer["data"]) if answer.get("cli") else None
 
-    def inject(self, slot: int, fault: str, **params: object) -> None:
-        self.request("inject", slot=slot, fault=fault, params=params)
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected:
+        return Injected.from_dict(self.request("inject", slot=slot, fault=name, params=params)["injected"])
+
+    def clear(self, slot: int | None = None) -> None:
+        self.request("clear", slot=slot)
 
     def sent_frames(self, slot: int, last: int | None = None) -> list[SentFrame]:
         answer = self.request("frames", slot=slot, last=last)

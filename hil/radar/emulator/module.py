@@ -14,14 +14,16 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from hil.board import Board, load_board
 from hil.errors import InputError
+from hil.faults import FaultRegistry, Injected
 from hil.radar.emulator.cliport import CliPort, Reply
 from hil.radar.emulator.dataport import DataPort
-from hil.radar.emulator.faults import FaultState, check_fault
+from hil.radar.emulator.faults import FaultState
 from hil.radar.emulator.framelog import FrameLog
 from hil.radar.emulator.uart import PtyUart
 from hil.radar.firmware import FirmwareModel
@@ -63,7 +65,9 @@ class RadarEmulator:
         self.boot_delay_s = boot_delay_s
         self.wire_pacing = wire_pacing
         self.pose = pose or StaticPose()
-        self.faults = FaultState()
+        self.fault_state = FaultState()
+        self.faults = FaultRegistry(f"radar module {slot}",
+                                    {**self.fault_state.handlers(), "disconnect": self._disconnect, "halt": self._halt})
         self.frame_log = frame_log or FrameLog(slot)
         self.replay = replay
         self._rng = np.random.default_rng([seed, slot])
@@ -113,7 +117,7 @@ class RadarEmulator:
             if self._on is not None:
                 return
             self.power_ons += 1
-            dead, hangs = self.faults.next_boot()
+            dead, hangs = self.fault_state.next_boot()
             boot_time = time.monotonic()
             board_usb = self.board.radar_usb
             cli = PtyUart(board_usb.cli_baud, pacing=self.wire_pacing, name=f"{self.name} CLI")
@@ -122,7 +126,7 @@ class RadarEmulator:
             model_lock = threading.Lock()
             data_port = DataPort(
                 data, slot=self.slot, firmware=self.firmware, scene=self.scene, module_pose=self.module_pose,
-                faults=self.faults, log=self.frame_log, rng=self._rng, boot_time=boot_time,
+                faults=self.fault_state, log=self.frame_log, rng=self._rng, boot_time=boot_time,
                 fov=(self.board.radar.fov_azimuth_deg, self.board.radar.fov_elevation_deg), replay=self.replay)
 
             def execute(line: str, line_no: int) -> Reply:
@@ -141,7 +145,7 @@ class RadarEmulator:
                     running = model.running
                 data_port.follow(running)
 
-            cli_port = CliPort(cli, execute, banner=model.banner(), faults=self.faults, on_reply=on_reply)
+            cli_port = CliPort(cli, execute, banner=model.banner(), faults=self.fault_state, on_reply=on_reply)
             threads = (
                 threading.Thread(target=cli_port.serve, args=(self.boot_delay_s,), kwargs={"dead": dead, "hangs": hangs},
                                  name=f"{self.name} CLI", daemon=True),
@@ -171,26 +175,28 @@ class RadarEmulator:
         self.power_off()
 
     # ------------------------------------------------------------------ faults
-    def inject(self, fault: str, **params: object) -> None:
+    def inject(self, name: str, /, **params: Any) -> Injected:
         """Inject a fault by name (see `faults`); `disconnect` and `halt` act at once on a powered module."""
-        check_fault(fault, params)
-        if fault == "disconnect":
-            with self._lock:
-                on = self._on
-                if on is None or not on.connected:
-                    return
-                on.connected = False
-            on.cli.close()
-            on.data.close()
-            on.data_port.wake()
-        elif fault == "halt":
+        return self.faults.inject(name, **params)
+
+    def clear(self) -> None:
+        """Lift every lasting fault (a disconnected or halted module needs a power cycle, as a real one does)."""
+        self.fault_state.clear()
+
+    def _disconnect(self) -> None:
+        with self._lock:
             on = self._on
-            file = str(params.get("file", HALT_FILE[self.firmware]))
-            line = params.get("line", 812)
-            if not isinstance(line, int) or isinstance(line, bool) or line < 0:
-                raise InputError(f"fault parameter line={line!r} must be a line number")
-            if on is not None:
-                on.data_port.halt()
-                on.cli_port.halt(file, line)
-        else:
-            self.faults.inject(fault, params)
+            if on is None or not on.connected:
+                return
+            on.connected = False
+        on.cli.close()
+        on.data.close()
+        on.data_port.wake()
+
+    def _halt(self, file: str | None = None, line: int = 812) -> None:
+        if not isinstance(line, int) or isinstance(line, bool) or line < 0:
+            raise InputError(f"fault parameter line={line!r} must be a line number")
+        on = self._on
+        if on is not None:
+            on.data_port.halt()
+            on.cli_port.halt(HALT_FILE[self.firmware] if file is None else str(file), line)

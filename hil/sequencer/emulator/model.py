@@ -32,9 +32,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 from hil.board import load_board
-from hil.errors import ProtocolError
+from hil.errors import InputError, ProtocolError
+from hil.faults import FaultRegistry, Injected
 from hil.sequencer import protocol as p
 from hil.sequencer.emulator import control as c
 from hil.sequencer.emulator.handle import HidHandle
@@ -91,7 +94,10 @@ class SequencerEmulator:
         self.pgood_timeout_s = pgood_timeout_s
         self.reply_delay_s = reply_delay_s
         self.channels = [ChannelState() for _ in range(channels)]
-        self.faults: set[str] = set()
+        self.faults: set[str] = set()                     # the MCU's own bugs, on until cleared
+        self.fault_registry = FaultRegistry("sequencer model", {
+            **{name: partial(self._mcu_fault, name) for name in ("silent", "stale", "garbage")},
+            "no_power_good": self._no_power_good, "over_current": self._over_current})
         self.log: list[tuple[float, int, bool]] = []      # (monotonic t, channel, switch on) for every switch edge
         self._lock = threading.RLock()
         self._wake = threading.Condition(self._lock)
@@ -138,25 +144,38 @@ class SequencerEmulator:
             self._event(p.EventKind.DIP, channel)
             self._settle(channel)
 
-    def inject(self, fault: str, channel: int | None = None) -> None:
-        """Inject `silent`, `stale`, `garbage` (the MCU) or `no_power_good`, `over_current` (a channel)."""
-        with self._lock:
-            if fault in ("silent", "stale", "garbage"):
-                self.faults.add(fault)
-            elif fault in ("no_power_good", "over_current") and channel is not None:
-                ch = self.channels[channel]
-                if fault == "no_power_good":
-                    ch.no_power_good = True
-                elif ch.powered and ch.power_good:     # the switch's current limit pulls a live rail down
-                    self._trip(channel, p.Fault.OVER_CURRENT)
-            else:
-                raise ValueError(f"unknown sequencer fault {fault!r} (channel {channel})")
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        """Inject `silent`, `stale`, `garbage` (the MCU's own bugs) or `no_power_good`, `over_current` (on a
+        `channel=`: board faults)."""
+        return self.fault_registry.inject(name, **params)
 
-    def clear_faults(self) -> None:
+    def clear(self) -> None:
+        """Lift every fault: the MCU answers again, every rail's power-good works."""
         with self._lock:
             self.faults.clear()
             for ch in self.channels:
                 ch.no_power_good = False
+
+    def _mcu_fault(self, name: str) -> None:
+        with self._lock:
+            self.faults.add(name)
+
+    def _channel(self, channel: int) -> ChannelState:
+        if isinstance(channel, bool) or not isinstance(channel, int) or not 0 <= channel < len(self.channels):
+            raise InputError(f"channel {channel!r}: the sequencer has channels 0..{len(self.channels) - 1}",
+                             path=self.fault_registry.where)
+        return self.channels[channel]
+
+    def _no_power_good(self, channel: int) -> None:
+        ch = self._channel(channel)
+        with self._lock:
+            ch.no_power_good = True
+
+    def _over_current(self, channel: int) -> None:
+        ch = self._channel(channel)
+        with self._lock:
+            if ch.powered and ch.power_good:     # the switch's current limit pulls a live rail down
+                self._trip(channel, p.Fault.OVER_CURRENT)
 
     def usb_power(self, on: bool) -> None:
         """The MCU's own supply (its hub port's VBUS): off resets it, every channel opens, open handles fail."""

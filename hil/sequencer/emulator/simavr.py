@@ -8,7 +8,7 @@ it attaches, then polls its interrupt IN endpoint and sends OUT reports, one tra
 It offers what `SequencerEmulator` offers, so the emulated rig and the tests take either: `device()` makes handles
 with `hid.device`'s methods (the factory `Sequencer.open` takes), `enumerate()`, `set_dip`, `inject`
 (`no_power_good`, `over_current`: board faults; `hang`: the MCU stops in a loop with interrupts off, which only its
-watchdog ends), `clear_faults`, `usb_power`, `reset`, `snapshot`, `wait_idle`, `on_power(channel, on)` for every
+watchdog ends), `clear`, `usb_power`, `reset`, `snapshot`, `wait_idle`, `on_power(channel, on)` for every
 switch edge, `log` (switch edges with their simulated time). The model's firmware faults (`silent`, `stale`,
 `garbage`) are not faults this firmware has: `inject` refuses them with `UnsupportedFault`.
 
@@ -33,14 +33,17 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import Any
 
-from hil.errors import DeviceError
+from hil.errors import DeviceError, InputError
+from hil.faults import FaultRegistry, Injected
 from hil.sequencer import protocol as p
 from hil.sequencer.emulator import control as c
 from hil.sequencer.emulator.handle import HidHandle
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware" / "sequencer"
+FIRMWARE_DIR = Path(__file__).resolve().parents[3] / "firmware" / "sequencer"
 BUILD_DIR = FIRMWARE_DIR / "build"
 ELF = BUILD_DIR / "sequencer.elf"
 HARNESS = BUILD_DIR / "harness"
@@ -53,7 +56,7 @@ _REGISTERS = {"C": "UECONX", "R": "UERST"}
 _HARNESS_OUT_BYTES = 248                                   # the most OUT data one harness message carries
 
 
-class UnsupportedFault(ValueError):
+class UnsupportedFault(InputError):
     """A fault of the Python model that the real firmware does not have."""
 
 
@@ -116,6 +119,10 @@ class FirmwareSequencer:
         self.vid = self.pid = 0                                 # the firmware's own, once it enumerated
         self.on_power = on_power
         self.speed = speed
+        self.fault_registry = FaultRegistry("sequencer firmware", {
+            "no_power_good": partial(self._board_fault, "no_power_good"),
+            "over_current": partial(self._board_fault, "over_current"), "hang": self._hang,
+            **{name: partial(self._model_only, name) for name in ("silent", "stale", "garbage")}})
         self.log: list[tuple[float, int, bool]] = []           # (simulated s, channel, switch closed)
         self.gpio: list[tuple[int, str, int, int]] = []        # (cycle, port, bit, level) of every output change
         self.pipe_writes: list[tuple[int, str, int, int]] = []  # (cycle, register, UENUM, value)
@@ -222,23 +229,28 @@ class FirmwareSequencer:
         self._command("D", bytes([channel, _DIP[state]]))
         self.advance(3)
 
-    def inject(self, fault: str, channel: int | None = None) -> None:
-        """Board faults `no_power_good`, `over_current` (on a channel), or `hang` (the MCU)."""
-        if fault == "hang":
-            self._command("H")
-            return
-        if fault in _FAULTS and channel is not None and 0 <= channel < self.n:
-            self._command("F", bytes([channel, _FAULTS[fault]]))
-            if fault == "over_current":
-                self.advance(5)                  # two 1 ms samples of the sagging rail, and the tick before
-            return
-        if fault in ("silent", "stale", "garbage"):
-            raise UnsupportedFault(f"{fault!r} is a fault of the Python model; the firmware has no such bug")
-        raise ValueError(f"unknown sequencer fault {fault!r} (channel {channel})")
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        """Board faults `no_power_good`, `over_current` (on a `channel=`), or `hang` (the MCU)."""
+        return self.fault_registry.inject(name, **params)
 
-    def clear_faults(self) -> None:
+    def clear(self) -> None:
+        """Lift the board faults on every channel (a hung MCU stays hung until reset, as a real one does)."""
         for k in range(self.n):
             self._command("F", bytes([k, 0]))
+
+    def _board_fault(self, name: str, channel: int) -> None:
+        if isinstance(channel, bool) or not isinstance(channel, int) or not 0 <= channel < self.n:
+            raise InputError(f"channel {channel!r}: the sequencer has channels 0..{self.n - 1}",
+                             path=self.fault_registry.where)
+        self._command("F", bytes([channel, _FAULTS[name]]))
+        if name == "over_current":
+            self.advance(5)                  # two 1 ms samples of the sagging rail, and the tick before
+
+    def _hang(self) -> None:
+        self._command("H")
+
+    def _model_only(self, name: str) -> None:
+        raise UnsupportedFault(f"{name!r} is a fault of the Python model; the firmware has no such bug", path=self.fault_registry.where)
 
     def usb_power(self, on: bool) -> None:
         """The MCU's own supply (its hub port's VBUS): off stops it (every enable floats low, open handles fail);
