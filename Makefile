@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo test test-fast test-stress test-channels test-repeat bench clean
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean
 
 setup: $(STAMP) toolchain
 
@@ -37,11 +37,18 @@ flash: firmware
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	($(BIN)/python -m pip install --quiet 'uv>=0.5' && $(BIN)/uv pip install --quiet --python $(BIN)/python \
-	    --compile-bytecode -e '.[test]') || $(BIN)/python -m pip install --quiet -e '.[test]'
+	    --compile-bytecode -e '.[test,lint]') || $(BIN)/python -m pip install --quiet -e '.[test,lint]'
 	touch $(STAMP)
 
 demo: setup
 	$(BIN)/hil demo
+
+# ruff (pyflakes, import order, bugbear, pyupgrade) and mypy on the package, the fixtures and the board tools, and
+# the import direction (.importlinter); CI runs it before the tests, pre-commit before every commit.
+lint: $(STAMP)
+	$(BIN)/ruff check hil fixtures pcb_tools
+	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 # Tests that run a whole emulated cell with its safety path (the scenario catalog, the CAN channel's, the labgrid
 # place's) carry xdist_group("world"): one worker plays them one after the other (loadgroup), so one cell runs at a
