@@ -142,7 +142,8 @@ class NetworkHidDevice:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             sock.sendall(json.dumps(request).encode() + b"\n")
             line = _recv_line(sock)
-            answer = json.loads(line) if line else {"ok": False, "error": "the server closed the connection"}
+            answer: dict[str, Any] = (json.loads(line) if line
+                                      else {"ok": False, "error": "the server closed the connection"})
         except (OSError, ValueError) as err:
             raise OSError(f"open failed (hidtcp://{self.host}:{self.port}: {err})") from None
         if not answer.get("ok"):

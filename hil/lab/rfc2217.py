@@ -22,6 +22,9 @@ import serial.rfc2217
 
 from hil.radar.port import PORT_ERRORS
 
+#: `PORT_ERRORS` and ValueError: what the port and socket calls here raise when the far end is gone or unusable
+_PORT_GONE: tuple[type[BaseException], ...] = (*PORT_ERRORS, ValueError)
+
 Locate = Callable[[], "str | None"]
 
 
@@ -103,7 +106,7 @@ class _Connection:
                 data = self.port.read(self.port.in_waiting or 1)
                 if data:
                     self.write(data.replace(serial.rfc2217.IAC, serial.rfc2217.IAC * 2))   # PortManager.escape
-        except (*PORT_ERRORS, ValueError):
+        except _PORT_GONE:
             pass
         self.stop()
 
@@ -116,7 +119,7 @@ class _Connection:
                 if not data:
                     break
                 self.port.write(b"".join(self.manager.filter(data)))
-        except (*PORT_ERRORS, ValueError):
+        except _PORT_GONE:
             pass
         self.stop()
         reader.join(1.0)
@@ -147,7 +150,7 @@ class Rfc2217Port:
     def url(self) -> str:
         return f"rfc2217://{self.host}:{self.port}"
 
-    def start(self) -> "Rfc2217Port":
+    def start(self) -> Rfc2217Port:
         self._thread.start()
         return self
 
@@ -165,7 +168,7 @@ class Rfc2217Port:
         device = self.locate()
         try:
             port = _open(device) if device else None
-        except (*PORT_ERRORS, ValueError):
+        except _PORT_GONE:
             port = None
         if port is None:
             sock.close()              # nothing there now: refused, as ser2net refuses a device it cannot open

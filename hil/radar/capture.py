@@ -49,7 +49,7 @@ class CaptureWriter:
         self.path = Path(path)
         self.started_monotonic = time.monotonic() if started_monotonic is None else started_monotonic
         header = {"format": FORMAT_VERSION, "port": port, "baud": baud,
-                  "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds").replace(
+                  "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace(
                       "+00:00", "Z"),
                   "started_monotonic": self.started_monotonic}
         blob = json.dumps(header).encode()
@@ -186,8 +186,12 @@ def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, ba
     decoded on the way, to count them. A disconnect ends the recording early: what came before it stays in the file
     and the summary says so."""
     owns = isinstance(port, str)
-    ser = open_serial(port, baud, timeout_s=READ_TIMEOUT_S, name=port_label(label, port)) if owns else port
-    name = port if isinstance(port, str) else str(ser.name or ser.port or "?")
+    if isinstance(port, str):
+        ser = open_serial(port, baud, timeout_s=READ_TIMEOUT_S, name=port_label(label, port))
+        name = port
+    else:
+        ser = port
+        name = str(ser.name or ser.port or "?")
     try:
         with CaptureWriter(out, port=name, baud=baud) as writer:
             reader = FrameReader(ser, label=label, on_frame=_discard, on_chunk=writer.write)
@@ -273,7 +277,7 @@ def decode_file(path: str | Path, *, format: str = "sdk3") -> DecodeSummary:
             first_t = t if first_t is None else first_t
             last_t = t
             summary.chunks += 1
-        summary.duration_s = round(last_t - first_t, 6) if last_t is not None else 0.0
+        summary.duration_s = round(last_t - first_t, 6) if last_t is not None and first_t is not None else 0.0
         summary.truncated = capture.truncated
     else:
         try:

@@ -281,7 +281,8 @@ def check_text(
         findings += PROFILES[profile](config)
     errors = [f for f in findings if f.severity == "error"]
     warnings = [f for f in findings if f.severity != "error"]
-    derived = vars(config.derived).copy() if config is not None else {k: None for k in Derived.field_names()}
+    derived: dict[str, float | int | None] = (
+        vars(config.derived).copy() if config is not None else {k: None for k in Derived.field_names()})
     return CheckResult(source, firmware, not errors, errors, warnings, derived, config, profile, tuple(requires))
 
 
@@ -351,7 +352,7 @@ def render_table(result: CheckResult) -> str:
         for name, label, unit, scale in _ROWS:
             cells = "".join(f"{_fmt(getattr(d, name), scale):>12s}" for d in columns)
             lines.append(f"  {label + (f' [{unit}]' if unit else ''):28s}{cells}")
-        if config.data_baud:
+        if config is not None and config.data_baud:   # columns come from a config
             lines.append(f"  {'data port':28s}{config.data_baud:>12d} baud")
     else:
         lines.append("  (no configuration to derive from)")

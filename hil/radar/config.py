@@ -221,6 +221,9 @@ class RadarConfig:
     def subframes(self) -> tuple[Subframe, ...]:
         out = []
         for i in range(self.num_subframes):
+            indices: tuple[int, ...]
+            loops: int | None
+            period: float | None
             if self.advanced:
                 sf = self.subframe_cfgs[i] if i < len(self.subframe_cfgs) else None
                 if sf is None:
@@ -260,12 +263,14 @@ class RadarConfig:
         if not self.advanced:
             return self.frame.frame_period_ms if self.frame else None
         periods = [s.period_ms for s in self.subframes]
-        return sum(periods) if periods and None not in periods else None
+        known = [p for p in periods if p is not None]
+        return sum(known) if periods and len(known) == len(periods) else None
 
     @property
     def active_frame_time_ms(self) -> float | None:
         times = [s.derived.active_frame_time_ms for s in self.subframes]
-        return sum(times) if times and None not in times else None
+        known = [t for t in times if t is not None]
+        return sum(known) if times and len(known) == len(times) else None
 
     @cached_property
     def derived(self) -> Derived:
@@ -276,7 +281,8 @@ class RadarConfig:
         if len(self.subframes) == 1:
             return first
         l3 = [s.derived.l3_bytes for s in self.subframes]
-        first = replace(first, l3_bytes=max(l3) if None not in l3 else None)
+        known = [b for b in l3 if b is not None]
+        first = replace(first, l3_bytes=max(known) if len(known) == len(l3) else None)
         return first.with_frame(self.frame_period_ms, self.active_frame_time_ms)
 
     # --- writing it back -----------------------------------------------------------------------------------------
@@ -305,9 +311,9 @@ class RadarConfig:
         for command, _ in SUBFRAME_COMMANDS:
             if command not in ("adcbufCfg", "lvdsStreamCfg"):
                 lines += self._subframe_lines(command)
-        for record in (self.comp_range_bias, self.measure_range_bias):
-            if record is not None:
-                lines.append(record.to_line())
+        for bias in (self.comp_range_bias, self.measure_range_bias):
+            if bias is not None:
+                lines.append(bias.to_line())
         lines += [m.to_line() for m in self.cq_rx_sat]
         lines += [m.to_line() for m in self.cq_sig_img]
         if self.analog_monitor is not None:

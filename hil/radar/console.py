@@ -234,8 +234,8 @@ class RadarCli:
         sent = f"; last sent {self._last_sent!r}" if self._last_sent is not None else ""
         return DeviceDisconnected(f"the port went away ({err}){sent}", where=self.name)
 
-    def expect(self, pattern: bytes | str | re.Pattern | Sequence[bytes | str | re.Pattern],
-               timeout_s: float | None = None) -> re.Match:
+    def expect(self, pattern: bytes | str | re.Pattern | list[bytes | str | re.Pattern]
+               | tuple[bytes | str | re.Pattern, ...], timeout_s: float | None = None) -> re.Match:
         """Read until the regular expression `pattern` (or the earliest-matching of several) matches; consume the
         bytes up to the match's end and return the match. On timeout a `DeviceTimeout` says what was sent, what was
         awaited and the last bytes received."""
@@ -253,7 +253,8 @@ class RadarCli:
                 raise self._timeout(patterns, timeout_s)
             self._read_some()
 
-    def expect_exact(self, literal: bytes | str | Sequence[bytes | str], timeout_s: float | None = None) -> re.Match:
+    def expect_exact(self, literal: bytes | str | list[bytes | str] | tuple[bytes | str, ...],
+                     timeout_s: float | None = None) -> re.Match:
         """`expect` for literal text."""
         literals = literal if isinstance(literal, (list, tuple)) else [literal]
         return self.expect([re.compile(re.escape(x.encode() if isinstance(x, str) else x)) for x in literals],

@@ -101,7 +101,7 @@ class Derived:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
 
-    def with_frame(self, frame_period_ms: float | None, active_frame_time_ms: float | None) -> "Derived":
+    def with_frame(self, frame_period_ms: float | None, active_frame_time_ms: float | None) -> Derived:
         """The same values with the whole frame's timing (an advanced frame's subframes share one period)."""
         duty = active_frame_time_ms / frame_period_ms if active_frame_time_ms is not None and frame_period_ms else None
         return replace(self, frame_period_ms=frame_period_ms, active_frame_time_ms=active_frame_time_ms,
@@ -127,7 +127,7 @@ def usable_beat_fraction(adc_output_fmt: int) -> float:
 
 
 def frame_bytes(
-    gui: "GuiMonitor | None",
+    gui: GuiMonitor | None,
     points: int,
     range_bins: int | None,
     doppler_bins: int | None,
@@ -141,21 +141,21 @@ def frame_bytes(
         size += TLV_HEADER_BYTES + 16 * points
         if gui.detected_objects == 1 and points > 0:
             size += TLV_HEADER_BYTES + 4 * points
-    needs_bins = gui.log_mag_range or gui.noise_profile or gui.range_azimuth_heatmap or gui.range_doppler_heatmap
-    if needs_bins and range_bins is None:
-        return None
-    if gui.log_mag_range:
-        size += TLV_HEADER_BYTES + 2 * range_bins
-    if gui.noise_profile:
-        size += TLV_HEADER_BYTES + 2 * range_bins
-    if gui.range_azimuth_heatmap:
-        if azimuth_antennas is None:
+    if gui.log_mag_range or gui.noise_profile or gui.range_azimuth_heatmap or gui.range_doppler_heatmap:
+        if range_bins is None:
             return None
-        size += TLV_HEADER_BYTES + 4 * range_bins * azimuth_antennas
-    if gui.range_doppler_heatmap:
-        if doppler_bins is None:
-            return None
-        size += TLV_HEADER_BYTES + 2 * range_bins * doppler_bins
+        if gui.log_mag_range:
+            size += TLV_HEADER_BYTES + 2 * range_bins
+        if gui.noise_profile:
+            size += TLV_HEADER_BYTES + 2 * range_bins
+        if gui.range_azimuth_heatmap:
+            if azimuth_antennas is None:
+                return None
+            size += TLV_HEADER_BYTES + 4 * range_bins * azimuth_antennas
+        if gui.range_doppler_heatmap:
+            if doppler_bins is None:
+                return None
+            size += TLV_HEADER_BYTES + 2 * range_bins * doppler_bins
     if gui.stats_info:
         size += TLV_HEADER_BYTES + 24 + TLV_HEADER_BYTES + 28   # stats, and temperature which always goes with it
     return size + (-size) % FRAME_ALIGN_BYTES
@@ -174,109 +174,131 @@ def _angle_resolution_deg(positions: Sequence[int]) -> float | None:
 def derive(
     firmware: Firmware,
     *,
-    profile: "Profile | None",
-    chirps: Sequence["Chirp | None"],
+    profile: Profile | None,
+    chirps: Sequence[Chirp | None],
     num_loops: int | None,
     num_bursts: int = 1,
     rx_mask: int | None,
     adc_output_fmt: int | None,
-    gui: "GuiMonitor | None",
+    gui: GuiMonitor | None,
     bpm_enabled: bool,
     period_ms: float | None,
     data_baud: int,
 ) -> Derived:
     """The derived parameters of one (sub)frame: `chirps` is one loop (None where a chirp index is undefined)."""
-    values: dict[str, float | int | None] = {"frame_period_ms": period_ms}
     num_rx = popcount(rx_mask & 0xF) if rx_mask is not None else None
-    values["num_rx"] = num_rx
     slots = list(chirps)
-    defined = all(c is not None for c in slots) and bool(slots)
+    loop = [c for c in slots if c is not None]
+    defined = bool(slots) and len(loop) == len(slots)
+    tx_count: int | None = None
+    chirps_per_frame: int | None = None
+    doppler_chirps: int | None = None
     if defined:
-        values["tx_count"] = len(slots)
+        tx_count = len(loop)
         if num_loops is not None:
-            values["chirps_per_frame"] = len(slots) * num_loops * num_bursts
-            values["doppler_chirps"] = num_loops * num_bursts
-    tx_count = values.get("tx_count")
-    if tx_count is not None and num_rx is not None:
-        values["virtual_antennas"] = tx_count * num_rx
-        _antenna_values(firmware, slots, rx_mask, values)
+            chirps_per_frame = len(loop) * num_loops * num_bursts
+            doppler_chirps = num_loops * num_bursts
+    virtual_antennas: int | None = None
+    azimuth_antennas: int | None = None
+    azimuth_resolution_deg: float | None = None
+    elevation_resolution_deg: float | None = None
+    if tx_count is not None and num_rx is not None and rx_mask is not None:
+        virtual_antennas = tx_count * num_rx
+        azimuth_antennas, azimuth_resolution_deg, elevation_resolution_deg = _antenna_values(
+            firmware, loop, rx_mask, virtual_antennas)
 
+    sampled_bandwidth_mhz: float | None = None
+    range_resolution_m: float | None = None
+    range_bins: int | None = None
+    range_bin_m: float | None = None
+    centre_frequency_ghz: float | None = None
+    wavelength_m: float | None = None
+    max_range_m: float | None = None
     if profile is not None and profile.dig_out_sample_rate_ksps > 0 and profile.freq_slope_mhz_us > 0:
         fs_hz = profile.dig_out_sample_rate_ksps * 1e3
         slope_hz_s = profile.freq_slope_mhz_us * 1e12
         ns = profile.num_adc_samples
         if ns > 0:
             bandwidth_hz = slope_hz_s * ns / fs_hz
-            values["sampled_bandwidth_mhz"] = bandwidth_hz / 1e6
-            values["range_resolution_m"] = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * ns)
-            nr = next_pow2(ns)
-            if values.get("virtual_antennas") == 12 and nr == 1024:
-                nr = 1022   # the demo's work-around for rangeProc with 12 virtual antennas
-            values["range_bins"] = nr
-            values["range_bin_m"] = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * nr)
+            sampled_bandwidth_mhz = bandwidth_hz / 1e6
+            range_resolution_m = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * ns)
+            range_bins = next_pow2(ns)
+            if virtual_antennas == 12 and range_bins == 1024:
+                range_bins = 1022   # the demo's work-around for rangeProc with 12 virtual antennas
+            range_bin_m = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * range_bins)
             fc_hz = profile.start_freq_ghz * 1e9 + profile.adc_start_time_us * 1e-6 * slope_hz_s + bandwidth_hz / 2
             if fc_hz > 0:
-                values["centre_frequency_ghz"] = fc_hz / 1e9
-                values["wavelength_m"] = SPEED_OF_LIGHT_MPS / fc_hz
+                centre_frequency_ghz = fc_hz / 1e9
+                wavelength_m = SPEED_OF_LIGHT_MPS / fc_hz
         fraction = usable_beat_fraction(adc_output_fmt if adc_output_fmt is not None else 1)
         beat_hz = min(fraction * fs_hz, IF_BANDWIDTH_HZ)
-        values["max_range_m"] = beat_hz * SPEED_OF_LIGHT_MPS / (2 * slope_hz_s)
+        max_range_m = beat_hz * SPEED_OF_LIGHT_MPS / (2 * slope_hz_s)
 
+    chirp_loop_time_us: float | None = None
+    active_frame_time_ms: float | None = None
+    max_velocity_mps: float | None = None
+    velocity_resolution_mps: float | None = None
     if profile is not None and defined:
-        loop_us = sum(profile.idle_time_us + c.idle_time_var_us + profile.ramp_end_time_us for c in slots)
-        values["chirp_loop_time_us"] = loop_us
+        loop_us: float = sum(profile.idle_time_us + c.idle_time_var_us + profile.ramp_end_time_us for c in loop)
+        chirp_loop_time_us = loop_us
         if num_loops is not None:
-            values["active_frame_time_ms"] = loop_us * num_loops * num_bursts / 1e3
-        wavelength = values.get("wavelength_m")
-        doppler_chirps = values.get("doppler_chirps")
-        if wavelength is not None and loop_us > 0:
-            values["max_velocity_mps"] = wavelength / (4 * loop_us * 1e-6)
+            active_frame_time_ms = loop_us * num_loops * num_bursts / 1e3
+        if wavelength_m is not None and loop_us > 0:
+            max_velocity_mps = wavelength_m / (4 * loop_us * 1e-6)
             if doppler_chirps:
-                values["velocity_resolution_mps"] = wavelength / (2 * doppler_chirps * loop_us * 1e-6)
-    active = values.get("active_frame_time_ms")
-    if active is not None and period_ms:
-        values["duty_cycle"] = active / period_ms
+                velocity_resolution_mps = wavelength_m / (2 * doppler_chirps * loop_us * 1e-6)
+    duty_cycle = active_frame_time_ms / period_ms if active_frame_time_ms is not None and period_ms else None
 
-    doppler_chirps = values.get("doppler_chirps")
+    doppler_bins: int | None = None
+    doppler_step_mps: float | None = None
     if doppler_chirps:
         floor, padded = (8, 4) if firmware is Firmware.XWR64XX_AOP else (16, 8)
-        nd = floor if doppler_chirps <= padded else next_pow2(doppler_chirps)
-        values["doppler_bins"] = nd
-        loop_us = values.get("chirp_loop_time_us")
-        wavelength = values.get("wavelength_m")
-        if loop_us and wavelength:
-            values["doppler_step_mps"] = wavelength / (2 * nd * loop_us * 1e-6)
+        doppler_bins = floor if doppler_chirps <= padded else next_pow2(doppler_chirps)
+        if chirp_loop_time_us and wavelength_m:
+            doppler_step_mps = wavelength_m / (2 * doppler_bins * chirp_loop_time_us * 1e-6)
 
-    nr, nd, nva = values.get("range_bins"), values.get("doppler_bins"), values.get("virtual_antennas")
-    if nr is not None and doppler_chirps and nva:
-        values["radar_cube_bytes"] = nr * doppler_chirps * nva * 4
-    if nr is not None and nd is not None:
-        values["detection_matrix_bytes"] = nr * nd * 2
-    naz = values.get("azimuth_antennas")
+    nr, nd, nva, naz = range_bins, doppler_bins, virtual_antennas, azimuth_antennas
+    radar_cube_bytes = nr * doppler_chirps * nva * 4 if nr is not None and doppler_chirps and nva else None
+    detection_matrix_bytes = nr * nd * 2 if nr is not None and nd is not None else None
+    heatmap_bytes: int | None = None
     if gui is not None and nr is not None and naz is not None:
-        values["heatmap_bytes"] = nr * naz * 4 if gui.range_azimuth_heatmap else 0
-    if all(values.get(k) is not None for k in ("radar_cube_bytes", "detection_matrix_bytes", "heatmap_bytes")):
-        values["l3_bytes"] = values["radar_cube_bytes"] + values["detection_matrix_bytes"] + values["heatmap_bytes"]
-    if tx_count is not None and num_rx is not None and doppler_chirps:
-        values["hwa_doppler_bytes"] = tx_count * num_rx * doppler_chirps * 4
+        heatmap_bytes = nr * naz * 4 if gui.range_azimuth_heatmap else 0
+    l3_bytes: int | None = None
+    if radar_cube_bytes is not None and detection_matrix_bytes is not None and heatmap_bytes is not None:
+        l3_bytes = radar_cube_bytes + detection_matrix_bytes + heatmap_bytes
+    hwa_doppler_bytes = (tx_count * num_rx * doppler_chirps * 4
+                         if tx_count is not None and num_rx is not None and doppler_chirps else None)
 
-    size = frame_bytes(gui, MAX_POINTS, nr, nd, naz)
-    if size is not None:
-        values["max_frame_bytes"] = size
-        values["max_wire_time_ms"] = wire_time_ms(size, data_baud)
-    return Derived(**values)
+    max_frame_bytes = frame_bytes(gui, MAX_POINTS, nr, nd, naz)
+    max_wire_time_ms = wire_time_ms(max_frame_bytes, data_baud) if max_frame_bytes is not None else None
+    return Derived(
+        range_resolution_m=range_resolution_m, max_range_m=max_range_m, max_velocity_mps=max_velocity_mps,
+        velocity_resolution_mps=velocity_resolution_mps, chirps_per_frame=chirps_per_frame, tx_count=tx_count,
+        virtual_antennas=virtual_antennas, range_bins=range_bins, doppler_bins=doppler_bins,
+        radar_cube_bytes=radar_cube_bytes, l3_bytes=l3_bytes, frame_period_ms=period_ms,
+        active_frame_time_ms=active_frame_time_ms, duty_cycle=duty_cycle, range_bin_m=range_bin_m, num_rx=num_rx,
+        azimuth_antennas=azimuth_antennas, azimuth_resolution_deg=azimuth_resolution_deg,
+        elevation_resolution_deg=elevation_resolution_deg, doppler_chirps=doppler_chirps,
+        doppler_step_mps=doppler_step_mps, sampled_bandwidth_mhz=sampled_bandwidth_mhz,
+        centre_frequency_ghz=centre_frequency_ghz, wavelength_m=wavelength_m, chirp_loop_time_us=chirp_loop_time_us,
+        detection_matrix_bytes=detection_matrix_bytes, heatmap_bytes=heatmap_bytes,
+        hwa_doppler_bytes=hwa_doppler_bytes, max_frame_bytes=max_frame_bytes, max_wire_time_ms=max_wire_time_ms,
+    )
 
 
-def _antenna_values(firmware: Firmware, slots: Sequence["Chirp"], rx_mask: int, values: dict) -> None:
-    """Azimuth heatmap antennas and angle resolutions from the board's virtual array."""
+def _antenna_values(
+    firmware: Firmware, loop: Sequence[Chirp], rx_mask: int, virtual_antennas: int,
+) -> tuple[int, float | None, float | None]:
+    """Azimuth heatmap antennas and the azimuth and elevation resolutions from the board's virtual array."""
     geometry = _GEOMETRY[firmware]
     if firmware is Firmware.XWR64XX_AOP:
-        values["azimuth_antennas"] = values["virtual_antennas"]
+        azimuth_antennas = virtual_antennas
     else:
-        azimuth_slots = sum(1 for c in slots if any(t in _AZIMUTH_TX_68XX for t in tx_bits(c.tx_mask)))
-        values["azimuth_antennas"] = azimuth_slots * popcount(rx_mask & 0xF)
+        azimuth_slots = sum(1 for c in loop if any(t in _AZIMUTH_TX_68XX for t in tx_bits(c.tx_mask)))
+        azimuth_antennas = azimuth_slots * popcount(rx_mask & 0xF)
     rx_on = [r for r in range(4) if rx_mask >> r & 1]
-    positions = [geometry[t][r] for c in slots for t in tx_bits(c.tx_mask) for r in rx_on]
-    if positions:
-        values["azimuth_resolution_deg"] = _angle_resolution_deg([p[0] for p in positions])
-        values["elevation_resolution_deg"] = _angle_resolution_deg([p[1] for p in positions])
+    positions = [geometry[t][r] for c in loop for t in tx_bits(c.tx_mask) for r in rx_on]
+    if not positions:
+        return azimuth_antennas, None, None
+    return (azimuth_antennas, _angle_resolution_deg([p[0] for p in positions]),
+            _angle_resolution_deg([p[1] for p in positions]))

@@ -21,7 +21,7 @@ import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -210,7 +210,7 @@ def encode_frame(frame: Frame, *, padding: Callable[[int], bytes] | None = None)
     return header + body + pad
 
 
-class Reject(str, enum.Enum):
+class Reject(enum.StrEnum):
     """Why a decoder refused a candidate frame (the key in `DecoderCounters.rejected`)."""
 
     VERSION = "version"              # not an SDK 3.x version word
@@ -257,7 +257,13 @@ class DecoderCounters:
                 "rejected": dict(self.rejected), "rejected_total": self.rejected_total, "tlv_types": self.tlv_types}
 
 
-F = TypeVar("F")
+class _Stamped(Protocol):
+    """A decoded frame: the decoder stamps it with the arrival time of its last byte."""
+
+    arrival_time: float | None
+
+
+F = TypeVar("F", bound=_Stamped)
 _MAGIC_TAIL = len(MAGIC) - 1
 
 
@@ -346,11 +352,12 @@ class StreamDecoder(abc.ABC, Generic[F]):
             else:
                 if size - start < self.header_bytes:
                     break
-                header = self._check_header(buf, start)
-                if type(header) is Reject:
-                    self._reject(header)
+                checked = self._check_header(buf, start)
+                if isinstance(checked, Reject):
+                    self._reject(checked)
                     search = start + 8   # the magic word has no self-overlap: no frame starts inside it
                     continue
+                header = checked
             end = start + header[2]      # totalPacketLen: the third field of both formats' headers
             # a magic word that starts inside the claimed frame, even one running past its end, means lost bytes
             inner = find(MAGIC, resume if start == 0 and resume > 8 else start + 8, min(end + _MAGIC_TAIL, size))
@@ -365,11 +372,11 @@ class StreamDecoder(abc.ABC, Generic[F]):
                     self._held_time = held_time if start == 0 and held_time is not None else arrival_time
                 break
             frame = self._build(buf, start, header)
-            if type(frame) is Reject:
+            if isinstance(frame, Reject):
                 self._reject(frame)
                 search = start + 8
                 continue
-            frame.arrival_time = held_time if start == 0 and held_time is not None else arrival_time  # type: ignore[attr-defined]
+            frame.arrival_time = held_time if start == 0 and held_time is not None else arrival_time
             frames.append(frame)
             pos = search = end
         counters = self.counters

@@ -23,7 +23,7 @@ MAX_LINE_BYTES = 255     # the CLI reads at most this many bytes into its comman
 TOKEN_SEPARATORS = " \r\n"
 
 
-class Firmware(str, enum.Enum):
+class Firmware(enum.StrEnum):
     """The two SDK 3.5 out-of-box images the suite models."""
 
     XWR64XX_AOP = "xwr64xx-aop"   # IWR6843AOPEVM image (xwr64xxAOP_mmw_demo.bin): HWA only, banner xWR64xx, no bpmCfg

@@ -14,14 +14,15 @@ from hil.radar.rfc2217 import open_client
 
 try:
     import termios
+    _TERMIOS_ERRORS: tuple[type[BaseException], ...] = (termios.error,)
 except ImportError:  # not a POSIX host
-    termios = None
+    _TERMIOS_ERRORS = ()
 
 CLI_BAUD = 115200
 DATA_BAUD = 921600
 #: What a port whose far end went away raises: OSError (pyserial's SerialException included) and, from pyserial's
 #: tcdrain/tcsetattr calls on POSIX, termios.error, which is not an OSError.
-PORT_ERRORS: tuple[type[BaseException], ...] = (OSError,) if termios is None else (OSError, termios.error)
+PORT_ERRORS: tuple[type[BaseException], ...] = (OSError, *_TERMIOS_ERRORS)
 
 
 def port_label(label: str, port: str | serial.SerialBase) -> str:

@@ -102,16 +102,19 @@ class FrameReader:
         """The next frame from the reader's own queue (when neither `frames` nor `on_frame` was given).
         Raises `DeviceDisconnected` once the port is gone and every frame before it was taken, `DeviceTimeout`
         when no frame comes in `timeout_s`."""
-        if not self._own_queue:
+        frames = self.frames
+        if not self._own_queue or frames is None:
             raise RuntimeError("frames go to the queue or callback given to the reader")
         try:
-            item = self.frames.get(timeout=timeout_s)
+            item = frames.get(timeout=timeout_s)
         except queue.Empty:
             c = self.counters
             raise DeviceTimeout(f"no frame in {timeout_s:.1f} s ({c.frames} frames, {c.bytes} bytes so far, "
                                 f"{c.bytes_skipped} skipped, rejected {c.rejected or 'none'})", where=self.name) from None
         if item is _END:
-            self.frames.put(_END)   # for the next caller too
+            frames.put(_END)   # for the next caller too
+            if self.error is None:   # `_run` queues _END only once it has set `error`
+                raise RuntimeError(f"{self.name}: the reader ended without an error")
             raise self.error
         return item
 
@@ -165,8 +168,9 @@ class FrameReader:
                     self.chunks += 1
                     if self._on_chunk is not None:
                         self._on_chunk(t, data)
-                    if self._ping is not None:
-                        self._watch_ping(data)
+                    ping = self._ping
+                    if ping is not None:
+                        self._watch_ping(ping, data)
                     frames = decoder.feed(data, t)
                 else:
                     frames = decoder.idle()
@@ -175,7 +179,7 @@ class FrameReader:
         except Exception as err:   # a callback failed: end the thread, keep the error for the caller
             self.error = err
         finally:
-            if self._own_queue and self.error is not None:
+            if self._own_queue and self.error is not None and self.frames is not None:
                 self.frames.put(_END)
 
     def _deliver(self, frame: Any) -> None:
@@ -184,10 +188,10 @@ class FrameReader:
         if self.frames is not None:
             self.frames.put(frame)
 
-    def _watch_ping(self, data: bytes) -> None:
+    def _watch_ping(self, ping: threading.Event, data: bytes) -> None:
         seen = self._ping_tail + data
         if ACK_PING in seen:
-            self._ping.set()
+            ping.set()
             self._ping = None
         else:
             self._ping_tail = seen[-(len(ACK_PING) - 1):]

@@ -266,7 +266,7 @@ class CompRangeBias(Record):
         return (self.range_bias_m, *self.phases)
 
     @classmethod
-    def from_values(cls, values: Sequence[Number], line: int | None = None) -> "CompRangeBias":
+    def from_values(cls, values: Sequence[Number], line: int | None = None) -> CompRangeBias:
         return cls(float(values[0]), tuple(float(v) for v in values[1:]), line=line)
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import fcntl
 import os
 import select
-import socket
 import struct
 import termios
 
@@ -24,6 +23,7 @@ class Rfc2217Client(serial.rfc2217.Serial):
     (`fileno`), so a reader can poll it like a local port. The far end gone closes the pipe: the reader sees EOF."""
 
     _discarding = False
+    _pipe_w: int | None          # the pipe's write end; None once the far end is gone and the pipe is closed
 
     def open(self) -> None:
         self._pipe_r, self._pipe_w = os.pipe()
@@ -44,11 +44,12 @@ class Rfc2217Client(serial.rfc2217.Serial):
             self._discarding = False
 
     def _put(self, chunk: bytes) -> None:
-        if self._discarding:
+        pipe_w = self._pipe_w
+        if self._discarding or pipe_w is None:
             return
         try:
-            os.write(self._pipe_w, chunk)
-        except (OSError, TypeError):
+            os.write(pipe_w, chunk)
+        except OSError:
             pass
 
     def _telnet_read_loop(self) -> None:
@@ -66,7 +67,7 @@ class Rfc2217Client(serial.rfc2217.Serial):
         while self.is_open:
             try:
                 data = self._socket.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except (OSError, AttributeError):
                 return

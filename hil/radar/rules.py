@@ -304,7 +304,7 @@ def parser_rules(cfg: RadarConfig) -> list[Violation]:
 
 
 def _subframe_parser_rules(cfg: RadarConfig, sub: Subframe) -> list[Violation]:
-    out = []
+    out: list[Violation] = []
     chirps = [c for c in sub.chirps if c is not None]
     if not chirps:
         return out
@@ -351,6 +351,8 @@ def _subframe_parser_rules(cfg: RadarConfig, sub: Subframe) -> list[Violation]:
 
 def _bpm_rules(sub: Subframe, label: str) -> list[Violation]:
     bpm = sub.settings.bpm
+    if bpm is None:                 # BPM off: nothing to check
+        return []
     if len(sub.chirp_indices) != 2:
         return [_v("bpm", E, bpm, "bpmCfg", f"{label}BPM needs exactly two chirps per loop, the frame has {len(sub.chirp_indices)}")]
     if sorted((bpm.chirp0_idx, bpm.chirp1_idx)) != sorted(sub.chirp_indices):
@@ -374,7 +376,7 @@ def _frame_command(cfg: RadarConfig) -> str:
 
 def monitor_rules(cfg: RadarConfig, profile_ids: list[int]) -> list[Violation]:
     """The analog monitors enabled globally need a CQ configuration for the profile in use (else an assert)."""
-    out = []
+    out: list[Violation] = []
     mon = cfg.analog_monitor
     if mon is None:
         return out
@@ -494,7 +496,9 @@ def warning_rules(cfg: RadarConfig) -> list[Violation]:
 
 def _ranges(indices: list[int]) -> str:
     """[0, 1, 2, 5] -> "0-2, 5"."""
-    parts, start, prev = [], None, None
+    parts: list[str] = []
+    start: int | None = None
+    prev = 0                        # read only once `start` is set
     for k in indices:
         if start is None:
             start = prev = k

@@ -176,9 +176,10 @@ class DataPort:
         limit = num_frames(config)
         k = 0
         while not limit or k < limit:
-            config = self._current(run)
-            if config is None:
+            current = self._current(run)
+            if current is None:
                 return
+            config = current
             period, slots = schedule(config, self.fov)
             if period <= 0 or not slots:
                 return

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import threading
 from collections import deque
+from collections.abc import Mapping
 from typing import NamedTuple, TextIO
 
 
@@ -35,7 +36,7 @@ class SentFrame(NamedTuple):
 class FrameLog:
     """Bounded in-memory log of one module's frames, mirrored to an optional shared JSON-lines sink."""
 
-    def __init__(self, slot: int, *, maxlen: int = 10_000, sink: "JsonLinesSink | None" = None) -> None:
+    def __init__(self, slot: int, *, maxlen: int = 10_000, sink: JsonLinesSink | None = None) -> None:
         self.slot = slot
         self._records: deque[SentFrame] = deque(maxlen=maxlen)
         self._sink = sink
@@ -65,7 +66,7 @@ class JsonLinesSink:
         self._stream = stream
         self._lock = threading.Lock()
 
-    def write(self, obj: dict[str, object]) -> None:
+    def write(self, obj: Mapping[str, object]) -> None:
         line = json.dumps(obj, separators=(",", ":"))
         with self._lock:
             self._stream.write(line + "\n")
