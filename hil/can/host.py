@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import can
 import canopen
+from can.interfaces.slcan import slcanBus
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from hil.can.params import ChannelParams
@@ -62,7 +63,7 @@ def open_bus(resource: CanResource, channel: str | None = None) -> can.BusABC:
         bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError) as err:
         raise BringUpError(f"cannot open the CAN interface: {err}", where=where) from None
-    if resource.interface == "slcan":
+    if isinstance(bus, slcanBus):          # the "slcan" interface: its adapter must answer 'V'
         try:
             version = bus.get_version(1.0)
         except can.CanError as err:

@@ -318,8 +318,8 @@ def decode_log(path: str | Path, params: ChannelParams | None = None) -> Decoded
                     started = started or not s.flags & StatusFlags.LATCHED
             out.records.append(Record(t, cid, "status-inverted" if inverted else "status", text, data.hex()))
         elif 0x701 <= cid <= 0x77F:
-            state = HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}") if data else "?"
-            out.records.append(Record(t, cid, "heartbeat", f"heartbeat node {cid - 0x700}: {state}", data.hex()))
+            nmt = HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}") if data else "?"
+            out.records.append(Record(t, cid, "heartbeat", f"heartbeat node {cid - 0x700}: {nmt}", data.hex()))
             if data and data[0] == 0:
                 booted = cid - 0x700
                 again = " again, with no heartbeat between" if last_heartbeat.get(booted) == 0 else ""
@@ -340,7 +340,7 @@ def decode_log(path: str | Path, params: ChannelParams | None = None) -> Decoded
     if status_seen and not started and last_demand is not None:
         fault(float(messages[-1].timestamp), "no-run", "the module never reported its latch clear while demands came")
     after_s = float(messages[-1].timestamp) - stream_end if stream_end is not None else 0.0
-    if started and after_s > 0.0:
+    if started and stream_end is not None and after_s > 0.0:
         note(stream_end, "teardown", f"the demand stream ended; the log goes on {after_s:.3f} s after it")
     out.notes.sort(key=lambda n: n["t"])
     return out

@@ -60,18 +60,16 @@ def parse_can(t: TomlTable, emulated_rig: bool) -> CanResource:
     d = ChannelParams()
     u32 = (lambda v: 0 <= v <= 0xFFFFFFFF, "an u32")
     ms = (lambda v: 1 <= v <= 65535, "1..65535 ms")
-    values = dict(
-        bitrate=t.get("bitrate", int, d.bitrate, check=lambda v: v in BITRATES, rule=f"one of {BITRATES}"),
-        module_node_id=t.get("node_id", int, d.module_node_id, check=lambda v: 1 <= v <= 127, rule="1..127"),
-        host_address=t.get("host_address", int, d.host_address, check=lambda v: 0 <= v <= 255, rule="0..255"),
-        refresh_ms=t.get("refresh_ms", int, d.refresh_ms, *ms),
-        sct_ms=t.get("sct_ms", int, d.sct_ms, *ms),
-        srvt_ms=t.get("srvt_ms", int, d.srvt_ms, check=lambda v: 1 <= v <= 255, rule="1..255 ms"),
-        status_refresh_ms=t.get("status_refresh_ms", int, d.status_refresh_ms, *ms),
-        status_sct_ms=t.get("status_sct_ms", int, d.status_sct_ms, *ms),
-        heartbeat_ms=t.get("heartbeat_ms", int, d.heartbeat_ms, check=lambda v: 0 <= v <= 65535, rule="0..65535"),
-        response_ms=t.get("response_ms", float, d.response_ms, check=lambda v: 0 <= v <= 1000, rule="0..1000 ms"),
-    )
+    bitrate = t.get("bitrate", int, d.bitrate, check=lambda v: v in BITRATES, rule=f"one of {BITRATES}")
+    node_id = t.get("node_id", int, d.module_node_id, check=lambda v: 1 <= v <= 127, rule="1..127")
+    host_address = t.get("host_address", int, d.host_address, check=lambda v: 0 <= v <= 255, rule="0..255")
+    refresh_ms = t.get("refresh_ms", int, d.refresh_ms, *ms)
+    sct_ms = t.get("sct_ms", int, d.sct_ms, *ms)
+    srvt_ms = t.get("srvt_ms", int, d.srvt_ms, check=lambda v: 1 <= v <= 255, rule="1..255 ms")
+    status_refresh_ms = t.get("status_refresh_ms", int, d.status_refresh_ms, *ms)
+    status_sct_ms = t.get("status_sct_ms", int, d.status_sct_ms, *ms)
+    heartbeat_ms = t.get("heartbeat_ms", int, d.heartbeat_ms, check=lambda v: 0 <= v <= 65535, rule="0..65535")
+    response_ms = t.get("response_ms", float, d.response_ms, check=lambda v: 0 <= v <= 1000, rule="0..1000 ms")
     vendor = t.get("vendor_id", int, DEFAULT_VENDOR_ID, *u32)
     product = t.get("product_code", int, DEFAULT_PRODUCT_CODE, *u32)
     revision = t.get("revision", int, None, *u32)
@@ -81,7 +79,11 @@ def parse_can(t: TomlTable, emulated_rig: bool) -> CanResource:
     sleep = t.get("sleep_after_open_s", float, 0.0 if emulated_rig else 2.0, check=lambda v: 0 <= v <= 10,
                   rule="0..10 s")
     try:
-        params = ChannelParams(**values)
+        params = ChannelParams(
+            module_node_id=node_id, host_address=host_address, refresh_ms=refresh_ms, sct_ms=sct_ms,
+            srvt_ms=srvt_ms, status_refresh_ms=status_refresh_ms, status_sct_ms=status_sct_ms,
+            heartbeat_ms=heartbeat_ms, response_ms=response_ms, bitrate=bitrate,
+        )
     except ConfigurationError as err:
         raise t.error("timing", str(err)) from None
     t.finish()

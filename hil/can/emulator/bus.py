@@ -132,6 +132,10 @@ class BusPort(can.BusABC):
     def state(self) -> can.BusState:
         return can.BusState.ERROR if self.counters.bus_off else can.BusState.ACTIVE
 
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        raise NotImplementedError("the emulated controller's state follows its error counters; it cannot be set")
+
     def shutdown(self) -> None:
         if not self._closed:
             self._closed = True

@@ -125,13 +125,16 @@ class SafetyModule:
     def _read(self, index: int, sub: int | None) -> int:
         obj = find(self.od, index, sub)
         assert obj is not None
-        return obj.decode_raw(self.node.get_data(index, sub or 0))
+        value = obj.decode_raw(self.node.get_data(index, sub or 0))
+        if not isinstance(value, int):    # the configuration objects this module reads are all integers
+            raise TypeError(f"object 0x{index:04X}:{sub or 0} holds {value!r}, not an integer")
+        return value
 
     def _configure(self) -> None:
         """Write the channel's parameters and their signatures, as the configuration tool does."""
         self.node.data_store.clear()
         p = self.params
-        for index, srdo in zip((0x1301, 0x1302), module_srdos(p)):
+        for index, srdo in zip((0x1301, 0x1302), module_srdos(p), strict=True):
             for sub, value in enumerate((srdo.direction, srdo.time_ms, srdo.srvt_ms, srdo.transmission_type,
                                          *srdo.cob_ids), 1):
                 self._write(index, sub, value)
