@@ -74,7 +74,7 @@ def decision_record(decision: Decision, **extra: Any) -> dict[str, Any]:
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):        # raw bytes: exact, and a hundred times cheaper than a list of rows
         data = np.ascontiguousarray(value)
-        return {"dtype": data.dtype.str, "shape": list(data.shape), "base64": base64.b64encode(data).decode()}
+        return {"dtype": data.dtype.str, "shape": list(data.shape), "base64": base64.b64encode(data.data).decode()}
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, enum.Enum):
@@ -111,7 +111,7 @@ class DecisionLog:
         if not self._file.closed:
             self._file.close()
 
-    def __enter__(self) -> "DecisionLog":
+    def __enter__(self) -> DecisionLog:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -321,8 +321,8 @@ def _replay_one(supervisor: Supervisor, record: DecisionRecord) -> Decision:
         if decision is None:
             raise ValueError("the robot state changes nothing on replay")
         return decision
-    if record.event == "frame" and inputs.get("robot_at_sample") is not None:
-        supervisor.on_robot_state(_robot_state(inputs["robot_at_sample"]), now)
+    if record.event == "frame" and (sampled := _robot_state(inputs.get("robot_at_sample"))) is not None:
+        supervisor.on_robot_state(sampled, now)
     if state is not None:
         supervisor.on_robot_state(state, now)
     if record.event == "frame":

@@ -52,9 +52,11 @@ from __future__ import annotations
 import bisect
 import enum
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
+
+import numpy as np
 
 from hil.board import Board
 from hil.coverage import ring_plane_points, seen_by
@@ -70,11 +72,11 @@ from hil.safety.distance import (
     radar_figures,
     reaction_time,
 )
-from hil.safety.person import Detection, PersonDetector, PersonMemory
+from hil.safety.person import Detection, Person, PersonDetector, PersonMemory
 from hil.safety.separation import ArmCapsules, ArmPose
 from hil.safety.speed import SliderRamp, SpeedChooser
 from hil.safety.stitch import PointCloud, Stitcher
-from hil.safety.tracking import Tracker
+from hil.safety.tracking import Estimate, Tracker
 
 #: After an unlock, a robot still reporting a protective stop this long later gets the unlock again.
 UNLOCK_RETRY_S = 1.0
@@ -83,11 +85,13 @@ UNLOCK_RETRY_S = 1.0
 STATE_HISTORY = 64
 #: An arm whose fastest point moves slower than this, with the slider at 0 and its ramp run out (the arm settling
 #: under its speedJ acceleration), is at rest: it owes nothing to a person close by as long as it stays so (the
-#: ground-truth judge's threshold of a moving arm, issue 6).
+#: ground-truth judge's threshold of a moving arm).
 STILL_MPS = 0.05
 
 
-class Mode(str, enum.Enum):
+class Mode(str, enum.Enum):  # noqa: UP042 -- not StrEnum: str() names the member ("Mode.STOP"), `.value` is read
+    """The supervisor's state: each has one transition (`Supervisor._transitions`)."""
+
     NORMAL = "NORMAL"
     REDUCED = "REDUCED"
     STOP = "STOP"
@@ -101,7 +105,7 @@ RESET_GRACE_S = 0.5
 SAFE_STATES = ("RUN", "REDUCED", "STOP")
 
 
-class CommandKind(str, enum.Enum):
+class CommandKind(str, enum.Enum):  # noqa: UP042 -- not StrEnum, as `Mode`
     """What `SafetyPath` hands on: the value is the method's name, `RobotLink`'s or, for the two `SAFETY_*`
     kinds, the CAN safety channel's."""
 
@@ -148,14 +152,20 @@ class Decision:
 
 
 class RobotStateLike(Protocol):
-    """The fields of `hil.robot.link.RobotState` the supervisor reads."""
+    """The fields of `hil.robot.link.RobotState` the supervisor reads (read-only: a replay's are frozen)."""
 
-    received_at: float
-    q: tuple[float, ...]
-    qd: tuple[float, ...]
-    safety_mode: int
-    speed_fraction: float
-    speed_scaling: float
+    @property
+    def received_at(self) -> float: ...
+    @property
+    def q(self) -> tuple[float, ...]: ...
+    @property
+    def qd(self) -> tuple[float, ...]: ...
+    @property
+    def safety_mode(self) -> int: ...
+    @property
+    def speed_fraction(self) -> float: ...
+    @property
+    def speed_scaling(self) -> float: ...
 
 
 @dataclass
@@ -166,7 +176,7 @@ class _Radar:
     cloud: PointCloud = field(default_factory=PointCloud.empty)
     wire_s: float = 0.0
     rejected_total: int | None = None
-    rejections: deque = field(default_factory=deque)      # (time, new rejections)
+    rejections: deque[tuple[float, int]] = field(default_factory=deque)      # (time, new rejections)
 
     def lost_at(self, lost_after_periods: float) -> float | None:
         return None if self.arrival is None else self.arrival + lost_after_periods * self.figures.frame_period_s
@@ -184,8 +194,86 @@ class _Assessment:
     inputs: dict[str, Any]
 
 
+@dataclass
+class Timers:
+    """What the transitions keep between decisions: when each hold, stop, unlock, reset and kick happened, and which
+    stop is in force. Times are monotonic seconds, None while there is nothing to time."""
+
+    stopped_at: float | None = None      # the last stop began (None before the first: in STOP, the start-up hold)
+    stop_seen_at: float | None = None    # the robot first reported the protective stop in force
+    unlock_sent_at: float | None = None  # the last unlock, until the robot reports it has left the protective stop
+    reset_sent_at: float | None = None   # the last SAFETY_RESET, until the robot reports it has left Safeguard Stop
+    clear_since: float | None = None     # in STOP: the zone has been clear since (the resume's hold)
+    raise_since: float | None = None     # moving: a higher fraction has been allowed since (the raise hold)
+    raise_held: bool = False             # the raise hold was served since the last lowering: raises follow at once
+    last_kick: float | None = None       # the last watchdog kick (from `start` on)
+    protective: bool = False             # a protective stop was commanded or adopted and is not unlocked yet
+    slider_stopped: bool = False         # the stop in force is the slider's alone (no protective stop to unlock)
+    fault_stopped: bool = True           # the stop in force was made (or held) for a fault, not only for a person
+
+    def unlock_allowed_at(self, unlock_delay_s: float) -> float:
+        """When the robot takes an unlock: `unlock_delay_s` after it reported the stop (or after the stop began)."""
+        seen = self.stop_seen_at if self.stop_seen_at is not None else self.stopped_at
+        return max(seen or 0.0, self.stopped_at or 0.0) + unlock_delay_s
+
+
+@dataclass(frozen=True)
+class Transition:
+    """What a mode's transition concludes: the next mode, the slider, why, and the commands that get there."""
+
+    mode: Mode
+    speed_fraction: float
+    reason: str
+    commands: tuple[Command, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Motion:
+    """How fast the arm goes now, as a person's S_p must assume."""
+
+    f_now: float                     # the fraction it may be at: the ramp, the robot's own, the arm's speed
+    v_now: float                     # m/s at its fastest point
+    arm_mps: float                   # m/s its fastest point measures
+    still: bool                      # at rest: it owes nothing to a person close by
+
+
+@dataclass(frozen=True)
+class _Judged:
+    """One person judged against the arm: the decision input, a stop reason (or None), the fractions allowed."""
+
+    summary: dict[str, Any]
+    stop_reason: str | None
+    allowed: float
+    allowed_up: float
+    limiting: str
+
+
+@dataclass(frozen=True)
+class _RingGeometry:
+    """The ring's layout, precomputed: a decision must not spend time on geometry."""
+
+    neighbours: list[tuple[int, int]]   # slots next to each other around the ring
+    slot_order: list[int]               # the columns of `sees`
+    sees: np.ndarray                    # (azimuth, slot): that slot sees that azimuth at the coverage range
+
+    @classmethod
+    def of(cls, board: Board, coverage_range_m: float) -> _RingGeometry:
+        order = sorted(board.slots, key=lambda s: s.angle_deg % 360)
+        neighbours = [(a.index, b.index) for a, b in zip(order, order[1:] + order[:1], strict=True) if a is not b]
+        slot_order = [s.index for s in board.slots]
+        return cls(neighbours, slot_order, seen_by(board, ring_plane_points(board, coverage_range_m)[1], slot_order))
+
+    def covered(self, alive: Iterable[int]) -> bool:
+        """Whether the slots `alive` between them see every azimuth of the ring plane at the coverage range."""
+        columns = [self.slot_order.index(s) for s in alive]
+        return bool(columns) and bool(self.sees[:, columns].any(axis=1).all())
+
+
 class Supervisor:
-    """Decides modes and commands for one ring on one arm; see the module docstring for the rules."""
+    """Decides modes and commands for one ring on one arm; see the module docstring for the rules.
+
+    Its state is `mode` (with the slider last commanded and the reason) and `timers`; each mode has one transition
+    (`_transitions`) from an assessment of the ring to the next mode, the slider, the reason and the commands."""
 
     def __init__(self, board: Board, arm: ArmModel, config: SafetyConfig, radars: dict[int, RadarFigures], *,
                  data_baud: int | None = None) -> None:
@@ -207,54 +295,58 @@ class Supervisor:
         self.tracker = Tracker(config.tracking)
         self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self.radars = {s.index: _Radar(radars[s.index]) for s in board.slots}
-        order = sorted(board.slots, key=lambda s: s.angle_deg % 360)
-        self._neighbours = [(a.index, b.index) for a, b in zip(order, order[1:] + order[:1]) if a is not b]
-        # which slot sees each azimuth of the ring plane at the coverage range: any set of live slots is judged
-        # from it at once (computing the geometry per set took up to 70 ms, in the middle of a decision)
-        self._slot_order = [s.index for s in board.slots]
-        self._sees = seen_by(board, ring_plane_points(board, config.radar.coverage_range_m)[1], self._slot_order)
+        self._ring = _RingGeometry.of(board, config.radar.coverage_range_m)
         self._kick_interval_s = 1.0 / (3.0 * config.robot.watchdog_hz)
         self.frame_period_s = max(r.figures.frame_period_s for r in self.radars.values())
         self.ceiling = self._sensing_ceiling()
-        self._tracked_key: tuple | None = None
-        self.slider_stopped = False      # stopped by the slider alone (no protective stop to unlock)
-        self.fault_stopped = True        # the stop in force was made (or held) for a fault, not only for a person
+        self.deadline_s = config.reaction.deadline_ms / 1000.0
         # state
         self.robot: RobotStateLike | None = None
         self._history: list[RobotStateLike] = []       # recent states, oldest first (at most STATE_HISTORY)
         self._poses: dict[int, tuple[RobotStateLike, ArmPose]] = {}          # id(state) -> its pose
+        self._tracked_key: tuple | None = None          # the frames the tracker last measured (`_cloud_key`)
         self.mode = Mode.STOP
         self.speed_fraction = 0.0
-        self.protective = False          # a protective stop was commanded and is not unlocked yet
-        self.stopped_at: float | None = None
-        self.stop_seen_at: float | None = None
-        self.unlock_sent_at: float | None = None
-        self.clear_since: float | None = None
-        self.raise_since: float | None = None
-        self.raise_held = False          # the raise hold was served since the last lowering: raises follow at once
         self.reason = "not started"
-        self.deadline_s = config.reaction.deadline_ms / 1000.0
+        self.timers = Timers()
+        self._transitions: dict[Mode, Callable[[_Assessment, float], Transition]] = {
+            Mode.NORMAL: self._from_moving, Mode.REDUCED: self._from_moving, Mode.STOP: self._from_stop}
         self.overruns = 0
         self._overrun: str | None = None       # an overrun not yet acted on
         self._safeguard: str | None = None     # a Safeguard Stop the robot reported, not yet acted on
         self.demanded: str | None = None       # the safe state last demanded on CAN
-        self.reset_sent_at: float | None = None
-        self._last_kick: float | None = None
         self._started = False
 
     @classmethod
-    def for_board(cls, board: Board, arm: ArmModel, config: SafetyConfig | None = None) -> "Supervisor":
+    def for_board(cls, board: Board, arm: ArmModel, config: SafetyConfig | None = None) -> Supervisor:
         """A supervisor for `board`, each slot's radar figures taken from the cfg the board gives it (validated by
         the firmware model), with `config` or the shipped defaults."""
         config = config if config is not None else load_safety_config()
         return cls(board, arm, config, radar_figures(board, config))
+
+    # what callers read of the timers ------------------------------------------------------------------------------
+
+    @property
+    def protective(self) -> bool:
+        """A protective stop was commanded or adopted and is not unlocked yet."""
+        return self.timers.protective
+
+    @property
+    def slider_stopped(self) -> bool:
+        """The stop in force is the slider's alone (no protective stop to unlock)."""
+        return self.timers.slider_stopped
+
+    @property
+    def stop_seen_at(self) -> float | None:
+        """When the robot first reported the protective stop in force."""
+        return self.timers.stop_seen_at
 
     # events ----------------------------------------------------------------------------------------------------
 
     def start(self, now: float) -> Decision:
         """Arm the watchdog and hold the arm (slider 0) until every radar and the robot have reported."""
         self._started = True
-        self._last_kick = now
+        self.timers.last_kick = now
         self.reason = "start: holding the arm until every radar and the robot have reported"
         commands = [Command(CommandKind.SET_WATCHDOG, self.config.robot.watchdog_hz),
                     Command(CommandKind.SET_SPEED_FRACTION, 0.0),
@@ -275,24 +367,20 @@ class Supervisor:
         if late:
             return None
         self.robot = state
-        if state.safety_mode == SafetyMode.PROTECTIVE_STOP and self.protective and self.stop_seen_at is None:
-            self.stop_seen_at = state.received_at
+        t = self.timers
+        if state.safety_mode == SafetyMode.PROTECTIVE_STOP and t.protective and t.stop_seen_at is None:
+            t.stop_seen_at = state.received_at
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
-        if (state.safety_mode == SafetyMode.PROTECTIVE_STOP and not self.protective
-                and self.unlock_sent_at is None):
-            # a protective stop this supervisor did not make (a previous path's, or the robot's own): held, and
-            # unlocked by the same rules as one of its own
-            self.protective, self.slider_stopped, self.raise_held, self.fault_stopped = True, False, False, True
-            self.mode, self.speed_fraction = Mode.STOP, 0.0
-            self.stopped_at = self.stop_seen_at = state.received_at
+        if state.safety_mode == SafetyMode.PROTECTIVE_STOP and not t.protective and t.unlock_sent_at is None:
+            self._adopt_protective_stop(state.received_at)
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
-        if self.unlock_sent_at is not None and state.safety_mode != SafetyMode.PROTECTIVE_STOP:
-            self.unlock_sent_at = None
-        if (self.reset_sent_at is not None and state.received_at > self.reset_sent_at
+        if t.unlock_sent_at is not None and state.safety_mode != SafetyMode.PROTECTIVE_STOP:
+            t.unlock_sent_at = None
+        if (t.reset_sent_at is not None and state.received_at > t.reset_sent_at
                 and state.safety_mode != SafetyMode.SAFEGUARD_STOP):
-            self.reset_sent_at = None               # the robot has left its Safeguard Stop: the reset took
+            t.reset_sent_at = None               # the robot has left its Safeguard Stop: the reset took
         if (state.safety_mode == SafetyMode.SAFEGUARD_STOP and self.config.stop.can and self.mode is not Mode.STOP
-                and (self.reset_sent_at is None or state.received_at - self.reset_sent_at > RESET_GRACE_S)):
+                and (t.reset_sent_at is None or state.received_at - t.reset_sent_at > RESET_GRACE_S)):
             self._safeguard = (f"safeguard stop at the robot while {self.demanded} was demanded: the safety I/O "
                                "module's outputs are low (it latched a fault on the CAN channel)")
             return self._decide(now, "robot", {"robot": _state_inputs(state)})
@@ -359,19 +447,19 @@ class Supervisor:
                 times.append(radar.rejections[0][0] + self.config.radar.reject_burst_window_s)
         if self.robot is not None:
             times.append(self.robot.received_at + self.config.robot.state_max_age_s)
-        m = self.config.modes
-        if self.raise_since is not None:
-            times.append(self.raise_since + m.raise_hold_s)
-        if self.clear_since is not None:
-            times.append(self.clear_since + m.clear_hold_s)
-            if self.protective:
-                times.append(self._unlock_allowed_at())
-        if self.unlock_sent_at is not None:
-            times.append(self.unlock_sent_at + UNLOCK_RETRY_S)
+        m, timers = self.config.modes, self.timers
+        if timers.raise_since is not None:
+            times.append(timers.raise_since + m.raise_hold_s)
+        if timers.clear_since is not None:
+            times.append(timers.clear_since + m.clear_hold_s)
+            if timers.protective:
+                times.append(timers.unlock_allowed_at(m.unlock_delay_s))
+        if timers.unlock_sent_at is not None:
+            times.append(timers.unlock_sent_at + UNLOCK_RETRY_S)
         if (forget := self.memory.next_expiry()) is not None:
             times.append(forget)
-        if self._last_kick is not None:
-            times.append(max(self._last_kick + self._kick_interval_s, now))
+        if timers.last_kick is not None:
+            times.append(max(timers.last_kick + self._kick_interval_s, now))
         future = [t for t in times if t >= now]
         return min(future) if future else None
 
@@ -417,10 +505,6 @@ class Supervisor:
         count = sum(n for _, n in radar.rejections)
         return count if count >= self.config.radar.reject_burst_count else None
 
-    def _covered(self, alive: Iterable[int]) -> bool:
-        columns = [self._slot_order.index(s) for s in alive]
-        return bool(columns) and bool(self._sees[:, columns].any(axis=1).all())
-
     def _faults(self, now: float) -> tuple[str | None, str | None, list[int], dict[str, Any]]:
         """(stop reason, reduce reason, lost slots, burst counts) from the fail-safe rules."""
         cfg = self.config
@@ -443,20 +527,21 @@ class Supervisor:
         elif len(lost) == len(self.radars):
             never = all(self.radars[s].arrival is None for s in lost)
             stop = "waiting for every radar's first frame" if never else "every radar is stale"
-        elif adjacent := [(a, b) for a, b in self._neighbours if a in lost and b in lost]:
+        elif adjacent := [(a, b) for a, b in self._ring.neighbours if a in lost and b in lost]:
             stop = f"adjacent radars lost: slots {adjacent[0][0]} and {adjacent[0][1]}"
-        elif lost and not self._covered(set(self.radars) - set(lost)):
+        elif lost and not self._ring.covered(set(self.radars) - set(lost)):
             stop = (f"slot {', '.join(map(str, lost))} lost and its sector is not covered by its neighbours at "
                     f"{cfg.radar.coverage_range_m:g} m")
         elif bursts:
-            slot, n = next(iter(bursts.items()))
-            stop = f"slot {slot}: {n} rejected frames within {cfg.radar.reject_burst_window_s:g} s"
+            burst_slot, n = next(iter(bursts.items()))
+            stop = f"slot {burst_slot}: {n} rejected frames within {cfg.radar.reject_burst_window_s:g} s"
         reduce = None
         if stop is None and lost:
             reduce = f"slot {', '.join(map(str, lost))} lost; its neighbours cover its sector"
         return stop, reduce, lost, bursts
 
     def _assess(self, now: float) -> _Assessment:
+        """The fail-safe rules and every person judged against the arm: what the transitions decide from."""
         cfg = self.config
         stop, reduce, lost, bursts = self._faults(now)
         fault = stop is not None
@@ -470,55 +555,72 @@ class Supervisor:
         detection: Detection = self.detector.detect(cloud, pose)
         period_s = max((self.radars[s].figures.frame_period_s for s in live), default=self.frame_period_s)
         reaction = reaction_time(cfg, period_s, max((self.radars[s].wire_s for s in live), default=0.0))
+        motion = self._arm_motion(pose, now)
+        allowed = allowed_up = self.ceiling
+        limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
+        persons = []
+        for judged in self._judge_persons(now, detection, pose, motion, reaction.total_s, period_s):
+            persons.append(judged.summary)
+            if stop is None:
+                stop = judged.stop_reason
+            if judged.allowed < allowed:
+                allowed, limiting = judged.allowed, judged.limiting
+            allowed_up = min(allowed_up, judged.allowed_up)
+        inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
+                      v_r_mps=round(motion.v_now, 5), arm_speed_mps=round(motion.arm_mps, 5),
+                      fraction_now=round(motion.f_now, 5), ceiling=self.ceiling)
+        return _Assessment(stop, fault, cap, reduce, allowed, allowed_up, limiting, inputs)
+
+    def _arm_motion(self, pose: ArmPose, now: float) -> _Motion:
+        """The arm's speed as S_p must assume it: the fastest of the slider's ramp, the robot's own fraction and
+        the speed its pose measures."""
         robot = self.robot
         assert robot is not None
         self.ramp.follow(self.speed_fraction, now)
         vmax = self.distance.max_speed_mps
         arm_mps = pose.max_speed_mps
         f_now = max(self.ramp.at(now), robot.speed_fraction * robot.speed_scaling, arm_mps / vmax)
-        v_now = max(arm_mps, f_now * vmax)
         still = f_now <= 0.0 or (self.speed_fraction == 0.0 and self.ramp.at(now) == 0.0
                                  and robot.speed_fraction == 0.0 and arm_mps < STILL_MPS)
-        lookahead_s = period_s
-        allowed = allowed_up = self.ceiling
-        limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
-        slider_stop_ok = True
-        persons = []
+        return _Motion(f_now=f_now, v_now=max(arm_mps, f_now * vmax), arm_mps=arm_mps, still=still)
+
+    def _judge_persons(self, now: float, detection: Detection, pose: ArmPose, motion: _Motion, t_r_s: float,
+                       lookahead_s: float) -> list[_Judged]:
+        """Every person present (seen now, or remembered where last seen), tracked over frames, judged."""
         measured = self._cloud_key() != self._tracked_key
         self._tracked_key = self._cloud_key()
         present = self.memory.update(now, detection.persons, pose)
         estimates = self.tracker.update(now, present, pose, measured=measured)
-        for p, est in zip(present, estimates):
-            z_d = position_uncertainty_m(p.closest_range_m, self.radars[p.closest_slot].figures,
-                                         cfg.distance.sensor_cells, cfg.distance.angle_cells)
-            tracked = est is not None and est.updates >= cfg.tracking.min_updates
-            approach = est.approach_mps if est is not None else p.approach_speed_mps
-            sp = self.distance.at_speed(approach_mps=approach, separation_m=p.separation_m,
-                                        robot_speed_mps=v_now, t_r_s=reaction.total_s, z_d_m=z_d, tracked=tracked)
-            closing_m = (sp.v_h_mps + v_now) * lookahead_s
-            kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach, separation_m=p.separation_m,
-                      t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=lookahead_s, still=still, tracked=tracked)
-            choice, up = self.speeds.choose(**kw, extra_m=cfg.distance.margin_m, keep_slowest=True,
-                                            hysteresis_m=cfg.distance.hysteresis_m)
-            f = min(choice.allowed, self.ceiling)
-            f_up = min(up, self.ceiling)
-            persons.append({**p.summary(), "s_p": sp.as_dict(), "closing_m": round(closing_m, 5),
-                            "allowed": f, "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
-                            "track": None if est is None else est.summary(), "tracked": tracked})
-            where = f"{p.separation_m:.2f} m from the {p.nearest_link}"
-            who = f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s else \
-                f"person at {where}"
-            if stop is None and not choice.slider_stop_ok:
-                stop = (f"{who}: the slider's ramp cannot keep S_p {sp.total_m:.2f} m + {closing_m:.2f} m before "
-                        f"the next frame (arm at {v_now:.2f} m/s)")
-            slider_stop_ok = slider_stop_ok and choice.slider_stop_ok
-            if f < allowed:
-                allowed, limiting = f, f"{who} (S_p {sp.total_m:.2f} m at {v_now:.2f} m/s, v_h {sp.v_h_mps:.2f} m/s)"
-            allowed_up = min(allowed_up, f_up)
-        inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
-                      v_r_mps=round(v_now, 5), arm_speed_mps=round(arm_mps, 5),
-                      fraction_now=round(f_now, 5), ceiling=self.ceiling)
-        return _Assessment(stop, fault, cap, reduce, allowed, allowed_up, limiting, inputs)
+        return [self._judge(p, est, motion, t_r_s, lookahead_s) for p, est in zip(present, estimates, strict=True)]
+
+    def _judge(self, p: Person, est: Estimate | None, motion: _Motion, t_r_s: float, lookahead_s: float) -> _Judged:
+        """One person: S_p at the arm's speed now, the fastest fractions the separation allows by the next frame
+        (with the margin, and with hysteresis for raising; never above the sensing ceiling), and a reason to stop
+        when the slider's ramp cannot keep S_p."""
+        cfg = self.config
+        z_d = position_uncertainty_m(p.closest_range_m, self.radars[p.closest_slot].figures,
+                                     cfg.distance.sensor_cells, cfg.distance.angle_cells)
+        tracked = est is not None and est.updates >= cfg.tracking.min_updates
+        approach = est.approach_mps if est is not None else p.approach_speed_mps
+        v_now = motion.v_now
+        sp = self.distance.at_speed(approach_mps=approach, separation_m=p.separation_m, robot_speed_mps=v_now,
+                                    t_r_s=t_r_s, z_d_m=z_d, tracked=tracked)
+        closing_m = (sp.v_h_mps + v_now) * lookahead_s
+        choice, up = self.speeds.choose(f_now=motion.f_now, v_now=v_now, approach_mps=approach,
+                                        separation_m=p.separation_m, t_r_s=t_r_s, z_d_m=z_d, lookahead_s=lookahead_s,
+                                        still=motion.still, tracked=tracked, extra_m=cfg.distance.margin_m,
+                                        keep_slowest=True, hysteresis_m=cfg.distance.hysteresis_m)
+        f, f_up = min(choice.allowed, self.ceiling), min(up, self.ceiling)
+        summary = {**p.summary(), "s_p": sp.as_dict(), "closing_m": round(closing_m, 5), "allowed": f,
+                   "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
+                   "track": None if est is None else est.summary(), "tracked": tracked}
+        where = f"{p.separation_m:.2f} m from the {p.nearest_link}"
+        who = f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s else f"person at {where}"
+        stop = None if choice.slider_stop_ok else (
+            f"{who}: the slider's ramp cannot keep S_p {sp.total_m:.2f} m + {closing_m:.2f} m before the next frame "
+            f"(arm at {v_now:.2f} m/s)")
+        limiting = f"{who} (S_p {sp.total_m:.2f} m at {v_now:.2f} m/s, v_h {sp.v_h_mps:.2f} m/s)"
+        return _Judged(summary, stop, f, f_up, limiting)
 
     def _sensing_ceiling(self) -> float:
         """The fastest fraction from which a person appearing at `[speed] detection_range_m` (ISO 13855's walking
@@ -536,99 +638,158 @@ class Supervisor:
         """Which frames the fused cloud holds: it changes when a frame arrives (the tracker's measurement)."""
         return tuple((s, r.frame_number, r.arrival) for s, r in sorted(self.radars.items()))
 
-    def _unlock_allowed_at(self) -> float:
-        seen = self.stop_seen_at if self.stop_seen_at is not None else self.stopped_at
-        return max(seen or 0.0, self.stopped_at or 0.0) + self.config.modes.unlock_delay_s
+    # the state machine: one transition per mode, over the assessment and the timers -------------------------------
 
     def _decide(self, now: float, event: str, inputs: dict[str, Any]) -> Decision:
+        """Assess, take the mode's transition, then add what any mode may owe: the unlock again, the CAN demand,
+        the watchdog kick."""
         a = self._assess(now)
-        m = self.config.modes
-        commands: list[Command] = []
-        holding = self.mode is Mode.STOP and not self.protective and self.stopped_at is None
-        if a.stop_reason is not None:
-            self.clear_since = self.raise_since = None
-            self.raise_held = False
-            if self.mode is not Mode.STOP or self.slider_stopped:
-                if self.config.stop.rtde:
-                    commands.append(Command(CommandKind.PROTECTIVE_STOP))
-                commands.append(Command(CommandKind.SET_SPEED_FRACTION, 0.0))
-                self.mode, self.speed_fraction, self.protective = Mode.STOP, 0.0, self.config.stop.rtde
-                self.stopped_at, self.stop_seen_at, self.unlock_sent_at = now, None, None
-                self.slider_stopped, self.fault_stopped = False, False
-            self.fault_stopped = self.fault_stopped or a.fault
-            self.reason = a.stop_reason
-        elif self.mode is Mode.STOP:
-            if a.allowed_up >= m.min_speed_fraction:
-                if self.clear_since is None:
-                    self.clear_since = now
-                hold_s = m.clear_hold_s if self.fault_stopped and not self.slider_stopped else m.raise_hold_s
-                ready = now - self.clear_since >= hold_s and (
-                    not self.protective or now >= self._unlock_allowed_at())
-                if ready:
-                    fraction = max(min(a.allowed, a.cap), m.min_speed_fraction)
-                    if self.config.stop.can:            # before RUN is demanded: the pair that carries RUN has it
-                        commands.append(Command(CommandKind.SAFETY_RESET))
-                        self.reset_sent_at = now
-                    commands.append(Command(CommandKind.SET_SPEED_FRACTION, fraction))
-                    if self.protective:
-                        commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
-                        self.unlock_sent_at = now
-                    self.speed_fraction, self.protective, self.clear_since = fraction, False, None
-                    self.raise_held = True                  # the resume's own hold was the hold
-                    self.mode = Mode.NORMAL if fraction >= 1.0 else Mode.REDUCED
-                    self.reason = ("start: every radar and the robot report, zone clear" if holding else
-                                   f"resume: zone clear for {hold_s:g} s") + _why(a)
-                    self.slider_stopped = False
-                else:
-                    waiting = "the zone to stay clear" if now - self.clear_since < hold_s else \
-                        "the robot's unlock delay"
-                    self.reason = f"{'held' if holding else 'stopped'}; waiting for {waiting}"
-            else:
-                self.clear_since = None
-                self.reason = (f"{'held' if holding else 'stopped'}; zone not clear: "
-                               + (a.limiting or "the minimum speed is not allowed"))
-        elif a.allowed < m.min_speed_fraction:          # the slider's ramp to 0 keeps S_p: no protective stop
-            self._set_fraction(0.0, commands)
-            self.mode, self.slider_stopped, self.stopped_at = Mode.STOP, True, now
-            self.clear_since = self.raise_since = None
-            self.raise_held = False
-            self.reason = f"speed scaled to 0: {a.limiting}"
-        else:
-            target = max(min(a.allowed, a.cap), m.min_speed_fraction)
-            target_up = min(a.allowed_up, a.cap)
-            if target < self.speed_fraction:
-                self._set_fraction(target, commands)
-                self.raise_since, self.raise_held = None, False
-            elif target_up > self.speed_fraction:
-                if self.raise_since is None and not self.raise_held:
-                    self.raise_since = now
-                if self.raise_held or now - self.raise_since >= m.raise_hold_s:
-                    self._set_fraction(target_up, commands)
-                    self.raise_since, self.raise_held = None, True
-            else:
-                self.raise_since = None
-            self.mode = Mode.NORMAL if self.speed_fraction >= 1.0 else Mode.REDUCED
-            if self.mode is Mode.NORMAL:
-                self.reason = "clear"
-            elif a.cap < 1.0 and a.cap <= a.allowed:
-                self.reason = a.cap_reason or "capped"
-            elif self.raise_since is not None:
-                self.reason = (f"separation allows {target_up:g}; holding {m.raise_hold_s:g} s before raising")
-            else:
-                self.reason = a.limiting or "reduced"
-        robot = self.robot
-        if (self.unlock_sent_at is not None and robot is not None
-                and robot.safety_mode == SafetyMode.PROTECTIVE_STOP and now - self.unlock_sent_at >= UNLOCK_RETRY_S):
-            commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
-            self.unlock_sent_at = now
+        step = self._transitions[self.mode](a, now)
+        self.mode, self.speed_fraction, self.reason = step.mode, step.speed_fraction, step.reason
+        commands = list(step.commands)
+        self._unlock_again(now, commands)
         self._demand(commands)
-        valid_until = self._kick_valid_until(now, a.inputs["lost"])
-        if valid_until > now and (self._last_kick is None or now - self._last_kick >= self._kick_interval_s):
-            commands.append(Command(CommandKind.KICK_WATCHDOG, valid_until))
-            self._last_kick = now
+        self._kick(now, a.inputs["lost"], commands)
         inputs.update(a.inputs)
         inputs.update(allowed=a.allowed, allowed_up=a.allowed_up, cap=a.cap)
         return Decision(now, event, self.mode, self.speed_fraction, tuple(commands), self.reason, inputs)
+
+    def _from_moving(self, a: _Assessment, now: float) -> Transition:
+        """NORMAL and REDUCED (one rule: they differ only in the slider): STOP for a reason to stop, or by the slider
+        when no fraction is left; else the slider follows what the separation allows."""
+        if a.stop_reason is not None:
+            return self._stop(a, a.stop_reason, now)
+        if a.allowed < self.config.modes.min_speed_fraction:
+            return self._scale_to_zero(a, now)
+        return self._follow(a, now)
+
+    def _from_stop(self, a: _Assessment, now: float) -> Transition:
+        """STOP, the start-up hold included: a reason to stop makes a slider stop a protective one and restarts the
+        holds; else the resume, once the zone has stayed clear for its hold and the robot takes the unlock."""
+        t, m = self.timers, self.config.modes
+        if a.stop_reason is not None:
+            return self._stop(a, a.stop_reason, now) if t.slider_stopped else self._hold(a, a.stop_reason)
+        holding = not t.protective and t.stopped_at is None        # the start-up hold: nothing has stopped the arm
+        stopped = "held" if holding else "stopped"
+        if a.allowed_up < m.min_speed_fraction:
+            t.clear_since = None
+            return Transition(Mode.STOP, self.speed_fraction,
+                              f"{stopped}; zone not clear: " + (a.limiting or "the minimum speed is not allowed"))
+        if t.clear_since is None:
+            t.clear_since = now
+        hold_s = m.clear_hold_s if t.fault_stopped and not t.slider_stopped else m.raise_hold_s
+        if now - t.clear_since < hold_s:
+            return Transition(Mode.STOP, self.speed_fraction, f"{stopped}; waiting for the zone to stay clear")
+        if t.protective and now < t.unlock_allowed_at(m.unlock_delay_s):
+            return Transition(Mode.STOP, self.speed_fraction, f"{stopped}; waiting for the robot's unlock delay")
+        why = ("start: every radar and the robot report, zone clear" if holding
+               else f"resume: zone clear for {hold_s:g} s")
+        return self._resume(a, now, why + _why(a))
+
+    def _stop(self, a: _Assessment, reason: str, now: float) -> Transition:
+        """Stop: a protective stop on RTDE and the slider to 0; the stop's timers start afresh."""
+        t, rtde = self.timers, self.config.stop.rtde
+        t.clear_since = t.raise_since = None
+        t.raise_held = False
+        t.protective, t.slider_stopped, t.fault_stopped = rtde, False, a.fault
+        t.stopped_at, t.stop_seen_at, t.unlock_sent_at = now, None, None
+        commands = (Command(CommandKind.PROTECTIVE_STOP),) if rtde else ()
+        return Transition(Mode.STOP, 0.0, reason, (*commands, Command(CommandKind.SET_SPEED_FRACTION, 0.0)))
+
+    def _hold(self, a: _Assessment, reason: str) -> Transition:
+        """A reason to stop while a stop that needs nothing more is in force: its holds restart, a fault is noted."""
+        t = self.timers
+        t.clear_since = t.raise_since = None
+        t.raise_held = False
+        t.fault_stopped = t.fault_stopped or a.fault
+        return Transition(Mode.STOP, self.speed_fraction, reason)
+
+    def _scale_to_zero(self, a: _Assessment, now: float) -> Transition:
+        """No fraction is left but the slider's ramp to 0 keeps S_p: STOP by the slider, no protective stop."""
+        t = self.timers
+        t.slider_stopped, t.stopped_at = True, now
+        t.clear_since = t.raise_since = None
+        t.raise_held = False
+        return Transition(Mode.STOP, 0.0, f"speed scaled to 0: {a.limiting}", self._slider(0.0))
+
+    def _follow(self, a: _Assessment, now: float) -> Transition:
+        """The slider follows the separation under the faults' cap: down at once, up after the raise hold."""
+        t, m = self.timers, self.config.modes
+        target = max(min(a.allowed, a.cap), m.min_speed_fraction)
+        target_up = min(a.allowed_up, a.cap)
+        fraction = self.speed_fraction
+        if target < fraction:
+            fraction, t.raise_since, t.raise_held = target, None, False
+        elif target_up > fraction:
+            if self._raise_due(now):
+                fraction, t.raise_since, t.raise_held = target_up, None, True
+        else:
+            t.raise_since = None
+        mode = Mode.NORMAL if fraction >= 1.0 else Mode.REDUCED
+        if mode is Mode.NORMAL:
+            reason = "clear"
+        elif a.cap < 1.0 and a.cap <= a.allowed:
+            reason = a.cap_reason or "capped"
+        elif t.raise_since is not None:
+            reason = f"separation allows {target_up:g}; holding {m.raise_hold_s:g} s before raising"
+        else:
+            reason = a.limiting or "reduced"
+        return Transition(mode, fraction, reason, self._slider(fraction))
+
+    def _raise_due(self, now: float) -> bool:
+        """Whether a higher fraction may be taken now: at once after a served hold, else once it has been allowed
+        for `raise_hold_s` (the hold starts now if it is not running)."""
+        t = self.timers
+        if t.raise_held:
+            return True
+        if t.raise_since is None:
+            t.raise_since = now
+        return now - t.raise_since >= self.config.modes.raise_hold_s
+
+    def _resume(self, a: _Assessment, now: float, reason: str) -> Transition:
+        """Leave STOP at the fastest fraction allowed (the minimum at least): the module's reset on CAN, the slider,
+        then the unlock; the resume's own hold was the raise hold."""
+        t = self.timers
+        fraction = max(min(a.allowed, a.cap), self.config.modes.min_speed_fraction)
+        commands = []
+        if self.config.stop.can:            # before RUN is demanded: the pair that carries RUN has it
+            commands.append(Command(CommandKind.SAFETY_RESET))
+            t.reset_sent_at = now
+        commands.append(Command(CommandKind.SET_SPEED_FRACTION, fraction))
+        if t.protective:
+            commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
+            t.unlock_sent_at = now
+        t.protective, t.slider_stopped, t.clear_since, t.raise_held = False, False, None, True
+        return Transition(Mode.NORMAL if fraction >= 1.0 else Mode.REDUCED, fraction, reason, tuple(commands))
+
+    def _adopt_protective_stop(self, at: float) -> None:
+        """A protective stop this supervisor did not make (a previous path's, or the robot's own), reported at `at`:
+        STOP, held and unlocked by the rules of one made for a fault. The robot's event, not an assessment: the
+        decision that follows takes STOP's transition."""
+        t = self.timers
+        t.protective, t.slider_stopped, t.raise_held, t.fault_stopped = True, False, False, True
+        t.stopped_at = t.stop_seen_at = at
+        self.mode, self.speed_fraction = Mode.STOP, 0.0
+
+    def _slider(self, fraction: float) -> tuple[Command, ...]:
+        """The slider command to reach `fraction`: none when it is there already."""
+        return () if fraction == self.speed_fraction else (Command(CommandKind.SET_SPEED_FRACTION, fraction),)
+
+    def _unlock_again(self, now: float, commands: list[Command]) -> None:
+        """The unlock again while the robot still reports the protective stop `UNLOCK_RETRY_S` after the last."""
+        t, robot = self.timers, self.robot
+        if (t.unlock_sent_at is not None and robot is not None
+                and robot.safety_mode == SafetyMode.PROTECTIVE_STOP and now - t.unlock_sent_at >= UNLOCK_RETRY_S):
+            commands.append(Command(CommandKind.UNLOCK_PROTECTIVE_STOP))
+            t.unlock_sent_at = now
+
+    def _kick(self, now: float, lost: list[int], commands: list[Command]) -> None:
+        """A watchdog kick, at most one per kick interval, carrying until when it may still be sent."""
+        valid_until = self._kick_valid_until(now, lost)
+        last = self.timers.last_kick
+        if valid_until > now and (last is None or now - last >= self._kick_interval_s):
+            commands.append(Command(CommandKind.KICK_WATCHDOG, valid_until))
+            self.timers.last_kick = now
 
     def _kick_valid_until(self, now: float, lost: list[int]) -> float:
         """Until when a kick made now may be sent: while the arm may move, until the first live radar counts as
@@ -655,11 +816,6 @@ class Supervisor:
         if state != self.demanded:
             self.demanded = state
             commands.append(Command(CommandKind.SAFETY_DEMAND, state))
-
-    def _set_fraction(self, fraction: float, commands: list[Command]) -> None:
-        if fraction != self.speed_fraction:
-            self.speed_fraction = fraction
-            commands.append(Command(CommandKind.SET_SPEED_FRACTION, fraction))
 
 
 def _received_at(state: RobotStateLike) -> float:

@@ -8,7 +8,7 @@ import pytest
 from hil.coverage import azimuth_coverage
 from hil.robot.modes import SafetyMode
 from hil.safety.config import load_safety_config, safety_config_from_text
-from hil.safety.supervisor import CommandKind, Mode, Supervisor
+from hil.safety.supervisor import CommandKind, Mode, Supervisor, Timers
 from tests.safety.ring import (
     FIGURES,
     FRAME_PERIOD_S,
@@ -187,7 +187,7 @@ def test_after_the_first_raise_the_speed_follows_a_person_walking_away():
     assert len(rises) >= 3 and rises[0][0] - start >= HOLD_S
     gaps = np.diff([t for t, _ in rises])
     assert gaps.min() < HOLD_S / 2, f"the rises after the first waited {gaps} s"
-    assert all(b > a for (_, a), (_, b) in zip(rises, rises[1:]))
+    assert all(b > a for (_, a), (_, b) in zip(rises, rises[1:], strict=False))
 
 
 @pytest.mark.parametrize("hysteresis_m, rises", [(0.3, False), (0.0, True)])
@@ -623,3 +623,14 @@ def test_the_can_channel_is_not_used_on_rtde_alone():
     driver.person = walking(-5.0, 3.5, driver.t)
     decisions = driver.decisions + driver.run(1.5)
     assert not commanded(decisions, CommandKind.SAFETY_DEMAND) and not commanded(decisions, CommandKind.SAFETY_RESET)
+
+
+def test_every_mode_has_one_transition():
+    sup = make_supervisor()
+    assert set(sup._transitions) == set(Mode)
+
+
+def test_the_unlock_is_allowed_the_delay_after_the_robot_reported_the_stop():
+    assert Timers(stopped_at=10.0).unlock_allowed_at(5.0) == 15.0                      # not reported yet
+    assert Timers(stopped_at=10.0, stop_seen_at=10.2).unlock_allowed_at(5.0) == 15.2
+    assert Timers(stopped_at=10.0, stop_seen_at=9.0).unlock_allowed_at(5.0) == 15.0    # never before the stop began
