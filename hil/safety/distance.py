@@ -18,6 +18,7 @@ close before the next frame. Pure arithmetic: no state, no I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -48,7 +49,7 @@ class RadarFigures:
                 "elevation_resolution_rad": self.elevation_resolution_rad}
 
 
-def radar_figures_from_derived(derived: dict[str, object], config: SafetyConfig) -> RadarFigures:
+def radar_figures_from_derived(derived: Mapping[str, object], config: SafetyConfig) -> RadarFigures:
     """Figures from a cfg's derived parameters (`hil.radar.check`); angle resolutions fall back to the safety
     config's when the derived set has none."""
     def number(*keys: str) -> float | None:
@@ -79,7 +80,7 @@ def radar_figures_for_cfg(path: str | Path, config: SafetyConfig) -> RadarFigure
     return radar_figures_from_derived(result.derived, config)
 
 
-def radar_figures(board: "Board", config: SafetyConfig) -> dict[int, RadarFigures]:
+def radar_figures(board: Board, config: SafetyConfig) -> dict[int, RadarFigures]:
     """Every slot's figures from the cfg the board file gives it (each distinct cfg is checked once)."""
     by_cfg: dict[Path, RadarFigures] = {}
     for slot in board.slots:

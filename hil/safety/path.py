@@ -171,7 +171,7 @@ class SafetyPath:
 
     # running -----------------------------------------------------------------------------------------------------
 
-    def start(self) -> "SafetyPath":
+    def start(self) -> SafetyPath:
         self._thread.start()
         return self
 
@@ -191,7 +191,7 @@ class SafetyPath:
                 pass
         self._wake_r = self._wake_w = -1
 
-    def __enter__(self) -> "SafetyPath":
+    def __enter__(self) -> SafetyPath:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -367,7 +367,9 @@ class SafetyPath:
             except HilError as err:
                 self.errors.append(err)
             if command.kind is CommandKind.KICK_WATCHDOG and self.safety_io is not None:
-                self.safety_io.vouch(command.value)          # a kick vouches for the CAN demand too
+                valid_until = command.value                  # a kick carries its deadline (monotonic s)
+                assert not isinstance(valid_until, str)
+                self.safety_io.vouch(valid_until)            # a kick vouches for the CAN demand too
         handed_at = time.monotonic()
         extra: dict[str, float] = {"handed_at": handed_at}
         if decided_at is not None:

@@ -117,7 +117,7 @@ class PersonDetector:
         persons = []
         by_label = np.argsort(labels, kind="stable")
         closing = np.split(-cloud.radial_mps[idx[by_label]], np.cumsum(members)[:-1])
-        for row, c in zip(firsts, clusters):
+        for row, c in zip(firsts, clusters, strict=True):
             point = idx[row]
             persons.append(Person(
                 separation_m=float(dist[row]),

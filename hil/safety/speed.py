@@ -115,9 +115,9 @@ class SpeedChooser:
         """The largest fraction with `extra_m` to spare (with `keep_slowest`, the slowest one when it keeps S_p
         without the spare), whether the slider stop keeps S_p, and the largest fraction with `hysteresis_m` more
         to spare (for raising; 0.0 when none)."""
-        kw = dict(f_now=f_now, v_now=v_now, approach_mps=approach_mps, separation_m=separation_m, t_r_s=t_r_s,
-                  z_d_m=z_d_m, lookahead_s=lookahead_s, tracked=tracked)
-        owed = self.owed_over(self._grid, **kw)
+        owed = self.owed_over(self._grid, f_now=f_now, v_now=v_now, approach_mps=approach_mps,
+                              separation_m=separation_m, t_r_s=t_r_s, z_d_m=z_d_m, lookahead_s=lookahead_s,
+                              tracked=tracked)
         on_grid = owed[:-1]
 
         def fastest(spare: float) -> float:

@@ -36,11 +36,11 @@ class PointCloud:
         return len(self.xyz)
 
     @staticmethod
-    def empty() -> "PointCloud":
+    def empty() -> PointCloud:
         return PointCloud(np.empty((0, 3)), np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.int16))
 
     @staticmethod
-    def concat(clouds: "list[PointCloud]") -> "PointCloud":
+    def concat(clouds: list[PointCloud]) -> PointCloud:
         if not clouds:
             return PointCloud.empty()
         if len(clouds) == 1:
