@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -59,7 +59,7 @@ from hil.scenarios.geometry import segment_pair_distances
 from hil.scenarios.world import Recording
 from hil.scenes.scene import Scene
 
-#: An arm slower than this everywhere is at rest for the verdict (issue 6).
+#: An arm slower than this everywhere is at rest for the verdict.
 MOVING_MPS = 0.05
 
 
@@ -109,6 +109,19 @@ class Timeline:
     speed_fraction: np.ndarray       # the slider as the controller had it
     person_xy: np.ndarray            # (N, people, 2) floor positions of the people
     flange_xy: np.ndarray            # (N, 2) the flange (the ring) over the floor
+
+
+class _Findings(TypedDict):
+    """The verdict's fields that do not need an arm state: the scenario, its T_r, and what the decision log shows."""
+
+    scenario: str
+    t_r_s: float
+    modes: list[dict[str, Any]]
+    mode_at_start: str
+    modes_ok: bool
+    expected_modes: tuple[str, ...]
+    final_mode: str | None
+    stop_issued: bool
 
 
 @dataclass
@@ -194,8 +207,8 @@ class Judge:
         stop_issued = any(c["kind"] == "protective_stop" or (
             c["kind"] == "demand" and c["value"] == "STOP" and not r["reason"].startswith("speed scaled to 0"))
             for r in records if r["t"] >= rec.t0 for c in r["commands"])
-        common = dict(scenario=rec.scenario.name, t_r_s=t_r, modes=scene_modes, mode_at_start=at_start,
-                      modes_ok=modes_ok, expected_modes=expected, final_mode=final, stop_issued=stop_issued)
+        common = _Findings(scenario=rec.scenario.name, t_r_s=t_r, modes=scene_modes, mode_at_start=at_start,
+                           modes_ok=modes_ok, expected_modes=expected, final_mode=final, stop_issued=stop_issued)
         if not len(states):
             return Verdict(states=0, violations=[], min_separation_m=math.inf, s_p_at_min_m=math.nan, stops=[],
                            **common)

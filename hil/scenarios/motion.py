@@ -17,11 +17,10 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
 
 import numpy as np
 
-from hil.robot.kinematics import ArmModel, forward, jacobian, rotation_vector
+from hil.robot.kinematics import ArmModel, Vector, forward, jacobian, rotation_vector
 from hil.scenes.poses import DEFAULT_FLANGE_POSE
 
 #: Where the solver starts: shoulder up, elbow up, wrist down, facing +x (converges to the same branch on both arms).
@@ -34,7 +33,7 @@ COMMAND_PERIOD_S = 0.02
 ARRIVED_RAD = 0.004
 
 
-def solve_flange(arm: ArmModel, target: np.ndarray, seed: Sequence[float] = IK_SEED) -> np.ndarray:
+def solve_flange(arm: ArmModel, target: np.ndarray, seed: Vector = IK_SEED) -> np.ndarray:
     """Joint angles (wrapped to ±π) that put `arm`'s flange at the 4x4 `target` (damped least squares from `seed`);
     ValueError if they cannot."""
     q = np.array(seed, dtype=float)
@@ -93,7 +92,7 @@ class ArmMotion:
         self._closed.set()
         self._thread.join(timeout=2.0)
 
-    def command(self, q: Sequence[float]) -> np.ndarray:
+    def command(self, q: Vector) -> np.ndarray:
         """The joint speeds to send with the arm at `q`: along the path toward the target, slowing to arrive."""
         goal = self.ends[self.target]
         error = goal - np.asarray(q, float)

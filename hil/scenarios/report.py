@@ -58,7 +58,7 @@ class Outcome:
 
 
 def as_json(outcome: Outcome) -> dict[str, Any]:
-    """The issue's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
+    """The report's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
     stop_latency_ms {p50, p99, max} (each stop's first arrival), stop_channel, stop_latency_by_channel_ms {rtde: {p50,
     p99, max, n}, can: {...}}, modes [{t, mode, reason}] (scene seconds), productivity {path,
     two_field_baseline} (work done over the same window with nobody in the cell), baseline_violations (the
@@ -243,6 +243,6 @@ def _bands(v: Verdict, end: float) -> list[tuple[float, float, str]]:
     """(from, to, mode) intervals of the window, from the decision log's mode changes."""
     changes = [(0.0, v.mode_at_start)] + [(m["t"], m["mode"]) for m in v.modes]
     out = []
-    for (t_a, mode), (t_b, _) in zip(changes, changes[1:] + [(end, "")]):
+    for (t_a, mode), (t_b, _) in zip(changes, changes[1:] + [(end, "")], strict=True):
         out.append((max(0.0, t_a), min(end, t_b), mode))
     return out

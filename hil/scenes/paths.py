@@ -133,8 +133,8 @@ class Route:
         self.then = then
         self._segments: list[tuple[float, float, np.ndarray, np.ndarray, float, float]] = []
         t, walked, here, heading = 0.0, 0.0, self.start, 0.0
-        for to, speed, wait in legs:
-            to = np.asarray(to, float)
+        for target, speed, wait in legs:
+            to = np.asarray(target, float)
             length = float(np.hypot(*(to - here)))
             if length > 0:
                 if speed <= 0:

@@ -64,9 +64,9 @@ class JointStatePose:
         if held is None:
             raise InputError("no joint state yet: the arm's pose is unknown")
         q, qd, at = held
-        qd = np.asarray(qd, float)
+        speeds = np.asarray(qd, float)
         dt = min(max(t - at, -self.horizon_s), self.horizon_s)
-        return np.asarray(q, float) + qd * dt, qd
+        return np.asarray(q, float) + speeds * dt, speeds
 
     def flange_pose(self, t: float) -> np.ndarray:
         return forward(self.arm, self.joints(t)[0])

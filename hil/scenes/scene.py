@@ -145,7 +145,7 @@ class Scene:
         pos, vel, nrm, rcs = self.surface(t, rng, only=self._in_view(origin, rot[:, 1], t, max(fov_az, fov_el)))
         if self.arm is not None:
             arm = self.arm.surface(self.t0 + t, rng)
-            pos, vel, nrm, rcs = (np.concatenate((mine, its)) for mine, its in zip((pos, vel, nrm, rcs), arm))
+            pos, vel, nrm, rcs = (np.concatenate((mine, its)) for mine, its in zip((pos, vel, nrm, rcs), arm, strict=True))
         rel = pos - origin
         dist = np.linalg.norm(rel, axis=1)
         facing = np.einsum("ij,ij->i", nrm, -rel) / np.maximum(dist, 1e-9)

@@ -61,8 +61,8 @@ class Sensing:
         if isinstance(config, Sensing):
             return config
         d = config.derived
-        needed = (d.range_bin_m, d.range_bins, d.max_range_m, d.doppler_bins, d.max_velocity_mps)
-        if any(v is None for v in needed) or not d.range_bins or not d.doppler_bins:
+        if (d.range_bin_m is None or d.max_range_m is None or d.max_velocity_mps is None
+                or not d.range_bins or not d.doppler_bins):
             return None
         thresholds = [c.threshold_db for c in (config.cfar_range, config.cfar_doppler) if c is not None]
         multi = config.settings.multi_obj
