@@ -70,7 +70,7 @@ def loss_to_safeguard(n: int = 10) -> tuple[list[float], list[float]]:
             ch.bring_up(5.0)
             ch.demand(State.RUN)
             time.sleep(0.3)
-            t0 = emu.can_fault("loss")["t"]
+            t0 = emu.can_fault("loss").t
             end = time.monotonic() + 2.0
             while emu.state()["safety_mode"] != SafetyMode.SAFEGUARD_STOP and time.monotonic() < end:
                 time.sleep(0.005)

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from hil.robot import rtde
-from hil.robot.emulator.controller import Controller, EmulatorConfig
+from hil.robot.emulator.config import EmulatorConfig
+from hil.robot.emulator.controller import Controller
 from hil.robot.emulator.log import read_events
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.link import RobotLink

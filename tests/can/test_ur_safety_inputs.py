@@ -60,7 +60,7 @@ def test_a_lost_srdo_stream_safeguard_stops_the_arm_and_waits_for_the_reset_inpu
             assert _wait_mode(emu, SafetyMode.REDUCED, 10.0) is not None, emu.safety_state()
             channel.demand(State.RUN)
             assert _wait_mode(emu, SafetyMode.NORMAL, 10.0) is not None
-            t0 = emu.can_fault("loss")["t"]
+            t0 = emu.can_fault("loss").t
             deadline = TEST_PARAMS.stop_deadline_s
             assert _wait_mode(emu, SafetyMode.SAFEGUARD_STOP, deadline + MARGIN_S + 5.0) is not None
             stopped = emu.safety_state()["safeguard_stopped_at"] - t0      # the emulator's own clock stamps

@@ -9,7 +9,9 @@ import pytest
 
 from fixtures.robot import emulator_events
 from fixtures.waits import machine_load, wait_for
-from hil.robot.link import RobotLink, _collapse
+from hil.robot.link import RobotLink
+from hil.robot.link.child import collapse
+from hil.robot.link.protocol import Command
 from hil.robot.modes import SafetyMode
 
 #: Each test waits on the UR emulator's real time (a reconnect, an unlock, a replaced child): not in test-fast
@@ -168,7 +170,11 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
             time.sleep(0.03)
 
     def kicking_until(mode: SafetyMode, what: str) -> None:
-        wait_for(lambda: kick() or link.state().safety_mode == mode, 5.0, what, interval_s=0.03)
+        def kicked_in_mode() -> bool:
+            kick()
+            state = link.state()
+            return state is not None and state.safety_mode == mode
+        wait_for(kicked_in_mode, 5.0, what, interval_s=0.03)
 
     kick_for(0.3)
     ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)          # the safety I/O module's outputs low
@@ -181,7 +187,7 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
              "the paused program to resume", interval_s=0.03)
     kick_for(0.3)
     stopped = emulator_events(ur_emulator, "program", action="stopped")
-    gap_ms = 1000 * max(b - a for a, b in zip(kicks, kicks[1:]))
+    gap_ms = 1000 * max(b - a for a, b in zip(kicks, kicks[1:], strict=False))
     assert running(link) and not [e for e in stopped if e.get("reason") == "watchdog"], (
         f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
         f"{1000 * period_s:.0f} ms ({machine_load()})")
@@ -206,7 +212,7 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
 
 
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
-    ur_emulator.stall(3.0)
+    ur_emulator.inject("stall", seconds=3.0)
     wait_for(link.is_stale, 5.0, "the link to go stale")
     slowest = 0.0
     deadline = time.monotonic() + 3.5
@@ -241,8 +247,8 @@ def test_slider_writes_reach_the_controller_after_its_rtde_connections_closed(ur
     link.wait_for_state()
     link.set_speed_fraction(0.5)
     wait_for(lambda: emulator_events(ur_emulator, "command", name="speed_slider"), 10.0, "the first slider write")
-    ur_emulator.drop("rtde")
-    ur_emulator.stall(0.5)                    # down long enough for the child to see it (a pulled cable)
+    ur_emulator.inject("drop", servers=["rtde"])
+    ur_emulator.inject("stall", seconds=0.5)      # down long enough for the child to see it (a pulled cable)
     wait_for(link.is_stale, 5.0, "the link to go stale")
     link.set_speed_fraction(0.3)
     wait_for(lambda: not link.is_stale(), 15.0, "fresh state after the drop")
@@ -299,7 +305,7 @@ def test_commands_sent_while_the_child_is_replaced_reach_the_new_one(ur_emulator
             old = link.child_pid
             sending.set()                 # flat out while the supervisor swaps the child and its queues
             os.kill(old, signal.SIGKILL)
-            wait_for(lambda: link.child_pid not in (old, None), 10.0, "a new child")
+            wait_for(lambda old=old: link.child_pid not in (old, None), 10.0, "a new child")
             sending.clear()
             wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
     finally:
@@ -323,12 +329,12 @@ def test_a_hung_child_is_replaced(ur_emulator, robot_host):
 
 
 def test_queued_commands_collapse_to_what_matters():
-    queued = [("speed_j", 1, (), 0.0), ("set_speed_fraction", 2, (0.5,), 0.0), ("speed_j", 3, (), 0.0),
-              ("protective_stop", 4, (), 0.0), ("set_speed_fraction", 5, (0.2,), 0.0), ("speed_j", 6, (), 0.0),
-              ("kick_watchdog", 7, (), 0.0), ("kick_watchdog", 8, (), 0.0)]
-    kept, dropped = _collapse(queued)
-    assert [c[1] for c in kept] == [4, 5, 6, 8]
-    assert sorted(c[1] for c in dropped) == [1, 2, 3, 7]
+    queued = [Command(name, ident, args, 0.0) for name, ident, args in (
+        ("speed_j", 1, ()), ("set_speed_fraction", 2, (0.5,)), ("speed_j", 3, ()), ("protective_stop", 4, ()),
+        ("set_speed_fraction", 5, (0.2,)), ("speed_j", 6, ()), ("kick_watchdog", 7, ()), ("kick_watchdog", 8, ()))]
+    kept, dropped = collapse(queued)
+    assert [c.ident for c in kept] == [4, 5, 6, 8]
+    assert sorted(c.ident for c in dropped) == [1, 2, 3, 7]
 
 
 def test_bad_arguments_are_refused_in_the_caller():

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.robot.emulator.controller import Controller, EmulatorConfig
+from hil.robot.emulator.config import EmulatorConfig
+from hil.robot.emulator.controller import Controller
 from hil.robot.emulator.safety_io import SafetyInputConfig
 from hil.robot.modes import RuntimeState, SafetyMode, SafetyStatusBits
 from hil.robot.stopping import BRAKING_DELAY_S, monitored_fraction

@@ -20,7 +20,7 @@ def test_it_follows_the_controller_state(ur_emulator, ur_series):
 def test_the_controller_losing_the_connection_shows(ur_emulator):
     with RtdeSubscriber(ur_emulator.host) as sub:
         sub.wait_for_sample(5.0)
-        ur_emulator.drop("rtde")
+        ur_emulator.inject("drop", servers=["rtde"])
         from fixtures.waits import wait_for
         wait_for(lambda: not sub.connected, 5.0, "the subscriber to see the drop")
         assert sub.latest() is not None

@@ -137,7 +137,7 @@ def test_stopj_stops_the_arm_inside_the_stopping_data(ur_emulator, clients, ur_s
     # the ramp runs on the controller's clock: a busy host logs its periods late, so host time would overstate it
     braking_from = after[0]["timestamp"]
     for s in moving:
-        for qd, limit in zip(s["qd"], arm.joint_max_speed_rad_s):
+        for qd, limit in zip(s["qd"], arm.joint_max_speed_rad_s, strict=True):
             assert abs(qd) <= monitored_fraction(s["timestamp"] - braking_from) * limit + 1e-9
     end = next(s for s in after if max(abs(v) for v in s["qd"]) == 0)
     travelled = math.dist(end["tcp"][:3], after[0]["tcp"][:3])
@@ -183,7 +183,7 @@ def test_watchdog_stops_the_program_when_kicks_stop(ur_emulator, clients):
 
 def test_receive_reconnects_after_a_stall_that_killed_it(ur_emulator, clients):
     r = clients("receive")
-    ur_emulator.stall(3.0)
+    ur_emulator.inject("stall", seconds=3.0)
     wait_for(lambda: not r.isConnected(), 5.0, "ur_rtde's receive thread to give up (2.5 s)")
     frozen = r.getTimestamp()
     time.sleep(0.8)
@@ -192,10 +192,10 @@ def test_receive_reconnects_after_a_stall_that_killed_it(ur_emulator, clients):
 
 
 def test_control_needs_the_script_port(ur_emulator, clients):
-    ur_emulator.refuse_script()
+    ur_emulator.inject("refuse_script")
     with pytest.raises(RuntimeError, match="refused"):
         clients("control")
-    ur_emulator.accept_script()
+    ur_emulator.inject("accept_script")
     assert clients("control").isProgramRunning()
 
 
@@ -215,7 +215,7 @@ def test_remote_control_is_checked_and_can_be_skipped(tmp_path, rig):
 
 def test_emergency_stop_from_outside(ur_emulator, clients):
     r, c = clients("receive"), clients("control")
-    ur_emulator.emergency_stop()
+    ur_emulator.inject("emergency_stop")
     wait_for(r.isEmergencyStopped, 5.0, "the emergency-stopped bit")
     assert r.getSafetyMode() == SafetyMode.ROBOT_EMERGENCY_STOP
     wait_for(lambda: r.getRobotMode() == RobotMode.POWER_OFF, 2.0, "power off after the stop")

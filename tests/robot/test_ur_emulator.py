@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from fixtures.waits import wait_for
 from hil.robot import rtde
-from hil.robot.emulator.controller import Controller, EmulatorConfig
+from hil.robot.emulator.config import EmulatorConfig
+from hil.robot.emulator.controller import Controller
 from hil.robot.emulator.dashboard import answer
 from hil.robot.emulator.log import read_events
 from hil.robot.emulator.process import free_loopback_host
@@ -103,7 +104,7 @@ def test_streams_at_the_requested_frequency_in_whole_controller_periods(controll
     assert rtde.decode_success(client.request(rtde.encode(P.CONTROL_PACKAGE_START), P.CONTROL_PACKAGE_START))
     stamps = [rtde.decode_data(client.read(P.DATA_PACKAGE), {recipe_id: recipe})[1]["timestamp"]
               for _ in range(20)]
-    steps = [round((b - a) / 0.002) for a, b in zip(stamps, stamps[1:])]
+    steps = [round((b - a) / 0.002) for a, b in zip(stamps, stamps[1:], strict=False)]
     # every 4th period: one the busy host sent late is skipped to the next on the grid, never sent off it or twice
     assert all(step > 0 and step % 4 == 0 for step in steps), steps
     assert steps.count(4) >= len(steps) // 2

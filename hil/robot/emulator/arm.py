@@ -42,6 +42,9 @@ UNLOCK_AFTER_S = 5.0            # UR: a protective stop cannot be unlocked withi
 _STANDSTILL_RAD_S = 1e-6
 _DAMPING = 0.01                 # damped least squares for the Cartesian motions
 
+#: Six joint values or a pose, as programs and tests hold them: a list or tuple, or a float array.
+Vector = Sequence[float] | np.ndarray
+
 
 class MotionError(ValueError):
     """A motion command the controller refuses (non-finite or out-of-range arguments): a runtime error."""
@@ -75,7 +78,17 @@ class Braking:
 class Arm:
     """The emulated arm of one controller."""
 
-    def __init__(self, model: ArmModel, period_s: float, q: Sequence[float] = HOME_Q,
+    # what `_update_outputs` derives from q, qd and the TCP offset (the state the controller reports)
+    frames: np.ndarray                  # (7, 4, 4): the base, then the frame after each joint
+    flange_matrix: np.ndarray
+    elbow_position: np.ndarray
+    elbow_velocity: np.ndarray
+    tcp_matrix: np.ndarray
+    tcp_pose: np.ndarray
+    tcp_jacobian: np.ndarray
+    tcp_speed: np.ndarray
+
+    def __init__(self, model: ArmModel, period_s: float, q: Vector = HOME_Q,
                  unlock_after_s: float = UNLOCK_AFTER_S) -> None:
         self.model = model
         self.period_s = period_s
@@ -121,32 +134,32 @@ class Arm:
     def powered(self) -> bool:
         return self.robot_mode in (RobotMode.POWER_ON, RobotMode.IDLE, RobotMode.RUNNING, RobotMode.BACKDRIVE)
 
-    def set_q(self, q: Sequence[float]) -> None:
+    def set_q(self, q: Vector) -> None:
         """Place the arm (tests, a fresh controller); only at standstill."""
-        q = _vector(q, "q")
+        placed = _vector(q, "q")
         if not self.at_standstill:
             raise MotionError("the arm can be placed only at standstill")
-        self.q = np.clip(q, self._q_min, self._q_max)
+        self.q = np.clip(placed, self._q_min, self._q_max)
         self._update_outputs()
 
     # ---- motion commands (the program's) -----------------------------------------------------------------------
 
-    def speed_j(self, qd: Sequence[float], acceleration: float, time_s: float = 0.0) -> None:
+    def speed_j(self, qd: Vector, acceleration: float, time_s: float = 0.0) -> None:
         self._start(Motion("speedj", _vector(qd, "qd"), _positive(acceleration, "acceleration"), time_s=time_s),
                     keep_state=self.motion.kind == "speedj")
 
-    def speed_l(self, xd: Sequence[float], acceleration: float, time_s: float = 0.0) -> None:
+    def speed_l(self, xd: Vector, acceleration: float, time_s: float = 0.0) -> None:
         self._start(Motion("speedl", _vector(xd, "xd"), _positive(acceleration, "acceleration"), time_s=time_s),
                     keep_state=self.motion.kind == "speedl")
 
-    def servo_j(self, q: Sequence[float], time_s: float) -> None:
+    def servo_j(self, q: Vector, time_s: float) -> None:
         self._start(Motion("servoj", _vector(q, "q"), time_s=max(_finite(time_s, "t"), self.period_s)))
 
-    def move_j(self, q: Sequence[float], speed: float, acceleration: float) -> None:
+    def move_j(self, q: Vector, speed: float, acceleration: float) -> None:
         target = np.clip(_vector(q, "q"), self._q_min, self._q_max)
         self._start(Motion("movej", target, _positive(acceleration, "a"), _positive(speed, "v")))
 
-    def move_l(self, pose: Sequence[float], speed: float, acceleration: float) -> None:
+    def move_l(self, pose: Vector, speed: float, acceleration: float) -> None:
         self._start(Motion("movel", _vector(pose, "pose"), _positive(acceleration, "a"), _positive(speed, "v")))
 
     def stop(self, deceleration: float, linear: bool = False) -> None:
@@ -377,7 +390,7 @@ class Arm:
         """Clamp joint and TCP speeds under the monitored braking ramp (started at the stop, no delay credited)."""
         allowed = max(0.0, 1.0 - elapsed_s / MONITORED_RAMP_S)
         scale = 1.0
-        for speed, limit in zip(np.abs(qd), self._qd_max):
+        for speed, limit in zip(np.abs(qd), self._qd_max, strict=True):
             if speed > allowed * limit:
                 scale = min(scale, allowed * limit / speed)
         tcp = float(np.linalg.norm(self._tcp_twist(self.q, qd)[:3]))
@@ -388,7 +401,7 @@ class Arm:
     def _limiter(self, qd: np.ndarray) -> float:
         """The trajectory limiter: the largest scale <= 1 that keeps joint speeds and the TCP speed in limits."""
         scale = 1.0
-        for speed, limit in zip(np.abs(qd), self._qd_max):
+        for speed, limit in zip(np.abs(qd), self._qd_max, strict=True):
             if speed > limit:
                 scale = min(scale, limit / speed)
         tcp = float(np.linalg.norm(self._tcp_twist(self.q, qd)[:3]))
@@ -421,7 +434,7 @@ class Arm:
         return self._tcp_offset
 
     @tcp_offset.setter
-    def tcp_offset(self, pose: Sequence[float]) -> None:
+    def tcp_offset(self, pose: Vector) -> None:
         self._tcp_offset = _vector(pose, "tcp offset")
         self._tcp_offset_matrix = pose_to_matrix(self._tcp_offset)
         if hasattr(self, "frames"):
@@ -442,9 +455,9 @@ class Arm:
     def flange_pose(self) -> np.ndarray:
         return matrix_to_pose(self.flange_matrix)
 
-    def within_joint_limits(self, q: Sequence[float]) -> bool:
-        q = np.asarray(q, dtype=float)
-        return bool(np.all(np.isfinite(q)) and np.all(q >= self._q_min) and np.all(q <= self._q_max))
+    def within_joint_limits(self, q: Vector) -> bool:
+        joints = np.asarray(q, dtype=float)
+        return bool(np.all(np.isfinite(joints)) and np.all(joints >= self._q_min) and np.all(joints <= self._q_max))
 
 
 def _approach(current: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
@@ -456,7 +469,7 @@ def _approach(current: np.ndarray, target: np.ndarray, max_step: float) -> np.nd
     return current + delta * (max_step / largest)
 
 
-def _vector(values: Sequence[float], name: str) -> np.ndarray:
+def _vector(values: Vector, name: str) -> np.ndarray:
     v = np.asarray(values, dtype=float)
     if v.shape != (6,) or not np.all(np.isfinite(v)):
         raise MotionError(f"{name} must be 6 finite numbers, got {list(np.ravel(v))}")

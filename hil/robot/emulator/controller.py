@@ -11,26 +11,32 @@ program. A protective stop, an emergency stop or a power-off stops the running p
 again after the unlock, as ur_rtde's `reuploadScript` does), and so do stopScript, the RTDE watchdog and the
 dashboard's `stop`. A program refused (the arm cannot move) is logged and not started.
 
-Faults, for tests (`fault(name, **args)`; also the control channel of `hil emulate ur --control`): `stall`
-(seconds: no data packages), `drop` (servers: close their connections), `refuse_script` / `accept_script` (the
-script ports stop / start listening), `protective_stop`, `emergency_stop` (system: bool), `release_emergency_stop`,
-`set_q` (q: place the arm at standstill), `state` (a snapshot).
+Faults, for tests (`inject(name, **params)` and `clear()`, the `hil.faults` protocol; also the control channel of
+`hil emulate ur --control`): `stall` (seconds: no data packages), `drop` (servers: close their connections),
+`refuse_script` / `accept_script` (the script ports stop / start listening), `protective_stop`, `emergency_stop`
+(system: bool). `clear()` ends a stall and opens the script ports again; a protective or emergency stop stays until
+it is unlocked or released, as on a real controller. Operations that are no faults: `snapshot()` (the state),
+`set_q(q)` (place the arm at standstill), `release_emergency_stop()`.
 """
 
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil.faults import FaultRegistry, Injected
 from hil.robot import rtde
-from hil.robot.emulator.arm import HOME_Q, UNLOCK_AFTER_S, Arm
+from hil.robot.emulator.arm import Arm
+from hil.robot.emulator.config import EmulatorConfig
 from hil.robot.emulator.dashboard import DashboardService
 from hil.robot.emulator.log import EventLog
 from hil.robot.emulator.rtde_server import RtdeService
-from hil.robot.emulator.safety_io import SafetyInputConfig, SafetyInputs
+from hil.robot.emulator.safety_io import SafetyInputs
 from hil.robot.emulator.script import (
     COMMANDS,
     RegisterProtocol,
@@ -71,29 +77,12 @@ SERIES = {
 }
 
 
-@dataclass(frozen=True)
-class EmulatorConfig:
-    host: str = "127.0.0.1"
-    series: str = "e"
-    rtde_port: int = 30004
-    dashboard_port: int = 29999
-    script_port: int = 30003
-    secondary_port: int = 30002
-    log_path: str | None = None
-    log_decimation: int = 1                 # a `state` line every N controller periods
-    remote_control: bool = True
-    serial_number: str = "20195500001"
-    q: tuple[float, ...] = HOME_Q
-    unlock_after_s: float = UNLOCK_AFTER_S  # UR's rule is 5 s; shorter only to keep tests of other things quick
-    safety_inputs: SafetyInputConfig = SafetyInputConfig()   # Safeguard Stop / Reset / Reduced Mode inputs
-
-
 @dataclass
 class IdleProgram:
     """A program loaded and played on the dashboard: it runs and commands nothing."""
 
     running: bool = True
-    on_stop: Any = field(default=lambda reason: None, repr=False)
+    on_stop: Callable[[str], None] = field(default=lambda reason: None, repr=False)
 
     def tick(self, now_s: float) -> None:
         pass
@@ -140,6 +129,10 @@ class Controller:
         self.dashboard = DashboardService(self, host, config.dashboard_port, self.log)
         self.script_servers = [TcpServer("script", host, port, self._serve_script, self.log)
                                for port in (config.script_port, config.secondary_port) if port]
+        self.faults = FaultRegistry("UR emulator", {
+            "stall": self._stall, "drop": self._drop, "refuse_script": self._refuse_script,
+            "accept_script": self._accept_script, "protective_stop": self._protective_stop,
+            "emergency_stop": self._emergency_stop})
 
     # ---- life cycle ------------------------------------------------------------------------------------------
 
@@ -197,8 +190,8 @@ class Controller:
                     log_due = self._log_due(steps)
                     wanted = not stalled and self.rtde.wants_data(self.tick)
                     values = self._values() if (wanted or log_due) else None
-                    snapshot = self._state_fields(values) if log_due else None
-                if wanted:
+                    snapshot = self._state_fields(values) if log_due and values is not None else None
+                if wanted and values is not None:
                     self.rtde.publish(self.tick, values)
                 if snapshot is not None:
                     self.log.write("state", **snapshot)
@@ -289,7 +282,7 @@ class Controller:
         })
         return values
 
-    def _state_fields(self, values: dict[str, object]) -> dict[str, object]:
+    def _state_fields(self, values: Mapping[str, object]) -> dict[str, Any]:
         return {"timestamp": values["timestamp"], "q": values["actual_q"], "qd": values["actual_qd"],
                 "tcp": values["actual_TCP_pose"], "tcp_speed": values["actual_TCP_speed"],
                 "safety_mode": values["safety_mode"], "robot_mode": values["robot_mode"],
@@ -302,16 +295,16 @@ class Controller:
             regs = self.registers
             for name, value in fields.items():
                 if name.startswith("input_int_register_"):
-                    regs.input_int[int(name.rsplit("_", 1)[1])] = int(value)  # type: ignore[arg-type]
+                    regs.input_int[int(name.rsplit("_", 1)[1])] = _int(value)
                 elif name.startswith("input_double_register_"):
-                    regs.input_double[int(name.rsplit("_", 1)[1])] = float(value)  # type: ignore[arg-type]
+                    regs.input_double[int(name.rsplit("_", 1)[1])] = _float(value)
                 elif name.startswith("input_bit_register_"):
                     bit = 1 << int(name.rsplit("_", 1)[1])
                     self.input_bits = (self.input_bits | bit) if value else (self.input_bits & ~bit)
                 elif name == "input_bit_registers0_to_31":
-                    self.input_bits = (self.input_bits & ~0xFFFFFFFF) | int(value)  # type: ignore[arg-type]
+                    self.input_bits = (self.input_bits & ~0xFFFFFFFF) | _int(value)
                 elif name == "input_bit_registers32_to_63":
-                    self.input_bits = (self.input_bits & 0xFFFFFFFF) | (int(value) << 32)  # type: ignore[arg-type]
+                    self.input_bits = (self.input_bits & 0xFFFFFFFF) | (_int(value) << 32)
             name, args = self._input_command(fields)
             program = self.program
             if isinstance(program, RegisterProtocol) and program.running:
@@ -323,31 +316,31 @@ class Controller:
         arm = self.arm
         command_register = f"input_int_register_{self._command_offset}"
         if command_register in fields:
-            cmd = int(fields[command_register])  # type: ignore[arg-type]
+            cmd = _int(fields[command_register])
             return COMMANDS.get(cmd, f"command {cmd}"), command_args(cmd, fields, self._command_offset)
-        if int(fields.get("speed_slider_mask", 0)) & 1:  # type: ignore[arg-type]
-            fraction = float(fields.get("speed_slider_fraction", math.nan))  # type: ignore[arg-type]
+        if _int(fields.get("speed_slider_mask", 0)) & 1:
+            fraction = _float(fields.get("speed_slider_fraction", math.nan))
             if math.isfinite(fraction):
                 arm.speed_fraction = min(1.0, max(0.0, fraction))
             return "speed_slider", {"fraction": fraction}
         for prefix, shift, width in (("standard", 0, 8), ("configurable", 8, 8), ("tool", 16, 2)):
-            mask = int(fields.get(f"{prefix}_digital_output_mask", 0)) & ((1 << width) - 1)  # type: ignore[arg-type]
+            mask = _int(fields.get(f"{prefix}_digital_output_mask", 0)) & ((1 << width) - 1)
             if mask:
-                value = int(fields.get(f"{prefix}_digital_output", 0))  # type: ignore[arg-type]
+                value = _int(fields.get(f"{prefix}_digital_output", 0))
                 self.digital_outputs = (self.digital_outputs & ~(mask << shift)) | ((value & mask) << shift)
                 return f"{prefix}_digital_output", {"mask": mask, "value": value & mask}
-        analog_mask = int(fields.get("standard_analog_output_mask", 0))  # type: ignore[arg-type]
+        analog_mask = _int(fields.get("standard_analog_output_mask", 0))
         if analog_mask & 3:
             for k in (0, 1):
-                value = float(fields.get(f"standard_analog_output_{k}", 0.0))  # type: ignore[arg-type]
-                if analog_mask & (1 << k) and math.isfinite(value):
-                    self.analog_outputs[k] = value
+                analog = _float(fields.get(f"standard_analog_output_{k}", 0.0))
+                if analog_mask & (1 << k) and math.isfinite(analog):
+                    self.analog_outputs[k] = analog
             return "standard_analog_output", {"mask": analog_mask, "values": list(self.analog_outputs)}
         return "input_registers", {k: v for k, v in fields.items()}
 
     # ---- programs ----------------------------------------------------------------------------------------------
 
-    def _serve_script(self, sock, peer: str, number: int) -> None:
+    def _serve_script(self, sock: socket.socket, peer: str, number: int) -> None:
         assembler = ScriptAssembler()
         while True:
             data = sock.recv(65536)
@@ -389,8 +382,9 @@ class Controller:
                 return True
             if self.loaded_program is None or not self._arm_ready():
                 return False
-            if self.program_running:
-                self.program.stop("replaced by a new program")  # type: ignore[union-attr]
+            program = self.program
+            if program is not None and program.running:
+                program.stop("replaced by a new program")
             self.program = IdleProgram(on_stop=self._program_stopped)
             self.paused = False
         self.log.write("program", action="started", kind="loaded", name=self.loaded_program)
@@ -406,9 +400,10 @@ class Controller:
 
     def stop_program(self, reason: str) -> bool:
         with self.lock:
-            if not self.program_running:
+            program = self.program
+            if program is None or not program.running:
                 return False
-            self.program.stop(reason)  # type: ignore[union-attr]
+            program.stop(reason)
             return True
 
     def unlock_protective_stop(self) -> bool:
@@ -429,40 +424,56 @@ class Controller:
 
     # ---- faults ------------------------------------------------------------------------------------------------
 
-    def fault(self, name: str, **args: Any) -> Any:
-        """Inject a fault or query the state (see the module's contract); returns what the operation reports."""
-        self.log.write("fault", name=name, args=args)
-        if name == "stall":
-            seconds = float(args.get("seconds", 1.0))
-            with self.lock:
-                self._stall_until = time.monotonic() + seconds
-            return {"until": self._stall_until}
-        if name == "drop":
-            wanted = set(args.get("servers", ["rtde", "dashboard", "script"]))
-            return {"dropped": sum(s.drop_connections() for s in self.servers if s.source in wanted)}
-        if name == "refuse_script":
-            for server in self.script_servers:
-                server.refuse()
-            return {}
-        if name == "accept_script":
-            for server in self.script_servers:
-                server.accept()
-            return {}
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        """Start fault `name` (see the module's contract); an `InputError` for an unknown name or parameter."""
+        self.faults.check(name, params)
+        self.log.write("fault", name=name, args=params)
+        return self.faults.inject(name, **params)
+
+    def clear(self) -> None:
+        """Lift the faults that can be lifted: a stall ends, the script ports listen again."""
+        self.log.write("fault", name="clear", args={})
         with self.lock:
-            if name == "protective_stop":
-                self.arm.protective_stop()
-                return {}
-            if name == "emergency_stop":
-                self.arm.emergency_stop(system=bool(args.get("system", False)))
-                return {}
-            if name == "release_emergency_stop":
-                return {"released": self.arm.release_emergency_stop()}
-            if name == "set_q":
-                self.arm.set_q(args["q"])
-                return {}
-            if name == "state":
-                return self.snapshot()
-        raise ValueError(f"unknown fault or query {name!r}")
+            self._stall_until = 0.0
+        self._accept_script()
+
+    def _stall(self, seconds: float = 1.0) -> dict[str, Any]:
+        with self.lock:
+            self._stall_until = time.monotonic() + float(seconds)
+            return {"until": self._stall_until}
+
+    def _drop(self, servers: Sequence[str] = ("rtde", "dashboard", "script")) -> dict[str, Any]:
+        wanted = set(servers)
+        return {"dropped": sum(s.drop_connections() for s in self.servers if s.source in wanted)}
+
+    def _refuse_script(self) -> None:
+        for server in self.script_servers:
+            server.refuse()
+
+    def _accept_script(self) -> None:
+        for server in self.script_servers:
+            server.accept()
+
+    def _protective_stop(self) -> None:
+        with self.lock:
+            self.arm.protective_stop()
+
+    def _emergency_stop(self, system: bool = False) -> None:
+        with self.lock:
+            self.arm.emergency_stop(system=bool(system))
+
+    # ---- operations of the control channel that are no faults -----------------------------------------------------
+
+    def set_q(self, q: Sequence[float]) -> None:
+        """Place the arm (at standstill only)."""
+        self.log.write("operation", name="set_q", args={"q": list(q)})
+        with self.lock:
+            self.arm.set_q(q)
+
+    def release_emergency_stop(self) -> bool:
+        self.log.write("operation", name="release_emergency_stop", args={})
+        with self.lock:
+            return self.arm.release_emergency_stop()
 
     def snapshot(self) -> dict[str, Any]:
         with self.lock:
@@ -477,6 +488,20 @@ class Controller:
                     "watchdog_hz": (self.program.watchdog.min_frequency_hz
                                     if isinstance(self.program, RegisterProtocol) and self.program.watchdog
                                     else None)}
+
+
+def _int(value: object) -> int:
+    """An RTDE input field's integer (an int, a uint32 or a bool: what `rtde.decode_data` gives)."""
+    if isinstance(value, int | float):
+        return int(value)
+    raise TypeError(f"an RTDE input field holds {value!r}, not a number")
+
+
+def _float(value: object) -> float:
+    """An RTDE input field's double."""
+    if isinstance(value, int | float):
+        return float(value)
+    raise TypeError(f"an RTDE input field holds {value!r}, not a number")
 
 
 class _Values(dict):

@@ -10,23 +10,64 @@ from __future__ import annotations
 
 import socket
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from typing import Any, Protocol
 
+from hil.robot.emulator.arm import Arm
 from hil.robot.emulator.log import EventLog
 from hil.robot.emulator.tcp import TcpServer
 from hil.robot.modes import RobotMode, RuntimeState, SafetyMode
-
-if TYPE_CHECKING:
-    from hil.robot.emulator.controller import Controller
 
 BANNER = "Connected: Universal Robots Dashboard Server"
 MAX_LINE_BYTES = 4096
 UNLOCK_REFUSED = ("Cannot unlock protective stop until 5s after occurrence. "
                   "Always inspect cause of protective stop before unlocking")
+MODERN = (5, 6, 0, 0)          # PolyScope 5.6: remote control, the serial number
+
+
+class DashboardController(Protocol):
+    """What the dashboard needs of its controller: what it reports and the operations its commands start."""
+
+    @property
+    def lock(self) -> AbstractContextManager[Any]: ...
+
+    @property
+    def version(self) -> tuple[int, int, int, int]: ...
+
+    @property
+    def polyscope_version(self) -> str: ...
+
+    @property
+    def serial_number(self) -> str: ...
+
+    @property
+    def remote_control(self) -> bool: ...
+
+    @property
+    def arm(self) -> Arm: ...
+
+    @property
+    def runtime_state(self) -> RuntimeState: ...
+
+    loaded_program: str | None           # set by `load <program>.urp`
+
+    def unlock_protective_stop(self) -> bool: ...
+
+    def restart_safety(self) -> None: ...
+
+    def power_off(self) -> None: ...
+
+    def play(self) -> bool: ...
+
+    def pause(self) -> bool: ...
+
+    def stop_program(self, reason: str) -> bool: ...
 
 
 class DashboardService:
-    def __init__(self, controller: Controller, host: str, port: int, log: EventLog) -> None:
+    def __init__(self, controller: DashboardController, host: str, port: int, log: EventLog) -> None:
         self.controller = controller
         self.log = log
         self.server = TcpServer("dashboard", host, port, self._serve, log)
@@ -56,83 +97,111 @@ class DashboardService:
                     return
 
 
-def answer(controller: Controller, line: str) -> tuple[str, bool]:
+@dataclass(frozen=True)
+class _Request:
+    line: str                            # the command line as sent, blanks around it stripped
+    rest: str                            # what follows its first word, as sent
+
+
+@dataclass(frozen=True)
+class _Command:
+    reply: Callable[[DashboardController, _Request], str]      # runs under the controller's lock
+    modern: bool = False                 # only PolyScope >= 5.6 has it: unknown before
+    needs_remote: bool = False           # PolyScope >= 5.6 refuses it in local control
+    closes: bool = False                 # the server closes the connection after the reply
+
+
+def _load(c: DashboardController, r: _Request) -> str:
+    name = r.rest.strip()
+    if not name.lower().endswith(".urp"):
+        return f"File not found: {name}"
+    c.loaded_program = name
+    return f"Loading program: {name}"
+
+
+def _restart_safety(c: DashboardController, r: _Request) -> str:
+    c.restart_safety()
+    return "Restarting safety"
+
+
+def _power_off(reply: str) -> Callable[[DashboardController, _Request], str]:
+    def power_off(c: DashboardController, r: _Request) -> str:
+        c.power_off()
+        return reply
+    return power_off
+
+
+def _power_on(c: DashboardController, r: _Request) -> str:
+    c.arm.power_on()
+    return "Powering on"
+
+
+def _brake_release(c: DashboardController, r: _Request) -> str:
+    c.arm.brake_release()
+    return "Brake releasing"
+
+
+# Commands by their words, lower case and single-spaced.
+_COMMANDS: dict[str, _Command] = {
+    "quit": _Command(lambda c, r: "Disconnected", closes=True),
+    "polyscopeversion": _Command(lambda c, r: c.polyscope_version),
+    "get robot model": _Command(lambda c, r: "UR10"),
+    "get serial number": _Command(lambda c, r: c.serial_number, modern=True),
+    "is in remote control": _Command(lambda c, r: "true" if c.remote_control else "false", modern=True),
+    "robotmode": _Command(lambda c, r: f"Robotmode: {RobotMode(c.arm.robot_mode).name}"),
+    "safetymode": _Command(lambda c, r: f"Safetymode: {SafetyMode(c.arm.safety_mode).name}"),
+    "safetystatus": _Command(lambda c, r: f"Safetystatus: {SafetyMode(c.arm.safety_mode).name}"),
+    "running": _Command(
+        lambda c, r: f"Program running: {'true' if c.runtime_state == RuntimeState.PLAYING else 'false'}"),
+    "programstate": _Command(
+        lambda c, r: f"{RuntimeState(c.runtime_state).name} {c.loaded_program or '<unnamed>'}"),
+    "get loaded program": _Command(
+        lambda c, r: f"Loaded program: {c.loaded_program}" if c.loaded_program else "No program loaded"),
+    "isprogramsaved": _Command(lambda c, r: f"true {c.loaded_program}" if c.loaded_program else "false"),
+    "close popup": _Command(lambda c, r: "closing popup"),
+    "close safety popup": _Command(lambda c, r: "closing safety popup"),
+    "unlock protective stop": _Command(
+        lambda c, r: "Protective stop releasing" if c.unlock_protective_stop() else UNLOCK_REFUSED),
+    "restart safety": _Command(_restart_safety),
+    "power off": _Command(_power_off("Powering off")),
+    "shutdown": _Command(_power_off("Shutting down")),
+    "power on": _Command(_power_on, needs_remote=True),
+    "brake release": _Command(_brake_release, needs_remote=True),
+    "play": _Command(lambda c, r: "Starting program" if c.play() else "Failed to execute: play", needs_remote=True),
+    "stop": _Command(lambda c, r: "Stopped" if c.stop_program("dashboard stop") else "Failed to execute: stop"),
+    "pause": _Command(lambda c, r: "Pausing program" if c.pause() else "Failed to execute: pause"),
+}
+
+# Commands that take an argument, by their leading words (with the blank after them); the longest match wins.
+_PREFIXED: dict[str, _Command] = {
+    "popup ": _Command(lambda c, r: "showing popup"),
+    "addtolog ": _Command(lambda c, r: "Added log message" if r.rest.strip() else "No log message to add"),
+    "setuserrole ": _Command(lambda c, r: f"Setting user role: {r.rest.strip()}"),
+    "load installation ": _Command(lambda c, r: f"Loading installation: {r.line.split(None, 2)[2]}",
+                                   needs_remote=True),
+    "load ": _Command(_load, needs_remote=True),
+}
+_PREFIXES = sorted(_PREFIXED, key=len, reverse=True)
+
+
+def _command(words: str) -> _Command | None:
+    found = _COMMANDS.get(words)
+    if found is not None:
+        return found
+    prefix = next((p for p in _PREFIXES if words.startswith(p)), None)
+    return None if prefix is None else _PREFIXED[prefix]
+
+
+def answer(controller: DashboardController, line: str) -> tuple[str, bool]:
     """The dashboard's reply to one command line, and whether the server then closes the connection."""
     line = line.strip()
     words = line.split(None, 1)
-    command, rest = " ".join(line.lower().split()), (words[1] if len(words) > 1 else "")
-    modern = controller.version >= (5, 6, 0, 0)
+    request = _Request(line, words[1] if len(words) > 1 else "")
+    modern = controller.version >= MODERN
+    command = _command(" ".join(line.lower().split()))
+    if command is None or (command.modern and not modern):
+        return f"could not understand: '{line}'", False
     with controller.lock:
-        arm = controller.arm
-        remote = controller.remote_control
-        if command == "quit":
-            return "Disconnected", True
-        if command == "polyscopeversion":
-            return controller.polyscope_version, False
-        if command == "get robot model":
-            return "UR10", False
-        if command == "get serial number" and modern:
-            return controller.serial_number, False
-        if command == "is in remote control" and modern:
-            return ("true" if remote else "false"), False
-        if command == "robotmode":
-            return f"Robotmode: {RobotMode(arm.robot_mode).name}", False
-        if command == "safetymode":
-            return f"Safetymode: {SafetyMode(arm.safety_mode).name}", False
-        if command == "safetystatus":
-            return f"Safetystatus: {SafetyMode(arm.safety_mode).name}", False
-        if command == "running":
-            return f"Program running: {'true' if controller.runtime_state == RuntimeState.PLAYING else 'false'}", False
-        if command == "programstate":
-            return f"{RuntimeState(controller.runtime_state).name} {controller.loaded_program or '<unnamed>'}", False
-        if command == "get loaded program":
-            loaded = controller.loaded_program
-            return (f"Loaded program: {loaded}" if loaded else "No program loaded"), False
-        if command == "isprogramsaved":
-            loaded = controller.loaded_program
-            return (f"true {loaded}" if loaded else "false"), False
-        if command == "close popup":
-            return "closing popup", False
-        if command == "close safety popup":
-            return "closing safety popup", False
-        if command.startswith("popup "):
-            return "showing popup", False
-        if command.startswith("addtolog "):
-            return ("Added log message" if rest.strip() else "No log message to add"), False
-        if command.startswith("setuserrole "):
-            return f"Setting user role: {rest.strip()}", False
-        if command == "unlock protective stop":
-            return ("Protective stop releasing" if controller.unlock_protective_stop() else UNLOCK_REFUSED), False
-        if command == "restart safety":
-            controller.restart_safety()
-            return "Restarting safety", False
-        if command == "power off":
-            controller.power_off()
-            return "Powering off", False
-        if command == "shutdown":
-            controller.power_off()
-            return "Shutting down", False
-        needs_remote = command in ("power on", "brake release", "play") or command.startswith("load ")
-        if needs_remote and modern and not remote:
+        if command.needs_remote and modern and not controller.remote_control:
             return "Not in remote control", False
-        if command == "power on":
-            arm.power_on()
-            return "Powering on", False
-        if command == "brake release":
-            arm.brake_release()
-            return "Brake releasing", False
-        if command.startswith("load installation "):
-            return f"Loading installation: {line.split(None, 2)[2]}", False
-        if command.startswith("load "):
-            name = rest.strip()
-            if not name.lower().endswith(".urp"):
-                return f"File not found: {name}", False
-            controller.loaded_program = name
-            return f"Loading program: {name}", False
-        if command == "play":
-            return ("Starting program" if controller.play() else "Failed to execute: play"), False
-        if command == "stop":
-            return ("Stopped" if controller.stop_program("dashboard stop") else "Failed to execute: stop"), False
-        if command == "pause":
-            return ("Pausing program" if controller.pause() else "Failed to execute: pause"), False
-    return f"could not understand: '{line}'", False
+        return command.reply(controller, request), command.closes

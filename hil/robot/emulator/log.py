@@ -15,7 +15,8 @@ Events (names and fields are stable; new fields may be added):
 |  | speed_fraction, speed_scaling | `decimation` periods |
 | `program` | action (started, stopped, refused), kind, reason | a program started or ended |
 | `safety` | safety_mode, robot_mode | a safety or robot mode change |
-| `fault` | name, args | a fault injected through the control channel |
+| `fault` | name, args | a fault injected (`inject`), or `clear` |
+| `operation` | name (set_q, release_emergency_stop), args | a control-channel operation that changed the arm |
 | `text` | source, level, text | a text message a client sent |
 | `error` | where, message | an internal fault the emulator survived (a bug: please report) |
 
@@ -23,7 +24,7 @@ Events (names and fields are stable; new fields may be added):
 (speedJ, stopJ, triggerProtectiveStop, setWatchdog, stopScript, ...; `clear` for id 0, which is also what
 kickWatchdog sends); for other RTDE inputs the field written (speed_slider, standard_digital_output,
 configurable_digital_output, tool_digital_output, standard_analog_output, input_registers); for the dashboard the
-command as sent (e.g. "unlock protective stop"). Faults injected through the control channel are `fault` events.
+command as sent (e.g. "unlock protective stop").
 """
 
 from __future__ import annotations

@@ -18,11 +18,13 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from hil.errors import BringUpError, DeviceError, DeviceTimeout
-from hil.robot.emulator.controller import EmulatorConfig
+from hil.faults import Injected
+from hil.robot.emulator.config import EmulatorConfig
 
 START_TIMEOUT_S = 20.0
 REQUEST_TIMEOUT_S = 10.0
@@ -84,7 +86,7 @@ class EmulatorProcess:
 
     def start(self) -> EmulatorProcess:
         """Start the emulator and return once it listens; BringUpError with its stderr if it cannot."""
-        for attempt in range(_ATTEMPTS):
+        for _ in range(_ATTEMPTS):
             if self._fixed_host is None:
                 self.host = free_loopback_host(tuple(p for p in self.ports.values() if p))
             if self._launch():
@@ -213,30 +215,21 @@ class EmulatorProcess:
             raise DeviceError(reply.get("error", "refused"), where=self.host)
         return reply.get("result", {})
 
-    def stall(self, seconds: float) -> None:
-        """No RTDE data packages for `seconds` (the controller keeps running)."""
-        self.request("stall", seconds=seconds)
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        """Start one of the controller's faults (`hil.robot.emulator.controller`): `stall` (seconds: no RTDE data
+        packages, the controller keeps running), `drop` (servers: close the connections of "rtde", "dashboard",
+        "script"; all by default), `refuse_script` / `accept_script`, `protective_stop`, `emergency_stop`
+        (system: bool). DeviceError if the emulator refuses it (an unknown fault or parameter)."""
+        return Injected.from_dict(self.request("inject", name=name, params=params))
 
-    def drop(self, *servers: str) -> int:
-        """Close the connections of the given servers ("rtde", "dashboard", "script"; all by default)."""
-        return self.request("drop", servers=list(servers or ("rtde", "dashboard", "script")))["dropped"]
-
-    def refuse_script(self) -> None:
-        self.request("refuse_script")
-
-    def accept_script(self) -> None:
-        self.request("accept_script")
-
-    def protective_stop(self) -> None:
-        self.request("protective_stop")
-
-    def emergency_stop(self, system: bool = False) -> None:
-        self.request("emergency_stop", system=system)
+    def clear(self) -> None:
+        """End a stall and open the script ports again; stops stay until they are unlocked or released."""
+        self.request("clear")
 
     def release_emergency_stop(self) -> bool:
         return self.request("release_emergency_stop")["released"]
 
-    def set_q(self, q) -> None:
+    def set_q(self, q: Sequence[float]) -> None:
         self.request("set_q", q=list(q))
 
     def state(self) -> dict[str, Any]:
@@ -249,13 +242,13 @@ class EmulatorProcess:
     def safety_state(self) -> dict[str, Any]:
         return self.request("safety_state")
 
-    def can_fault(self, name: str, **args: Any) -> dict[str, Any]:
-        """Inject a fault in the emulated CAN world (`hil.can.emulator.faults.FAULTS`); needs can=True."""
-        return self.request("can_fault", name=name, **args)
+    def can_fault(self, name: str, /, **params: Any) -> Injected:
+        """Start a fault in the emulated CAN network (`hil.can.emulator.faults`); needs can=True."""
+        return Injected.from_dict(self.request("can_fault", name=name, params=params))
 
     def can_state(self) -> dict[str, Any]:
         return self.request("can_state")
 
     def can_clear(self) -> dict[str, Any]:
-        """Lift the CAN faults (`hil.can.emulator.network.CanWorld.clear`)."""
+        """Lift the CAN faults (`hil.can.emulator.network.CanNetwork.clear`)."""
         return self.request("can_clear")

@@ -8,8 +8,8 @@ started output recipe every `controller rate / frequency` periods; a client that
 packages beyond a short backlog and gets the latest, never a growing queue. A malformed package closes that
 connection with a `protocol_error` log line; the server and every other connection carry on.
 
-The session knows the protocol and the controller's interface (`version`, `frequency_hz`, `apply_inputs`), not what
-the inputs mean.
+The session knows the protocol and what `RtdeController` names of the controller (`version`, `frequency_hz`,
+`apply_inputs`), not what the inputs mean.
 """
 
 from __future__ import annotations
@@ -19,18 +19,29 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from hil.errors import ProtocolError
 from hil.robot import rtde
 from hil.robot.emulator.log import EventLog
 from hil.robot.emulator.tcp import TcpServer
 
-if TYPE_CHECKING:
-    from hil.robot.emulator.controller import Controller
-
 P = rtde.PackageType
 MAX_BACKLOG = 16          # data packages held for a slow client (32 ms at 500 Hz)
+
+
+class RtdeController(Protocol):
+    """What the RTDE server needs of its controller: the version it reports, the rate it streams at, and where
+    input data packages go."""
+
+    @property
+    def version(self) -> tuple[int, int, int, int]: ...
+
+    @property
+    def frequency_hz(self) -> float: ...
+
+    def apply_inputs(self, fields: dict[str, object], arrived: float, connection: int) -> None:
+        """An input data package from RTDE connection `connection`, received at host time `arrived`."""
 
 
 @dataclass
@@ -203,7 +214,7 @@ class RtdeSession:
 class RtdeService:
     """The RTDE server: its sessions, who owns which input field, and the stream."""
 
-    def __init__(self, controller: Controller, host: str, port: int, log: EventLog) -> None:
+    def __init__(self, controller: RtdeController, host: str, port: int, log: EventLog) -> None:
         self.controller = controller
         self.log = log
         self.server = TcpServer("rtde", host, port, self._serve, log)
@@ -221,7 +232,7 @@ class RtdeService:
         """Input fields owned by another connection come back `IN_USE`; the rest become this session's."""
         with self._lock:
             out = [rtde.IN_USE if t != rtde.NOT_FOUND and self._owners.get(n, session.number) != session.number
-                   else t for n, t in zip(names, types)]
+                   else t for n, t in zip(names, types, strict=True)]
             if rtde.IN_USE not in out and rtde.NOT_FOUND not in out:
                 for n in names:
                     self._owners[n] = session.number

@@ -22,15 +22,33 @@ lock (`step`):
 from __future__ import annotations
 
 import time
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
+from hil.robot.emulator.arm import Arm, Motion
+from hil.robot.emulator.log import EventLog
 from hil.robot.modes import SafetyMode
 
-if TYPE_CHECKING:
-    from hil.robot.emulator.controller import Controller
-
 RESET_MODES = ("automatic", "input")
+
+
+class SafetyController(Protocol):
+    """What the safety inputs need of their controller: its lock, log and arm, and the running program's pause."""
+
+    @property
+    def lock(self) -> AbstractContextManager[Any]: ...
+
+    @property
+    def log(self) -> EventLog: ...
+
+    @property
+    def arm(self) -> Arm: ...
+
+    @property
+    def program_running(self) -> bool: ...
+
+    paused: bool                         # a Safeguard Stop pauses the program, its reset resumes it
 
 
 @dataclass(frozen=True)
@@ -61,12 +79,12 @@ class SafetyInputLines:
 class SafetyInputs:
     """The safety inputs of one emulated controller."""
 
-    def __init__(self, controller: Controller, config: SafetyInputConfig | None = None) -> None:
+    def __init__(self, controller: SafetyController, config: SafetyInputConfig | None = None) -> None:
         self.controller = controller
         self.config = config or SafetyInputConfig()
         self.lines = SafetyInputLines()
         self.paused_program = False
-        self.resume_motion = None          # the paused program's motion, continued after the reset
+        self.resume_motion: Motion | None = None      # the paused program's motion, continued after the reset
         self.reset_edge = False
         self.discrepancy_since: float | None = None
         self.events: list[tuple[float, str]] = []

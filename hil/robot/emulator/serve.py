@@ -2,9 +2,12 @@
 
 Prints one JSON line when every server listens (`{"event": "listening", "host": ..., "ports": {...}, ...}`), then
 serves until SIGINT/SIGTERM. With `--control`, stdin is a control channel: one JSON object per line,
-`{"id": 1, "op": "stall", "seconds": 3}`, answered on stdout by `{"id": 1, "ok": true, "result": {...}}` (or
-`"ok": false, "error": "..."`); the operations are the controller's faults and queries plus `quit`, and the end of
-stdin (the parent went away) stops the emulator, so it never outlives the process that started it.
+`{"id": 1, "op": "inject", "name": "stall", "params": {"seconds": 3}}`, answered on stdout by
+`{"id": 1, "ok": true, "result": {...}}` (or `"ok": false, "error": "..."`). The operations: `inject` (a fault of
+the controller's, answered with its `hil.faults.Injected` record) and `clear`; `state`, `set_q` (q),
+`release_emergency_stop`; `safety_inputs` (the lines' levels) and `safety_state`; with `--can`, `can_fault` (name,
+params; an `Injected` record), `can_state` and `can_clear`; and `quit`. The end of stdin (the parent went away)
+stops the emulator, so it never outlives the process that started it.
 """
 
 from __future__ import annotations
@@ -18,11 +21,14 @@ import signal
 import sys
 import tempfile
 import threading
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 from hil.errors import HilError, InputError
+from hil.faults import Injected
 from hil.realtime import ThreadPolicy
-from hil.robot.emulator.controller import SERIES, Controller, EmulatorConfig
+from hil.robot.emulator.config import EmulatorConfig
+from hil.robot.emulator.controller import SERIES, Controller
 from hil.robot.emulator.safety_io import SafetyInputConfig
 
 
@@ -105,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     can_world = None
     if getattr(args, "can", False):
         from hil.can.emulator.network import (
-            CanWorld,  # only an emulator with a CAN module pays for canopen
+            CanNetwork,  # only an emulator with a CAN module pays for canopen
         )
         from hil.can.params import ChannelParams
         timing = {k: v for k, v in (("sct_ms", args.can_sct_ms), ("srvt_ms", args.can_srvt_ms)) if v is not None}
@@ -115,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--can-sct-ms/--can-srvt-ms: {err}") from None
         # the host opens the adapter by a link that follows it to a new pty when it is plugged back in
         link_dir = tempfile.mkdtemp(prefix="hil-can-")
-        can_world = CanWorld(params, on_outputs=controller.safety_inputs.from_module, log_path=args.can_log,
-                             link_path=os.path.join(link_dir, "usb-hil-slcan"))
+        can_world = CanNetwork(params, on_outputs=controller.safety_inputs.from_module, log_path=args.can_log,
+                               link_path=os.path.join(link_dir, "usb-hil-slcan"))
     emit({"event": "listening", "host": config.host, "series": config.series, "pid": os.getpid(),
           "frequency_hz": controller.frequency_hz,
           "ports": {"rtde": config.rtde_port, "dashboard": config.dashboard_port, "script": config.script_port,
@@ -135,23 +141,65 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _extra_op(controller: Controller, can_world, op: str, request: dict[str, Any]) -> tuple[bool, Any]:
-    """The safety-input and CAN operations of the control channel: (handled, result)."""
-    if op == "safety_inputs":
-        controller.safety_inputs.set_lines(**request)
-        return True, controller.safety_inputs.snapshot()
-    if op == "safety_state":
-        return True, controller.safety_inputs.snapshot()
-    if op in ("can_fault", "can_state", "can_clear"):
-        if can_world is None:
+class CanControl(Protocol):
+    """What the control channel asks of the emulated CAN network (`hil.can.emulator.network`)."""
+
+    def inject(self, name: str, /, **params: Any) -> Injected: ...
+
+    def clear(self) -> None: ...
+
+    def state(self) -> dict[str, Any]: ...
+
+
+def operations(controller: Controller, can: CanControl | None = None) -> dict[str, Callable[..., Any]]:
+    """The control channel's operations by name (but `quit`): each takes the request's other fields as keywords
+    and returns its JSON-ready result."""
+
+    def inject(name: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
+        return controller.inject(name, **(params or {})).as_dict()
+
+    def clear() -> dict[str, Any]:
+        controller.clear()
+        return {}
+
+    def set_q(q: list[float]) -> dict[str, Any]:
+        controller.set_q(q)
+        return {}
+
+    def safety_inputs(**levels: Any) -> dict[str, Any]:
+        controller.safety_inputs.set_lines(**levels)
+        return controller.safety_inputs.snapshot()
+
+    def can_network() -> CanControl:
+        if can is None:
             raise ValueError("the emulator runs without --can")
-        if op == "can_fault":
-            return True, can_world.inject(request.pop("name"), **request)
-        return True, can_world.clear() if op == "can_clear" else can_world.state()
-    return False, None
+        return can
+
+    def can_fault(name: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
+        return can_network().inject(name, **(params or {})).as_dict()
+
+    def can_clear() -> dict[str, Any]:
+        network = can_network()
+        network.clear()
+        return network.state()
+
+    return {
+        "inject": inject,
+        "clear": clear,
+        "state": controller.snapshot,
+        "set_q": set_q,
+        "release_emergency_stop": lambda: {"released": controller.release_emergency_stop()},
+        "safety_inputs": safety_inputs,
+        "safety_state": controller.safety_inputs.snapshot,
+        "can_fault": can_fault,
+        "can_state": lambda: can_network().state(),
+        "can_clear": can_clear,
+    }
 
 
-def _control(controller: Controller, emit, done: threading.Event, can_world=None) -> None:
+def _control(controller: Controller, emit: Callable[[dict[str, Any]], None], done: threading.Event,
+             can_world: CanControl | None = None) -> None:
+    ops = operations(controller, can_world)
     for line in sys.stdin:
         if not line.strip():
             continue
@@ -166,10 +214,10 @@ def _control(controller: Controller, emit, done: threading.Event, can_world=None
             emit({"id": ident, "ok": True, "result": {}})
             break
         try:
-            handled, result = _extra_op(controller, can_world, op, request)
-            if not handled:
-                result = controller.fault(op, **request)
-            emit({"id": ident, "ok": True, "result": result})
+            operation = ops.get(op)
+            if operation is None:
+                raise ValueError(f"unknown operation {op!r}; known: quit, {', '.join(ops)}")
+            emit({"id": ident, "ok": True, "result": operation(**request)})
         except Exception as err:  # a bad request must not end the channel
             emit({"id": ident, "ok": False, "error": f"{op}: {err}"})
     done.set()
