@@ -7,6 +7,7 @@ identities: stitching, discovery, udev rules, the emulators and the PCB checks. 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -39,7 +40,7 @@ def compose(rotations: list[tuple[str, float]]) -> np.ndarray:
     return r
 
 
-def transform(r: np.ndarray, t: np.ndarray | list[float]) -> np.ndarray:
+def transform(r: np.ndarray, t: np.ndarray | Sequence[float]) -> np.ndarray:
     """4x4 homogeneous transform from a rotation and a translation."""
     m = np.eye(4)
     m[:3, :3] = r
@@ -249,7 +250,7 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         radius_m=num(r, "radius_m"),
         mount=rotations(r, "mount"),
         flange_rotation=rotations(r, "flange_rotation"),
-        flange_offset_m=tuple(r.floats("flange_offset_m", 3)),
+        flange_offset_m=_xyz(r.floats("flange_offset_m", 3)),
     )
     r.finish()
 
@@ -297,9 +298,9 @@ def parse_board(top: TomlTable, path: Path) -> Board:
     usb.finish()
 
     p = top.table("power")
-    power = Power(*(num(p, k) for k in (
-        "input_v", "supply_limit_a", "cable_limit_a", "module_typical_a", "module_peak_a", "module_inrush_a",
-    )), num(p, "hub_a", non_negative), num(p, "sequencer_a", non_negative),
+    power = Power(
+        num(p, "input_v"), num(p, "supply_limit_a"), num(p, "cable_limit_a"), num(p, "module_typical_a"),
+        num(p, "module_peak_a"), num(p, "module_inrush_a"), num(p, "hub_a", non_negative), num(p, "sequencer_a", non_negative),
         p.get("module_inrush_s", float, Power.module_inrush_s, check=lambda v: v > 0, rule="greater than 0"))
     p.finish()
 
@@ -316,7 +317,7 @@ def parse_board(top: TomlTable, path: Path) -> Board:
 
     slots = []
     for i, s in enumerate(top.tables("slot")):
-        index = s.get("index", int, check=lambda v, i=i: v == i, rule=f"{i} (slots are listed in index order)")
+        index = s.get("index", int, check=i.__eq__, rule=f"{i} (slots are listed in index order)")
         slots.append(Slot(
             index=index,
             angle_deg=s.get("angle_deg", float, check=lambda v: -360 <= v <= 360, rule="in -360..360 degrees"),
@@ -329,6 +330,12 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         raise top.error("slot", "must list at least one slot")
     top.finish()
     return Board(path, name, revision, ring, radar, hub, radar_usb, sequencer, power, crystal, timing, tuple(slots))
+
+
+def _xyz(values: list[float]) -> tuple[float, float, float]:
+    """A vector `TomlTable.floats(key, 3)` read."""
+    x, y, z = values
+    return x, y, z
 
 
 def _count(value: object) -> int:

@@ -6,9 +6,9 @@ A policy is written `fifo:N` (SCHED_FIFO at priority N, 1-99), `nice:N` (normal 
   it can take a core whenever it needs one without ever holding one;
 - the robot link's child (ur_rtde) and the emulators' processes: raised among the normal tasks (`nice:-10`,
   `nice:-5`), so a CPU-bound job beside them gets a small share of the CPU they want, yet the kernel still shares
-  it. Not real-time: ur_rtde busy-waits while it connects, and on a 2-core host with the UR emulator also at a
-  real-time priority, `fifo:79` for the link starved the emulator and hung the connection (2 of 6 starts beside two
-  CPU hogs); `fifo` for the link is for a bench whose controller is another machine;
+  it. Not real-time: ur_rtde busy-waits while it connects, so at a real-time priority on a 2-core host it can
+  starve a UR emulator that is real-time too and hang the connection; `fifo` for the link is for a bench whose
+  controller is another machine;
 - everything else (loggers, the arm's motion, the test runner, other jobs) at normal scheduling.
 Linux schedules threads, so `ThreadPolicy.apply()` acts on the calling thread only; threads it starts afterwards
 inherit the policy (so a process applies it first). Where a policy is not permitted (no CAP_SYS_NICE or rtprio

@@ -11,7 +11,7 @@ import math
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 from hil.errors import InputError
 from hil.textfile import read_text
@@ -20,12 +20,12 @@ T = TypeVar("T")
 _MISSING: Any = object()
 
 
-def load_toml(path: str | Path) -> "TomlTable":
+def load_toml(path: str | Path) -> TomlTable:
     """Read a TOML file; unreadable or malformed files raise `InputError` naming the file (and line when known)."""
     return parse_toml(read_text(path, "TOML"), str(path))
 
 
-def parse_toml(text: str, source: str) -> "TomlTable":
+def parse_toml(text: str, source: str) -> TomlTable:
     """Parse TOML text from `source` (a file name used in messages)."""
     try:
         data = tomllib.loads(text)
@@ -52,14 +52,22 @@ class TomlTable:
     def has(self, key: str) -> bool:
         return key in self.data
 
+    @overload
+    def get(self, key: str, kind: type[T], default: None, check: Callable[[T], bool] | None = ...,
+            rule: str = ...) -> T | None: ...
+
+    @overload
+    def get(self, key: str, kind: type[T], default: T = ..., check: Callable[[T], bool] | None = ...,
+            rule: str = ...) -> T: ...
+
     def get(
         self,
         key: str,
         kind: type[T],
-        default: T = _MISSING,
+        default: T | None = _MISSING,
         check: Callable[[T], bool] | None = None,
         rule: str = "",
-    ) -> T:
+    ) -> T | None:
         """The value at `key`, of type `kind` (int accepted for float), passing `check` (described by `rule`)."""
         self._used.add(key)
         if key not in self.data:
@@ -73,7 +81,7 @@ class TomlTable:
             value = float(value)
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
             raise self.error(key, f"must be {_kind_name(kind)}, got {value!r}")
-        if kind is float and not math.isfinite(value):
+        if kind is float and isinstance(value, float) and not math.isfinite(value):
             raise self.error(key, f"must be a finite number, got {value!r}")
         if check is not None and not check(value):
             raise self.error(key, f"must be {rule}, got {value!r}")
@@ -91,7 +99,7 @@ class TomlTable:
             raise self.error(key, f"must be a list of {length} numbers, got {value!r}")
         return [float(v) for v in value]
 
-    def table(self, key: str, required: bool = True) -> "TomlTable":
+    def table(self, key: str, required: bool = True) -> TomlTable:
         self._used.add(key)
         value = self.data.get(key, _MISSING)
         if value is _MISSING:
@@ -102,7 +110,7 @@ class TomlTable:
             raise self.error(key, f"must be a table, got {value!r}")
         return TomlTable(value, self.source, self._path(key))
 
-    def tables(self, key: str, required: bool = True) -> list["TomlTable"]:
+    def tables(self, key: str, required: bool = True) -> list[TomlTable]:
         """An array of tables (`[[key]]`)."""
         self._used.add(key)
         value = self.data.get(key, _MISSING)

@@ -1,7 +1,7 @@
 """Timing, identifiers and the COB-ID rules of the safety channel, with the defaults and why they are what they are.
 
-The defaults answer to the reaction-time budget (DESIGN.md: stop path p99 <= 10 ms from the intrusion frame to the
-stop at the robot; a radar frame every 66.7 ms):
+The defaults answer to the reaction-time budget (the stop path's p99 <= 10 ms from the intrusion frame to the stop
+at the robot; a radar frame every 66.7 ms):
 
 - A STOP is sent **at once** on the change, not at the next cycle, so the stop path is host + two frames on the wire
   (2 x ~0.25 ms at 500 kbit/s) + the module's output response time (5 ms, a semiconductor output); the refresh time

@@ -123,8 +123,6 @@ class Frame:
         theirs = [getattr(other, n) for n in _FRAME_FIELDS] + [other.detected_objects]
         return mine == theirs and _payloads(self) == _payloads(other)
 
-    __hash__ = None  # type: ignore[assignment]
-
 
 def _wire(arr: np.ndarray, dtype: np.dtype, what: str, *, allow_empty: bool = False) -> bytes:
     """Bytes of `arr` as `dtype`; integer values that do not fit are refused rather than wrapped."""
@@ -525,7 +523,8 @@ def _may_start_magic(buf: bytearray, end: int) -> bool:
     return False
 
 
-def decode_frames(data: bytes, **decoder_options: object) -> list[Frame]:
-    """Every frame in a complete byte string (a convenience for tests and files)."""
-    decoder = FrameDecoder(**decoder_options)  # type: ignore[arg-type]
+def decode_frames(data: bytes, *, name: str = "data", range_bins: int | None = None,
+                  doppler_bins: int | None = None) -> list[Frame]:
+    """Every frame in a complete byte string (a convenience for tests and files); the options are `FrameDecoder`'s."""
+    decoder = FrameDecoder(name=name, range_bins=range_bins, doppler_bins=doppler_bins)
     return decoder.feed(data) + decoder.finish()

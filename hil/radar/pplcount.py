@@ -93,8 +93,6 @@ class PeopleCountingFrame:
             return NotImplemented
         return encode_people_counting(self) == encode_people_counting(other)
 
-    __hash__ = None  # type: ignore[assignment]
-
 
 def header_checksum(header: bytes) -> int:
     """The checksum of a 48-byte header whose checksum field is zero."""

@@ -17,9 +17,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 JOINTS = 6
 _DEG = math.pi / 180.0
+
+#: A vector of floats as callers hold one: a list or tuple, or a 1-D float array.
+Vector = Sequence[float] | npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -73,20 +77,20 @@ def arm_for_series(series: str) -> ArmModel:
         raise ValueError(f"unknown controller series {series!r}: expected one of {sorted(SERIES)}") from None
 
 
-def _joints(q: Sequence[float]) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    if q.shape != (JOINTS,):
-        raise ValueError(f"expected {JOINTS} joint values, got shape {q.shape}")
-    return q
+def _joints(q: Vector) -> np.ndarray:
+    joints = np.asarray(q, dtype=float)
+    if joints.shape != (JOINTS,):
+        raise ValueError(f"expected {JOINTS} joint values, got shape {joints.shape}")
+    return joints
 
 
-def joint_frames(arm: ArmModel, q: Sequence[float]) -> np.ndarray:
+def joint_frames(arm: ArmModel, q: Vector) -> np.ndarray:
     """(7, 4, 4): the base frame, then the frame after each joint; [-1] is the tool flange."""
-    q = _joints(q)
+    joints = _joints(q)
     frames = np.empty((JOINTS + 1, 4, 4))
     frames[0] = np.eye(4)
     for i in range(JOINTS):
-        ct, st = math.cos(q[i]), math.sin(q[i])
+        ct, st = math.cos(joints[i]), math.sin(joints[i])
         ca, sa = math.cos(arm.alpha[i]), math.sin(arm.alpha[i])
         link = np.array((
             (ct, -st * ca, st * sa, arm.a[i] * ct),
@@ -118,12 +122,12 @@ def joint_frames_along(arm: ArmModel, q: np.ndarray) -> np.ndarray:
         frames[:, i + 1] = frames[:, i] @ link
     return frames
 
-def forward(arm: ArmModel, q: Sequence[float]) -> np.ndarray:
+def forward(arm: ArmModel, q: Vector) -> np.ndarray:
     """4x4 pose of the tool flange in the base frame."""
     return joint_frames(arm, q)[-1]
 
 
-def jacobian(arm: ArmModel, q: Sequence[float]) -> np.ndarray:
+def jacobian(arm: ArmModel, q: Vector) -> np.ndarray:
     """6x6 geometric Jacobian of the flange: rows vx, vy, vz, wx, wy, wz (base frame) per unit joint speed."""
     return jacobian_from_frames(joint_frames(arm, q))
 
@@ -142,23 +146,23 @@ def jacobian_from_frames(frames: np.ndarray, point: np.ndarray | None = None) ->
     return jac
 
 
-def tcp_speed(arm: ArmModel, q: Sequence[float], qd: Sequence[float]) -> np.ndarray:
+def tcp_speed(arm: ArmModel, q: Vector, qd: Vector) -> np.ndarray:
     """UR's `actual_TCP_speed` six-vector (linear m/s, angular rad/s, base frame) for joint speeds `qd`."""
     return jacobian(arm, q) @ _joints(qd)
 
 
-def pose_to_matrix(pose: Sequence[float]) -> np.ndarray:
+def pose_to_matrix(pose: Vector) -> np.ndarray:
     """UR pose [x, y, z, rx, ry, rz] (rotation vector) -> 4x4 homogeneous transform."""
-    pose = np.asarray(pose, dtype=float)
-    if pose.shape != (6,):
-        raise ValueError(f"expected a 6-vector pose, got shape {pose.shape}")
+    p = np.asarray(pose, dtype=float)
+    if p.shape != (6,):
+        raise ValueError(f"expected a 6-vector pose, got shape {p.shape}")
     m = np.eye(4)
-    m[:3, :3] = rotation_matrix(pose[3:])
-    m[:3, 3] = pose[:3]
+    m[:3, :3] = rotation_matrix(p[3:])
+    m[:3, 3] = p[:3]
     return m
 
 
-def rotation_matrix(rotvec: Sequence[float]) -> np.ndarray:
+def rotation_matrix(rotvec: Vector) -> np.ndarray:
     """3x3 rotation of a rotation vector (Rodrigues' formula)."""
     x, y, z = (float(v) for v in rotvec)
     angle = math.sqrt(x * x + y * y + z * z)

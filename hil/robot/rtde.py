@@ -176,10 +176,12 @@ class Recipe:
 
     def pack(self, values: Mapping[str, object]) -> bytes:
         flat: list[object] = []
-        for name, width in zip(self.names, self._widths):
+        for name, width in zip(self.names, self._widths, strict=True):
             value = values[name]
             if width:
-                flat.extend(value)  # type: ignore[arg-type]
+                if not isinstance(value, Iterable):
+                    raise TypeError(f"{name} takes {width} values, got {value!r}")
+                flat.extend(value)
             else:
                 flat.append(value)
         return self._struct.pack(*flat)
@@ -191,7 +193,7 @@ class Recipe:
         flat = self._struct.unpack(data)
         out: dict[str, object] = {}
         i = 0
-        for name, width in zip(self.names, self._widths):
+        for name, width in zip(self.names, self._widths, strict=True):
             if width:
                 out[name] = flat[i:i + width]
                 i += width

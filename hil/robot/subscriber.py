@@ -79,7 +79,8 @@ class RtdeSubscriber:
             reply = self._request(reader, rtde.encode_setup_outputs(self.fields, frequency),
                                   P.CONTROL_PACKAGE_SETUP_OUTPUTS)
             recipe_id, types = rtde.decode_setup_reply(reply)
-            missing = [n for n, t in zip(self.fields, types) if t == rtde.NOT_FOUND]
+            # a reply with more or fewer types than fields asked for is refused by `Recipe` below
+            missing = [n for n, t in zip(self.fields, types, strict=False) if t == rtde.NOT_FOUND]
             if missing or not recipe_id:
                 raise ProtocolError(f"the controller does not have {', '.join(missing) or 'this recipe'}",
                                     where=self.where)
@@ -128,7 +129,9 @@ class RtdeSubscriber:
                 data_packages = [payload for kind, payload in reader.feed(data) if kind == P.DATA_PACKAGE]
                 if data_packages:
                     _, values = rtde.decode_data(data_packages[-1], {recipe.recipe_id: recipe})
-                    self._latest = Sample(float(values["timestamp"]), arrived, values)
+                    stamp = values["timestamp"]
+                    assert isinstance(stamp, float)      # a DOUBLE field: struct's "d" gives a float
+                    self._latest = Sample(stamp, arrived, values)
                     self.samples_received += len(data_packages)
         except (OSError, ProtocolError):
             pass

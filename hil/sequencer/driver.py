@@ -30,6 +30,7 @@ class HidDevice(Protocol):
     def write(self, buff: bytes) -> int: ...
     def read(self, max_length: int, timeout_ms: int = 0) -> list[int]: ...
     def close(self) -> None: ...
+    def error(self) -> str: ...
 
 
 HidFactory = Callable[[], HidDevice]
@@ -68,7 +69,7 @@ class Sequencer:
         path: bytes | str | None = None,
         name: str | None = None,
         timeout_s: float = 1.0,
-    ) -> "Sequencer":
+    ) -> Sequencer:
         """Open the sequencer by `path`, else by VID:PID and (when given) serial number."""
         where = name or (f"sequencer {path!r}" if path else f"sequencer {vid:04x}:{pid:04x}"
                          + (f" serial {serial}" if serial else ""))
@@ -139,7 +140,7 @@ class Sequencer:
         except (OSError, ValueError):
             pass
 
-    def __enter__(self) -> "Sequencer":
+    def __enter__(self) -> Sequencer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -225,6 +226,6 @@ class Sequencer:
 
     def _device_error(self) -> str:
         try:
-            return str(self.device.error())      # type: ignore[attr-defined]
+            return str(self.device.error())
         except (AttributeError, OSError, ValueError):
             return "no detail"

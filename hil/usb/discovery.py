@@ -43,7 +43,7 @@ class UsbLocation:
     interface: int | None = None
 
     @classmethod
-    def parse(cls, text: str) -> UsbLocation:
+    def parse(cls, text: object) -> UsbLocation:
         """Parse `1-2.3`, `1-2.3:1.0`; anything else raises `InputError` saying what a location looks like."""
         def bad() -> InputError:
             return InputError(f"{text!r} is not a USB location (<bus>-<port>[.<port>...][:<config>.<interface>])")
