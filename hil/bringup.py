@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
+from hil.board import Timing
 from hil.errors import (
     BringUpError,
     DeviceDisconnected,
@@ -136,7 +137,7 @@ class Rig:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.description = description
         self.board = description.board
-        self.timing = description.timing
+        self.timing: Timing = description.timing or description.board.timing
         self.devices = devices
         self.emulator = emulator             # the emulated devices behind the rig (fault injection), closed with it
         self.clock = clock
@@ -154,7 +155,7 @@ class Rig:
         if self.emulator is not None:
             self.emulator.close()
 
-    def __enter__(self) -> "Rig":
+    def __enter__(self) -> Rig:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -312,8 +313,12 @@ class Rig:
     def _port_power(self, slot: int, on: bool) -> None:
         """Switch the slot's hub port (the module's supply passes it too) and record it as a power event."""
         port = self.board.slot(slot).hub_port
+        hub = self.hub()
+        if hub is None:
+            raise BringUpError(f"cannot switch hub port {port} {'on' if on else 'off'}: the ring hub is not found",
+                               where=f"slot {slot}")
         try:
-            self.hub().set_port_power(port, on, settle=False)
+            hub.set_port_power(port, on, settle=False)
         except DeviceError as err:
             raise BringUpError(f"cannot switch hub port {port} {'on' if on else 'off'}: {err}",
                                where=f"slot {slot}") from None

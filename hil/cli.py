@@ -46,7 +46,7 @@ class CommandTree:
     def __init__(self, prog: str, description: str,
                  commands: Mapping[str, tuple[str, str]] | None = None) -> None:
         self.parser = argparse.ArgumentParser(prog=prog, description=description)
-        self._subparsers = {(): self.parser.add_subparsers(dest="command", metavar="COMMAND", required=True)}
+        self._subparsers: dict[tuple[str, ...], argparse._SubParsersAction] = {(): self.parser.add_subparsers(dest="command", metavar="COMMAND", required=True)}
         self._prog = prog
         self._commands = dict(commands or {})
 

@@ -78,7 +78,11 @@ class RigDevices:
 class RemoteRig(Protocol):
     """How the drivers reach a rig whose devices are served elsewhere (a labgrid place: `hil.lab.place`)."""
 
-    where: str
+    @property
+    def where(self) -> str: ...
+
+    @property
+    def motion_reserved(self) -> bool: ...      # the place is reserved for tests that move the arm
 
     def devices(self) -> RigDevices: ...
 

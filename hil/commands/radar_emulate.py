@@ -45,7 +45,7 @@ from hil.robot.kinematics import SERIES, arm_for_series
 from hil.robot.subscriber import RTDE_PORT, RtdeSubscriber
 from hil.scenes.bodies import ArmReflector
 from hil.scenes.catalog import SCENES, make_scene
-from hil.scenes.poses import JointStatePose, StaticPose
+from hil.scenes.poses import JointStatePose, PoseSource, StaticPose
 
 
 class _Stop(Exception):
@@ -132,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     board = load_board(args.board) if args.board else rig.board
     scene = make_scene(args.scene or rig.emulation.scene, t0=args.t0)
     slots = _slots(args, len(board.slots))
-    follower, pose, arm = None, _pose(args.flange_pose), None
+    follower, arm = None, None
+    pose: PoseSource | None = _pose(args.flange_pose)
     if args.pose_rtde is not None:
         follower, pose, arm = _follow_robot(args.pose_rtde, args.pose_series, not args.no_arm_echoes)
     modules = LocalModules(

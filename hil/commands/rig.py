@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from hil.emulation.rig import EmulatedRig
 from hil.errors import InputError
 from hil.lab.place import held_rig
 from hil.rig import RigDescription
@@ -49,8 +50,9 @@ def _boot(args: argparse.Namespace, description: RigDescription) -> int:
         if not 0 <= k < len(description.board.slots):
             raise InputError(f"--fail-slot {k}: the board has slots 0..{len(description.board.slots) - 1}")
     with open_rig(description) as rig:
-        for k in args.fail_slot:
-            rig.emulator.fail_slot(k, "dead", power_ons=None)
+        if args.fail_slot and isinstance(rig.emulator, EmulatedRig):
+            for k in args.fail_slot:
+                rig.emulator.fail_slot(k, "dead", power_ons=None)
         progress = None if args.json else (lambda r: print(r.line(), flush=True))
         report = rig.boot(retries=args.retries, on_slot=progress)
     if args.json:

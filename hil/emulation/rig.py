@@ -89,9 +89,11 @@ class EmulatedRig:
         out = []
         for port in range(1, self.board.hub.ports + 1):
             seen = self.usb.enumerated(port)
-            if seen is None or not isinstance(seen[1], int):
+            if seen is None:
                 continue
             model, slot = seen
+            if not isinstance(slot, int):          # not a module's bridge (the sequencer, say)
+                continue
             ptys = self.host.ports(slot)
             if ptys is None:
                 continue              # the module's UARTs are gone (disconnected) though its bridge enumerated
@@ -175,7 +177,7 @@ class EmulatedRig:
         if self._owns_host:
             self.host.close()
 
-    def __enter__(self) -> "EmulatedRig":
+    def __enter__(self) -> EmulatedRig:
         return self
 
     def __exit__(self, *exc: object) -> None:

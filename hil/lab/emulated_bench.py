@@ -25,6 +25,7 @@ from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, DeviceDisconnected, InputError
 from hil.faults import Injected
 from hil.lab.layout import Layout
+from hil.lab.place import PlaceDevices
 from hil.lab.server import RigServer
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
@@ -80,7 +81,7 @@ class EmulatedBench:
             raise
         self.robot_host = self.emulator.host
 
-    def start(self) -> "EmulatedBench":
+    def start(self) -> EmulatedBench:
         assert self.server is not None
         self.server.start()
         return self
@@ -189,6 +190,9 @@ class RemoteRobot:
     def request(self, op: str, **args: Any) -> dict[str, Any]:
         return self.control.request("robot", op=op, args=args)["answer"]
 
+    def inject(self, name: str, /, **params: Any) -> Injected:
+        return Injected.from_dict(self.request("inject", name=name, params=params))
+
     def stop(self) -> None:
         """The bench's emulator is the bench host's to stop."""
 
@@ -206,11 +210,11 @@ class PlaceWorld(World):
 
     def _start_robot(self) -> None:
         remote = self.description.remote
-        host, port = remote.emulation if getattr(remote, "emulation", None) else (None, None)
-        if host is None:
-            raise BringUpError(f"{remote.where} has no `emulation` resource: the scenarios need an emulated place",
+        if not isinstance(remote, PlaceDevices) or remote.emulation is None:
+            where = remote.where if remote is not None else "this rig"
+            raise BringUpError(f"{where} has no `emulation` resource: the scenarios need an emulated place",
                                where=str(self.description.path))
-        self.control = EmulationControl(host, port)
+        self.control = EmulationControl(*remote.emulation)
         info = self.control.request("info")
         self.ur_log, self.frame_log = Path(info["ur_log"]), Path(info["frame_log"])
         self.emulator = RemoteRobot(self.control, self.description.robot.host, info["pids"]["ur_emulator"])

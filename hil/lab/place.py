@@ -238,7 +238,9 @@ class PlaceDevices:
         from hil.lab.portlist import remote_ports
 
         def url_for(record: dict[str, Any]) -> str | None:
-            return self.serial_urls.get(record.get("served")) or self.serial_paths.get(str(record.get("device")))
+            served = record.get("served")
+            by_port = self.serial_urls.get(served) if isinstance(served, int) else None
+            return by_port or self.serial_paths.get(str(record.get("device")))
 
         host, port = self.sequencer
         return RigDevices(hid_factory=lambda: NetworkHidDevice(host, port), usb_backend=_NoUsb(self.where),
@@ -295,15 +297,17 @@ def rig_from_place(session: PlaceSession, place: Any) -> RigDescription:
                              path=session.spec.text)
         return f"rfc2217://{p['host']}:{p['port']}"
 
-    ports, by_port, by_path = [], {}, {}
+    ports: list[RadarPorts] = []
+    by_port: dict[int, str] = {}
+    by_path: dict[str, str] = {}
     for slot in base.board.slots:
         cli = need(f"slot{slot.index}-cli", "NetworkSerialPort")
         data = need(f"slot{slot.index}-data", "NetworkSerialPort")
         for entry in (cli, data):
             by_port[int(entry.params["port"])] = url(entry)
-            path = (entry.params.get("extra") or {}).get("path")
-            if path:
-                by_path[str(path)] = url(entry)
+            device = (entry.params.get("extra") or {}).get("path")
+            if device:
+                by_path[str(device)] = url(entry)
         ports.append(RadarPorts(slot.index, url(cli), url(data), base.ports(slot.index).serial))
     robot_host, _ = address("robot")
     remote = PlaceDevices(where, address("sequencer"), address("ports"), by_port, by_path, dict(place.tags),

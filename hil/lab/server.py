@@ -39,7 +39,7 @@ class TcpService:
         self._handle = handle
         self._thread = threading.Thread(target=self._accept, name=name, daemon=True)
 
-    def start(self) -> "TcpService":
+    def start(self) -> TcpService:
         self._thread.start()
         return self
 
@@ -89,7 +89,7 @@ class RigServer:
             self.close()
             raise
 
-    def start(self) -> "RigServer":
+    def start(self) -> RigServer:
         for p in self.ports.values():
             p.start()
         for s in self.services:

@@ -11,12 +11,11 @@ point fixed to a link, a capsule endpoint or a radar module, gets its velocity w
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from hil.robot.kinematics import ArmModel, joint_frames, joint_frames_along
+from hil.robot.kinematics import ArmModel, Vector, joint_frames, joint_frames_along
 from hil.safety.config import ArmConfig, ToolConfig
 
 #: Lateral offsets (m) of the upper arm and the forearm from the DH plane, along the shoulder/elbow axes, from
@@ -77,7 +76,7 @@ class ArmPose:
         return dist[np.arange(len(pts)), nearest], nearest
 
 
-def frame_rates(frames: np.ndarray, qd: Sequence[float]) -> np.ndarray:
+def frame_rates(frames: np.ndarray, qd: Vector) -> np.ndarray:
     """(7, 4, 4) time derivatives of `joint_frames` at joint speeds `qd`. Joint j+1 turns about frame j's z axis
     through its origin (standard DH, as `hil.robot.kinematics.jacobian` has it), so frame i turns at
     w_i = sum_{j<i} qd_j z_j and its origin moves at sum_{j<i} qd_j z_j x (o_i - o_j)."""
@@ -144,7 +143,7 @@ class ArmCapsules:
         self._end_z = np.array([s[2][1] for s in spec])
         self.radius = np.array([s[3] for s in spec], dtype=float)
 
-    def pose(self, q: Sequence[float], qd: Sequence[float] | None = None) -> ArmPose:
+    def pose(self, q: Vector, qd: Vector | None = None) -> ArmPose:
         """The capsules at joint angles `q` moving at joint speeds `qd` (rad, rad/s; None: at rest)."""
         frames = joint_frames(self.arm, q)
         rates = np.zeros_like(frames) if qd is None or not np.any(qd) else frame_rates(frames, qd)

@@ -38,11 +38,15 @@ from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Protocol
+
+import serial
 
 from hil.bringup import BootReport, Rig
 from hil.can.host import SafetyChannel, open_bus
 from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, HilError
+from hil.faults import Injected
 from hil.radar.console import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
@@ -81,6 +85,37 @@ IDLE_SCENE = "cell_far_walker"
 READY_TIMEOUT_S = 30.0
 #: How long the CAN channel may take to open an adapter plugged back in (its version query takes up to 1 s).
 CAN_REOPEN_TIMEOUT_S = 5.0
+
+
+class RobotEmulator(Protocol):
+    """What the world asks of the UR emulator, in a process of its own here or on an emulated place's bench host."""
+
+    @property
+    def host(self) -> str: ...
+
+    @property
+    def pid(self) -> int | None: ...
+
+    def inject(self, name: str, /, **params: Any) -> Injected: ...
+
+    def stop(self) -> None: ...
+
+
+class ModuleEmulators(Protocol):
+    """What the world asks of the emulated radar modules, wherever they run."""
+
+    scene: Scene
+
+    @property
+    def pid(self) -> int | None: ...
+
+    def set_scene(self, scene: Scene) -> None: ...
+
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected: ...
+
+    def clear(self, slot: int | None = None) -> None: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -136,14 +171,15 @@ class World:
         self.frame_log = self.out_dir / "radar_frames.jsonl"
         self.decision_log = self.out_dir / "decisions.jsonl"
         self.can_log = self.out_dir / "can.log" if self.config.stop.can else None
-        self.emulator: EmulatorProcess | None = None
+        self.emulator: RobotEmulator | None = None
+        self._ur: EmulatorProcess | None = None            # the local UR emulator (its CAN network, arm placement)
         self.link: RobotLink | None = None
         self.safety_io: SafetyChannel | None = None
-        self.modules: ModuleProcess | None = None
+        self.modules: ModuleEmulators | None = None
         self.rig: Rig | None = None
         self.boot: BootReport | None = None
         self.clis: dict[int, RadarCli] = {}
-        self.data_ports: dict[int, object] = {}             # each slot's open data port (pyserial)
+        self.data_ports: dict[int, serial.SerialBase] = {}  # each slot's open data port (pyserial)
         self.decoders: dict[int, FrameDecoder] = {}          # and its decoder, kept across path restarts
         self.path: SafetyPath | None = None
         self.motion: ArmMotion | None = None
@@ -179,20 +215,21 @@ class World:
     def _start_robot(self) -> None:
         rt = self.config.realtime
         can = self.description.can if self.config.stop.can else None
-        self.emulator = EmulatorProcess(series=self.series, log_path=self.ur_log,
-                                        log_decimation=LOG_DECIMATION.get(self.series, 1),
-                                        unlock_after_s=self.unlock_after_s, realtime=rt.emulators,
-                                        can=can is not None, can_log=self.can_log,
-                                        can_timing=(can.params.sct_ms, can.params.srvt_ms) if can else None).start()
-        self.emulator.set_q(home(self.arm).tolist())
-        self.say(f"UR emulator ({self.arm.name}) on {self.emulator.host}; arm at home")
-        self.link = RobotLink(self.emulator.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
+        ur = EmulatorProcess(series=self.series, log_path=self.ur_log,
+                             log_decimation=LOG_DECIMATION.get(self.series, 1),
+                             unlock_after_s=self.unlock_after_s, realtime=rt.emulators,
+                             can=can is not None, can_log=self.can_log,
+                             can_timing=(can.params.sct_ms, can.params.srvt_ms) if can else None).start()
+        self.emulator = self._ur = ur
+        ur.set_q(home(self.arm).tolist())
+        self.say(f"UR emulator ({self.arm.name}) on {ur.host}; arm at home")
+        self.link = RobotLink(ur.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
         self.link.start()
         self.link.wait_for_state(timeout_s=READY_TIMEOUT_S)
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
         if can is not None:
-            assert self.emulator.can_channel is not None
-            channel = self.emulator.can_channel
+            assert ur.can_channel is not None
+            channel = ur.can_channel
             self.safety_io = SafetyChannel(open_bus(can, channel), can, realtime=rt.policy("path"),
                                            reopen=lambda: open_bus(can, channel))
             found = self.safety_io.bring_up(timeout_s=READY_TIMEOUT_S)
@@ -297,8 +334,8 @@ class World:
         assert self.modules is not None
         self.modules.clear()
         self.modules.set_scene(make_scene(IDLE_SCENE))
-        if self._can_faulted and self.emulator is not None and self.safety_io is not None:
-            self.emulator.can_clear()       # an unplugged adapter plugged back in: the channel reopens its port
+        if self._can_faulted and self._ur is not None and self.safety_io is not None:
+            self._ur.can_clear()       # an unplugged adapter plugged back in: the channel reopens its port
             end = time.monotonic() + CAN_REOPEN_TIMEOUT_S
             while self.safety_io.error is not None and time.monotonic() < end:
                 time.sleep(0.02)
@@ -346,13 +383,13 @@ class World:
             for slot in fault.slots:
                 self.modules.inject(fault.name, slot=slot, **fault.params)
         elif fault.target == "can":
-            if self.safety_io is None:
+            if self.safety_io is None or self._ur is None:
                 raise HilError(f"{fault.describe()} needs the CAN stop channel (this world runs "
                                f"{self.config.stop.channel!r})", where="scenario world")
-            self.emulator.can_fault(fault.name, **fault.params)
+            self._ur.can_fault(fault.name, **fault.params)
             self._can_faulted = True
         else:
-            self.emulator.request(fault.name, **fault.params)
+            self.emulator.inject(fault.name, **fault.params)
         return t
 
     def _progress_line(self, scenario: Scenario, t: float) -> str:
@@ -391,7 +428,7 @@ class World:
             self.link.close()
         if self.emulator is not None:
             self.emulator.stop()
-        self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self.safety_io = None
+        self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self._ur = self.safety_io = None
         self.data_ports, self.decoders, self.clis = {}, {}, {}
         if self._scheduling is not None:
             self._scheduling.close()

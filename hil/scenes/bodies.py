@@ -103,7 +103,8 @@ class Person:
         a, b, r, states = self.skeletons((t,))
         return a[0], b[0], r[0], states[0]
 
-    def skeletons(self, times: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[PathState]]:
+    def skeletons(self, times: Sequence[float] | np.ndarray,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[PathState]]:
         """`skeleton` at several instants at once: a, b (T, P, 3), radii (T, P), path states.
 
         Joints are placed in the walker's own frame (forward, left, up) with plain floats, then all of them move
@@ -191,9 +192,14 @@ class Reflector:
 class LinkGeometry(Protocol):
     """An arm's links as capsules at one instant, world frame: segment ends, radii, and how their surfaces move."""
 
-    start: np.ndarray            # (M, 3)
-    end: np.ndarray              # (M, 3)
-    radius: np.ndarray           # (M,)
+    @property
+    def start(self) -> np.ndarray: ...          # (M, 3)
+
+    @property
+    def end(self) -> np.ndarray: ...            # (M, 3)
+
+    @property
+    def radius(self) -> np.ndarray: ...         # (M,)
 
     def surface_velocities(self, points: np.ndarray, capsule: np.ndarray) -> np.ndarray:
         """(N, 3) velocities of `points` on the links of capsules `capsule`, each moving with its link."""

@@ -30,10 +30,19 @@ def text_lines(lines: Sequence[str]) -> bytes:
 
 
 class Reply(Protocol):
-    lines: Sequence[str]
-    halted: bool
-    data_baud: int | None
-    ack_ping: bool
+    """What the port needs of the firmware model's answer to a line."""
+
+    @property
+    def lines(self) -> Sequence[str]: ...
+
+    @property
+    def halted(self) -> bool: ...
+
+    @property
+    def data_baud(self) -> int | None: ...
+
+    @property
+    def ack_ping(self) -> bool: ...
 
 
 class CliPort:

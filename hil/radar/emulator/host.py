@@ -22,7 +22,7 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import IO, Any, Protocol, cast
 
 import numpy as np
 
@@ -182,6 +182,7 @@ class ModuleProcess:
             argv += ["--realtime", realtime]
         self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, bufsize=1)
+        self._stdin = cast(IO[str], self._proc.stdin)       # stdin=PIPE: always a pipe
         self._lines: queue.Queue[str | None] = queue.Queue()
         self._stderr: list[str] = []
         self._lock = threading.Lock()
@@ -228,8 +229,8 @@ class ModuleProcess:
         """Send one control command and return its answer; a refused command raises the error it names."""
         with self._lock:
             try:
-                self._proc.stdin.write(json.dumps({"cmd": cmd, **fields}) + "\n")
-                self._proc.stdin.flush()
+                self._stdin.write(json.dumps({"cmd": cmd, **fields}) + "\n")
+                self._stdin.flush()
             except (BrokenPipeError, ValueError, OSError):
                 pass                                  # the answer (none) says why
             answer = self._answer(ANSWER_TIMEOUT_S)
@@ -268,8 +269,8 @@ class ModuleProcess:
         if self._proc.poll() is None:
             try:
                 with self._lock:
-                    self._proc.stdin.write(json.dumps({"cmd": "quit"}) + "\n")
-                    self._proc.stdin.flush()
+                    self._stdin.write(json.dumps({"cmd": "quit"}) + "\n")
+                    self._stdin.flush()
             except (BrokenPipeError, ValueError, OSError):
                 pass
             try:
@@ -283,7 +284,8 @@ class ModuleProcess:
                     self._proc.wait()
         for stream in (self._proc.stdin, self._proc.stdout, self._proc.stderr):
             try:
-                stream.close()
+                if stream is not None:
+                    stream.close()
             except (OSError, ValueError):
                 pass
 

@@ -123,7 +123,7 @@ class SequencerEmulator:
 
     # -- the host side ---------------------------------------------------------------------------------------
 
-    def device(self) -> "EmulatedHidDevice":
+    def device(self) -> EmulatedHidDevice:
         """A new, unopened handle: the emulated counterpart of `hid.device()`."""
         return EmulatedHidDevice(self)
 
@@ -230,7 +230,7 @@ class SequencerEmulator:
             answer = self._control(request_type, request, value, index, data)
         if answer is None:
             raise c.ControlStall(c.describe(request_type, request, value, index))
-        return answer[:data_or_length] if to_host else b""
+        return answer[:int(data_or_length)] if to_host else b""
 
     def _control(self, rt: int, request: int, value: int, index: int, data: bytes) -> bytes | None:
         """The answer to one request; None: a STALL. Mirrors usb.c's `standard` and hid.c's `hid_control`."""

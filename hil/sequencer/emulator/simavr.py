@@ -162,7 +162,7 @@ class FirmwareSequencer:
             raise DeviceError(f"the firmware did not enumerate within {start_timeout_s:g} s", where=self.where)
         if not self._enumerated:
             raise DeviceError(f"the harness exited: {self.stderr_tail()}", where=self.where)
-        built = struct.unpack_from("<HH", self.descriptors.device, 8)     # type: ignore[union-attr]
+        built = struct.unpack_from("<HH", self._enumerated_descriptors().device, 8)
         if vid not in (None, built[0]) or pid not in (None, built[1]):
             self.close()
             asked = ":".join("*" if i is None else f"{i:04x}" for i in (vid, pid))
@@ -171,13 +171,19 @@ class FirmwareSequencer:
                               where=self.where)
         self.vid, self.pid = built
 
+    def _enumerated_descriptors(self) -> Descriptors:
+        """The descriptors the harness read at enumeration (set by its reader thread before `_enumerated`)."""
+        if self.descriptors is None:
+            raise DeviceError("the firmware enumerated without descriptors", where=self.where)
+        return self.descriptors
+
     @property
     def where(self) -> str:
         return f"firmware sequencer ({ELF.name} under simavr)"
 
     # -- the host side ---------------------------------------------------------------------------------------
 
-    def device(self) -> "FirmwareHidDevice":
+    def device(self) -> FirmwareHidDevice:
         """A new, unopened handle: the counterpart of `hid.device()`."""
         return FirmwareHidDevice(self)
 
@@ -342,7 +348,7 @@ class FirmwareSequencer:
         self._reader.join(timeout=2)
         self._notifier.join(timeout=2)
 
-    def __enter__(self) -> "FirmwareSequencer":
+    def __enter__(self) -> FirmwareSequencer:
         return self
 
     def __exit__(self, *exc: object) -> None:
