@@ -1,7 +1,7 @@
 """Benchmark: how fast every `hil` and `pcb-tools` command answers, beside the interpreter's own start.
 
 Each command line runs as a fresh process, as a user types it, `--repeat` times; prints the median and the slowest
-run in seconds, with the targets of DESIGN.md (`hil --help` <= 0.2 s, `hil cfg check FILE` <= 0.4 s) and the
+run in seconds, with their targets (`hil --help` <= 0.2 s, `hil cfg check FILE` <= 0.4 s) and the
 machine's load. Every command imports only what it runs (`hil.cli.COMMANDS`), so `--help` of a group costs its
 own modules and nothing else.
 

@@ -10,7 +10,7 @@ so the path's memory of a vanished person, `person.vanish_hold_s`, is 0.3 s too)
 else differs from `hil demo`.
 
 Prints, with the machine's load beside them:
-- the stop latency p50 / p99 / max (target p99 <= 10 ms, DESIGN.md): each stop's first arrival over the stop channels
+- the stop latency p50 / p99 / max (target p99 <= 10 ms): each stop's first arrival over the stop channels
   the world runs (`--stop-channel`, default both), and its two parts (last byte -> the path's decision, decision ->
   arrival); then each channel's own: on RTDE a protective stop's or the slider's 0 (the link's child process and
   RTDE), on CAN the Safeguard Stop input going low (the sender thread, the SRDO on the emulated bus, the module and
