@@ -43,10 +43,10 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/hil demo
 
-# ruff (pyflakes, import order, bugbear, pyupgrade) and mypy on the package, the fixtures and the board tools, and
-# the import direction (.importlinter); CI runs it before the tests, pre-commit before every commit.
+# ruff (pyflakes, import order, bugbear, pyupgrade) on every Python file, mypy on the package, the fixtures and the
+# board tools, and the import direction (.importlinter); CI runs it before the tests, pre-commit before every commit.
 lint: $(STAMP)
-	$(BIN)/ruff check hil fixtures pcb_tools
+	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/lint-imports --no-cache
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from itertools import pairwise
 
 import numpy as np
 
@@ -64,7 +65,7 @@ def main() -> None:
                 enum_s.append(s.enumerated_t - s.powered_t)
                 if s.banner_t is not None:              # None: the banner went by before the port opened
                     banner_s.append(s.banner_t - s.enumerated_t)
-            gap_s += [b.powered_t - a.ready_t for a, b in zip(report.slots, report.slots[1:])]
+            gap_s += [b.powered_t - a.ready_t for a, b in pairwise(report.slots)]
             hub = UsbHub.find(description.board.hub.id.vid, description.board.hub.id.pid,
                               backend=rig.devices.usb_backend)
             calls = []

@@ -153,7 +153,7 @@ def main() -> None:
               f"median {mb / median:7.1f} MB/s {intact / median:8.0f} frames/s")
     for base_name in ("struct loop -> Frame", "struct loop, tuples"):
         for name in list(rows)[:2]:
-            ratios = sorted(b / t for b, t in zip(times[base_name], times[name]))
+            ratios = sorted(b / t for b, t in zip(times[base_name], times[name], strict=True))
             print(f"  {name} vs {base_name}: {statistics.median(ratios):.1f}x (median of rounds; "
                   f"range {ratios[0]:.1f}-{ratios[-1]:.1f}x)")
     print("  targets: >= 5x a per-point struct loop, >= 50 MB/s")

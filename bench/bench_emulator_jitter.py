@@ -76,7 +76,7 @@ def run_rate(rate_hz: float, seconds: float, local: bool, realtime: str) -> None
         time.sleep(0.3)
         jitter, period_dev, period_net, host_lag, frames, late = [], [], [], [], 0, 0
         period_s = 1.0 / rate_hz
-        for slot, reader in zip(SLOTS, readers):
+        for slot in SLOTS:
             log = {r.frame_number: r for r in host.sent_frames(slot)}
             records = [log[k] for k in sorted(log)][2:]   # skip the first frames of the run
             last = np.array([r.last_byte_s for r in records])

@@ -1,6 +1,7 @@
 """The ring bring-up against the emulators: the clean boot, every fault it must report, and recovery."""
 
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -94,11 +95,11 @@ def test_every_slot_comes_up_at_its_own_hub_port(booted_ring):
 
 def test_two_modules_are_never_in_their_boot_transient_at_once(booted_ring):
     slots = booted_ring.report.slots
-    for before, after in zip(slots, slots[1:]):
+    for before, after in pairwise(slots):
         assert after.powered_t >= before.ready_t + booted_ring.timing.dwell_s * 0.9
     ons = [e for e in booted_ring.report.power_events if e.on]
     assert [e.slot for e in ons] == [s.slot for s in slots]
-    assert all(a.t < b.t for a, b in zip(ons, ons[1:]))
+    assert all(a.t < b.t for a, b in pairwise(ons))
 
 
 def test_a_booted_slot_answers_on_its_cli(booted_ring):

@@ -80,7 +80,8 @@ def test_bad_commands_get_bel(adapter):
         port.close()
 
 
-def test_an_adapter_answering_bel_fails_bring_up_naming_it(adapter, resource=CanResource("slcan", "emulated")):
+def test_an_adapter_answering_bel_fails_bring_up_naming_it(adapter):
+    resource = CanResource("slcan", "emulated")
     adapter.refuse_all = True
     with pytest.raises(BringUpError, match=r"slcan:.*did not answer 'V'"):
         open_bus(dataclasses.replace(resource, sleep_after_open_s=0.0), adapter.path)

@@ -8,7 +8,7 @@ def test_the_json_transforms_are_the_ones_stitching_uses():
     board = load_board()
     data = extrinsics_json(board)
     assert [s["slot"] for s in data["slots"]] == [s.index for s in board.slots]
-    for entry, slot in zip(data["slots"], board.slots):
+    for entry, slot in zip(data["slots"], board.slots, strict=True):
         np.testing.assert_allclose(entry["module_to_ring"], slot.extrinsic(), atol=1e-6)
     np.testing.assert_allclose(data["ring_to_flange"], board.ring.ring_to_flange(), atol=1e-6)
 

@@ -6,6 +6,7 @@ import json
 import struct
 import threading
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -69,7 +70,7 @@ def test_random_chunks_round_trip(tmp_path_factory, chunks):
     path = write_recording(tmp_path_factory.mktemp("rt") / "r.cap", chunks)
     back = list(CaptureReader(path).chunks())
     assert [d for _, d in back] == [d for _, d in chunks]
-    assert all(abs(t - t0) < 1e-6 for (t, _), (t0, _) in zip(back, chunks))
+    assert all(abs(t - t0) < 1e-6 for (t, _), (t0, _) in zip(back, chunks, strict=True))
 
 
 def test_a_recording_cut_short_keeps_every_byte_it_has(tmp_path):
@@ -139,7 +140,7 @@ def test_decode_counts_only_accepted_frames_and_their_points(tmp_path):
 def test_a_recording_and_a_raw_dump_of_the_same_bytes_decode_alike(tmp_path):
     stream = b"".join(frames_stream(5))
     cuts = [0, 17, 300, 301, 900, len(stream)]
-    chunks = [(0.01 * k, stream[a:b]) for k, (a, b) in enumerate(zip(cuts, cuts[1:]))]
+    chunks = [(0.01 * k, stream[a:b]) for k, (a, b) in enumerate(pairwise(cuts))]
     rec = write_recording(tmp_path / "r.cap", chunks)
     raw = tmp_path / "dump.bin"
     raw.write_bytes(stream)

@@ -73,7 +73,7 @@ def test_derived_values_match_ti_headers(name, firmware):
     for label, columns in header.items():
         read, tolerance = HEADER[label]
         assert len(columns) == len(subframes), (label, columns)
-        for sub, expected in zip(subframes, columns):
+        for sub, expected in zip(subframes, columns, strict=True):
             ours = read(sub.derived, sub.profile)
             assert ours == pytest.approx(expected, abs=tolerance + 1e-9), f"{label} subframe {sub.index}"
 

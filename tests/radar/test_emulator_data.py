@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import struct
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -263,7 +264,7 @@ def test_frames_longer_than_the_period_queue_rather_than_vanish(module):
     assert [f.frame_number for f in frames] == [1, 2, 3, 4, 5, 6]
     log = logged(emulator, frames)[:6]
     delay = [r.last_byte_s - r.frame_start_s for r in log]
-    assert all(b > a for a, b in zip(delay, delay[1:]))
+    assert all(b > a for a, b in pairwise(delay))
 
 
 def test_the_frame_log_goes_to_a_json_lines_file(tmp_path):

@@ -4,6 +4,7 @@ skip on the bench (`emulated_radar`)."""
 from __future__ import annotations
 
 import time
+from itertools import pairwise
 
 import pytest
 import serial
@@ -49,7 +50,7 @@ def test_stall_silences_both_ports_and_frames_due_meanwhile_are_lost(streaming):
     assert time.monotonic() - t0 >= 0.5
     frames = frames_for(reader, 0.5)
     numbers = [f.frame_number for f in frames]
-    gaps = [b - a for a, b in zip([before] + numbers, numbers)]
+    gaps = [b - a for a, b in pairwise([before] + numbers)]
     assert max(gaps) >= 6                                # about 9 frames of 66.7 ms were never sent
     assert reader.counters.rejected_total == 0
 
@@ -60,7 +61,7 @@ def test_dropped_bytes_cost_one_frame_and_the_next_is_intact(streaming):
     endpoint.emulator.inject("drop_bytes", count=20)
     frames = frames_for(reader, 0.6)
     numbers = [last] + [f.frame_number for f in frames]
-    assert [b - a for a, b in zip(numbers, numbers[1:])].count(2) == 1    # exactly one frame lost
+    assert [b - a for a, b in pairwise(numbers)].count(2) == 1    # exactly one frame lost
     assert reader.counters.bytes_skipped > 0
     assert len(frames) >= 6
 
@@ -95,7 +96,7 @@ def test_a_truncated_frame_is_rejected_and_the_next_one_arrives(streaming):
     endpoint.emulator.inject("truncate", keep_fraction=0.4)
     frames = frames_for(reader, 0.6)
     numbers = [last] + [f.frame_number for f in frames]
-    assert [b - a for a, b in zip(numbers, numbers[1:])].count(2) == 1
+    assert [b - a for a, b in pairwise(numbers)].count(2) == 1
     assert reader.counters.rejected_total >= 1
 
 

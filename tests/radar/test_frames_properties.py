@@ -142,7 +142,7 @@ def test_corruption_never_raises_never_yields_inconsistent_frames_and_keeps_unto
     parts = [encoded(f) for f in frame_list]
     stream = b"".join(parts)
     offsets = np.cumsum([0] + [len(p) for p in parts])
-    spans = list(zip(offsets[:-1].tolist(), offsets[1:].tolist()))
+    spans = list(zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True))
     bad, origin = corrupt(stream, spans, ops)
     out, decoder = decode_all(bad)
     assert_consistent(out, bad, decoder)

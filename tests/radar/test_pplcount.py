@@ -133,7 +133,7 @@ def test_random_frames_round_trip_in_any_chunking(frame_list, cuts):
 def test_corruption_never_raises_and_keeps_untouched_frames(frame_list, ops):
     parts = [encoded(f) for f in frame_list]
     offsets = np.cumsum([0] + [len(p) for p in parts])
-    spans = list(zip(offsets[:-1].tolist(), offsets[1:].tolist()))
+    spans = list(zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True))
     bad, origin = corrupt(b"".join(parts), spans, ops)
     out, decoder = decode(bad)
     for f in out:

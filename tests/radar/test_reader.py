@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import queue
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -206,5 +207,5 @@ def test_a_stall_shows_as_missing_frame_numbers(emulated_radar):
             numbers += [reader.get(10).frame_number for _ in range(10)]
         finally:
             cli.close()
-        gaps = [b - a for a, b in zip(numbers, numbers[1:])]
+        gaps = [b - a for a, b in pairwise(numbers)]
         assert min(gaps) >= 1 and max(gaps) > 2, numbers   # 15 frames/s: about 7 frames were due during the stall

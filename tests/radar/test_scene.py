@@ -294,7 +294,7 @@ def test_same_seed_same_points():
     scene = make_scene("two_people", t0=0.0)
     a = [p for *_, p, _ in frames(scene, AOP, np.linspace(0, 2, 5), seed=9)]
     b = [p for *_, p, _ in frames(scene, AOP, np.linspace(0, 2, 5), seed=9)]
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 @settings(max_examples=60)

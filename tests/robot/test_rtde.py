@@ -124,7 +124,7 @@ def test_recipes_round_trip_every_type(case):
     kinds, values = case
     names = tuple(f"field_{i}" for i in range(len(kinds)))
     recipe = rtde.Recipe(3, names, tuple(kinds))
-    _, payload = rtde.PackageReader().feed(rtde.encode_data(recipe, dict(zip(names, values))))[0]
+    _, payload = rtde.PackageReader().feed(rtde.encode_data(recipe, dict(zip(names, values, strict=True))))[0]
     got_recipe, got = rtde.decode_data(payload, {3: recipe})
     assert got_recipe is recipe
     assert tuple(got[n] for n in names) == values

@@ -64,7 +64,7 @@ def test_the_log_reads_back_what_was_decided(recorded):
     path, decisions = recorded
     log = read_log(path)
     assert len(log.records) == len(decisions)
-    for record, decision in zip(log.records, decisions):
+    for record, decision in zip(log.records, decisions, strict=True):
         assert record.same_decision(decision)
         assert record.t == decision.t and record.event == decision.event
         assert record.extra["handed_at"] == pytest.approx(decision.t + 0.001)

@@ -108,7 +108,7 @@ def test_a_hundred_points_with_side_info_take_about_23_ms_at_921600_baud():
 def test_the_grid_agrees_with_the_single_speed_formula():
     model = DistanceModel(CONFIG)
     grid = model.over_grid(approach_mps=0.7, separation_m=1.9, t_r_s=0.13, z_d_m=0.4)
-    for f, s_p in zip(model.fractions, grid):
+    for f, s_p in zip(model.fractions, grid, strict=True):
         one = model.at_speed(approach_mps=0.7, separation_m=1.9, robot_speed_mps=f * CONFIG.robot.max_speed_mps,
                              t_r_s=0.13, z_d_m=0.4)
         assert s_p == pytest.approx(one.total_m)

@@ -224,6 +224,6 @@ def test_cluster_labels_are_the_connected_components_of_the_radius_graph(xyz, ra
             for j in np.flatnonzero(close[i] & (expected < 0)):
                 expected[j] = seed
                 frontier.append(j)
-    assert len(set(zip(labels.tolist(), expected.tolist()))) == len(set(labels.tolist())) \
+    assert len(set(zip(labels.tolist(), expected.tolist(), strict=True))) == len(set(labels.tolist())) \
         == len(set(expected.tolist()))
     assert sorted(set(labels.tolist())) == list(range(len(set(labels.tolist()))))

@@ -38,7 +38,7 @@ def test_capsules_at_zero_pose_match_the_hand_computed_chain():
         "tool": ((a2 + a3, -d4 - d6, d1 - d5), (a2 + a3, -d4 - d6 - tool, d1 - d5)),
     }
     assert pose.names == tuple(expect)
-    for name, start, end in zip(pose.names, pose.start, pose.end):
+    for name, start, end in zip(pose.names, pose.start, pose.end, strict=True):
         np.testing.assert_allclose(start, expect[name][0], atol=1e-9, err_msg=name)
         np.testing.assert_allclose(end, expect[name][1], atol=1e-9, err_msg=name)
     np.testing.assert_allclose(pose.flange[:3, 3], (-1.1843, -0.256141, 0.0116), atol=1e-6)
@@ -61,7 +61,7 @@ def test_unknown_arm_is_refused():
 def brute_force(points, start, end, radius, samples=4001):
     t = np.linspace(0.0, 1.0, samples)
     out = np.full(len(points), np.inf)
-    for a, b, r in zip(start, end, radius):
+    for a, b, r in zip(start, end, radius, strict=True):
         line = a + t[:, None] * (b - a)
         d = np.sqrt(((points[:, None, :] - line[None]) ** 2).sum(axis=2)).min(axis=1) - r
         out = np.minimum(out, d)

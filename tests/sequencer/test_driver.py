@@ -2,6 +2,7 @@
 the bench's sequencer where no fault is needed)."""
 
 import time
+from itertools import pairwise
 
 import pytest
 
@@ -86,7 +87,7 @@ def test_the_boot_sequence_powers_one_channel_per_dwell(sequencer):
             done = time.monotonic() - start
     assert [c for c, _ in steps] == [0, 1, 2]
     # the dwell on the device's own clock (each event's uptime): a busy host may read the events together
-    assert all(b - a >= 45 for (_, a), (_, b) in zip(steps, steps[1:])), steps
+    assert all(b - a >= 45 for (_, a), (_, b) in pairwise(steps)), steps
     assert sequencer.status().power_mask == 0b111
 
 

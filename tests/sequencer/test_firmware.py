@@ -8,6 +8,7 @@ clock. They skip, saying why, where the firmware or its harness is not built (`m
 
 import struct
 import sys
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -129,7 +130,7 @@ def test_the_sequence_keeps_its_dwell_in_simulated_cycles(fw, driver):
     events_until(driver, p.EventKind.SEQUENCE_DONE)
     ons = [(t, k) for t, k, on in fw.log[start:] if on]
     assert [k for _, k in ons] == [1, 2, 4]
-    gaps_ms = [(b - a) * 1000 for (a, _), (b, _) in zip(ons, ons[1:])]
+    gaps_ms = [(b - a) * 1000 for (a, _), (b, _) in pairwise(ons)]
     assert all(abs(g - 20) <= 1.0 for g in gaps_ms), gaps_ms       # one 1 ms tick of granularity
     fw.advance(15)
     s = driver.status()
@@ -365,7 +366,7 @@ def test_the_firmware_rig_is_the_default_rig_but_for_its_sequencer():
     body = lambda path: [line for line in path.read_text().splitlines() if not line.startswith("#")]  # noqa: E731
     default, other = body(DEFAULT_RIG), body(RIGS_DIR / "emulated-firmware.toml")
     assert len(default) == len(other)
-    differ = [b for a, b in zip(default, other) if a != b]
+    differ = [b for a, b in zip(default, other, strict=True) if a != b]
     assert differ == ['name = "emulated-firmware"',
                       'sequencer = "firmware"        # the boot sequencer: the Python model, or "firmware" (the C'
                       ' firmware under simavr)']
