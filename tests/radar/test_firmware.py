@@ -7,14 +7,9 @@ import string
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.radar.firmware import (
-    INIT_CALIBRATION_LINE,
-    FirmwareModel,
-    Reply,
-    SensorState,
-    encode_mmwave_error,
-    run_lines,
-)
+from hil.radar.firmware import DISPATCH, FirmwareModel, Reply, SensorState, run_lines
+from hil.radar.firmware_frontend import encode_mmwave_error
+from hil.radar.firmware_sensor import INIT_CALIBRATION_LINE
 from hil.radar.grammar import COMMANDS, Firmware
 from tests.radar.cfgtext import BASE, BASE_68XX, edit
 
@@ -23,6 +18,10 @@ def started(lines=BASE, firmware=Firmware.XWR64XX_AOP) -> FirmwareModel:
     model = run_lines(lines, firmware)
     assert model.state is SensorState.STARTED, model.findings
     return model
+
+
+def test_every_command_of_both_images_has_one_handler():
+    assert sorted(DISPATCH) == sorted(COMMANDS)
 
 
 def test_reply_grammar_for_comments_blanks_unknown_and_usage():

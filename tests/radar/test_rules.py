@@ -6,7 +6,8 @@ from dataclasses import replace
 
 import pytest
 
-from hil.radar.firmware import INIT_CALIBRATION_LINE, FirmwareModel
+from hil.radar.firmware import FirmwareModel
+from hil.radar.firmware_sensor import INIT_CALIBRATION_LINE
 from hil.radar.grammar import Firmware
 from tests.radar.cfgtext import BASE, BASE_68XX, check, edit, errors_at, line_of
 
