@@ -121,7 +121,7 @@ def test_the_report_serialises_as_the_issue_says(booted_ring):
 
 def test_a_dead_module_is_reported_and_switched_off_and_the_rest_come_up(make_ring):
     ring = make_ring()
-    ring.emulator.fail_slot(2, "dead", power_ons=None)
+    ring.emulator.inject("dead", slot=2, power_ons=None)
     report = ring.boot(retries=0)
     bad = report.slot(2)
     assert bad.state == "no-banner" and bad.enumerated_t is not None
@@ -155,7 +155,7 @@ def test_a_banner_that_went_by_before_the_port_opened_is_forgiven_when_version_a
 
 def test_a_module_that_never_enumerates(make_ring):
     ring = make_ring(enumeration_timeout_s=0.5)
-    ring.emulator.no_enumeration(4)
+    ring.emulator.inject("no_enumeration", slot=4)
     report = ring.boot()
     bad = report.slot(4)
     assert bad.state == "no-enumeration" and bad.enumerated_t is None and bad.cli is None
@@ -186,8 +186,8 @@ def test_a_module_that_loses_power_while_booting(make_ring):
 
 def test_modules_in_swapped_hub_ports_are_caught(make_ring):
     ring = make_ring()
-    ring.emulator.cable(2, 5)
-    ring.emulator.cable(4, 3)
+    ring.emulator.inject("cable", slot=2, hub_port=5)
+    ring.emulator.inject("cable", slot=4, hub_port=3)
     report = ring.boot()
     assert report.slot(2).state == "wrong-port"
     assert report.slot(2).reason == "its CP2105 enumerated at hub port 5, not at its own port 3: check the cable"
@@ -245,7 +245,7 @@ def test_a_sequencer_that_is_not_there(make_ring):
 
 def test_a_hung_module_is_retried_once_by_default(make_ring):
     ring = make_ring()
-    ring.emulator.fail_slot(3, "hang_after_boot", power_ons=1)
+    ring.emulator.inject("hang_after_boot", slot=3, power_ons=1)
     report = ring.boot()
     s = report.slot(3)
     assert s.ok and s.attempts == 2
@@ -254,7 +254,7 @@ def test_a_hung_module_is_retried_once_by_default(make_ring):
 
 def test_a_module_that_hangs_after_boot_is_recovered_through_the_sequencer(make_ring):
     ring = make_ring()
-    ring.emulator.fail_slot(3, "hang_after_boot", power_ons=1)
+    ring.emulator.inject("hang_after_boot", slot=3, power_ons=1)
     report = ring.boot(retries=0)
     assert report.slot(3).state == "no-answer"
     recovered = ring.recover(3)
@@ -268,7 +268,7 @@ def test_a_halted_module_is_recovered(make_ring):
     ring = make_ring()
     assert ring.boot().ok
     with ring.cli(0) as cli:
-        ring.emulator.fail_slot(0, "halt")
+        ring.emulator.inject("halt", slot=0)
         with pytest.raises(FirmwareHalted):
             cli.version()
     boots = ring.emulator.host.module(0).power_ons
@@ -283,7 +283,7 @@ def test_a_dip_held_module_is_recovered_through_hub_port_power(make_ring):
     ring.emulator.set_dip(2, True)
     enumerated(ring, 2)
     ring.boot()
-    ring.emulator.fail_slot(2, "halt")
+    ring.emulator.inject("halt", slot=2)
     r = ring.recover(2)
     assert r.ok and r.reason == "power-cycled through the hub port 3 power"
     assert r.banner is not None                          # it really rebooted

@@ -52,7 +52,7 @@ def _boot(args: argparse.Namespace, description: RigDescription) -> int:
     with open_rig(description) as rig:
         if args.fail_slot and isinstance(rig.emulator, EmulatedRig):
             for k in args.fail_slot:
-                rig.emulator.fail_slot(k, "dead", power_ons=None)
+                rig.emulator.inject("dead", slot=k, power_ons=None)
         progress = None if args.json else (lambda r: print(r.line(), flush=True))
         report = rig.boot(retries=args.retries, on_slot=progress)
     if args.json:

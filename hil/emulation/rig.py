@@ -20,10 +20,12 @@ shows the descriptors the firmware itself sent when the harness enumerated it.
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 from serial.tools.list_ports_common import ListPortInfo
 
 from hil.errors import InputError
+from hil.faults import FaultRegistry, Injected
 from hil.radar.emulator.host import LocalModules, ModuleHost
 from hil.rig import RigDescription, RigDevices
 from hil.scenes.catalog import make_scene
@@ -56,6 +58,7 @@ class EmulatedRig:
         self.serials = {s.index: description.ports(s.index).serial or module_serial(s.index) for s in board.slots}
         self.cabling = {s.index: s.hub_port for s in board.slots}     # the hub port each module's cable is in
         self.unenumerable: set[int] = set()
+        self.wiring_faults = FaultRegistry("emulated rig", {"no_enumeration": self._no_enumeration, "cable": self._cable})
         self._switch = [False] * n
         self._powered = [False] * n
         self._lock = threading.RLock()
@@ -111,19 +114,26 @@ class EmulatedRig:
 
     # -- faults ------------------------------------------------------------------------------------------------
 
-    def fail_slot(self, slot: int, fault: str = "dead", **params: object) -> None:
-        """A module fault through the module host (`dead`, `hang_after_boot`, `halt`, ...; see its faults)."""
+    def inject(self, name: str, /, *, slot: int, **params: Any) -> Injected:
+        """A fault of slot `slot`: the wiring's own (`no_enumeration`, `cable`) or its module's (`dead`,
+        `hang_after_boot`, `halt`, ...: `hil.radar.emulator.faults`), through the module host."""
         self._check_slot(slot)
-        self.host.inject(fault, slot=slot, **params)
+        if name in self.wiring_faults:
+            return self.wiring_faults.inject(name, slot=slot, **params)
+        return self.host.inject(name, slot=slot, **params)
 
-    def no_enumeration(self, slot: int, on: bool = True) -> None:
+    def clear(self) -> None:
+        """Every cable back in its own port, every bridge enumerating, every module's lasting faults lifted."""
+        self.cabling = {s.index: s.hub_port for s in self.board.slots}
+        self.unenumerable.clear()
+        self.host.clear()
+
+    def _no_enumeration(self, slot: int, on: bool = True) -> None:
         """The module's CP2105 never enumerates (a broken bridge or cable): it powers up but the host sees nothing."""
-        self._check_slot(slot)
         (self.unenumerable.add if on else self.unenumerable.discard)(slot)
 
-    def cable(self, slot: int, hub_port: int) -> None:
-        """Plug the module's USB cable into another hub port (the wrong-port fault); takes effect at its next power-on."""
-        self._check_slot(slot)
+    def _cable(self, slot: int, hub_port: int) -> None:
+        """The module's USB cable in another hub port (the wrong-port fault); takes effect at its next power-on."""
         if not 1 <= hub_port <= self.board.hub.ports:
             raise InputError(f"hub port {hub_port}: the hub has ports 1..{self.board.hub.ports}")
         self.cabling[slot] = hub_port
