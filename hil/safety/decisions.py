@@ -37,16 +37,10 @@ from hil.board import load_board
 from hil.errors import InputError
 from hil.radar.frames import Frame
 from hil.robot.kinematics import SERIES
+from hil.safety.commands import SAFE_STATES, Command, CommandKind, Decision, Mode
 from hil.safety.config import safety_config_from_dict
 from hil.safety.distance import RadarFigures
-from hil.safety.supervisor import (
-    SAFE_STATES,
-    Command,
-    CommandKind,
-    Decision,
-    Mode,
-    Supervisor,
-)
+from hil.safety.supervisor import Supervisor
 from hil.textfile import read_text
 
 LOG_VERSION = 1

@@ -43,8 +43,10 @@ from hil.radar.frames import DecoderCounters, Frame, FrameDecoder
 from hil.radar.port import PORT_ERRORS
 from hil.radar.reader import LINE_IDLE_S
 from hil.realtime import ThreadPolicy
+from hil.safety.assessment import RobotStateLike
+from hil.safety.commands import CommandKind, Decision
 from hil.safety.decisions import DecisionLog
-from hil.safety.supervisor import CommandKind, Decision, RobotStateLike, Supervisor
+from hil.safety.supervisor import Supervisor
 
 #: With `collect_garbage`: the young generations are collected once this many objects are pending (a collection
 #: then takes about a millisecond).

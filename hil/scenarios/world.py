@@ -57,10 +57,11 @@ from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
 from hil.robot.modes import SafetyMode
+from hil.safety.commands import Mode
 from hil.safety.config import STOP_CHANNELS, SafetyConfig, load_safety_config
 from hil.safety.decisions import DecisionLog, log_header
 from hil.safety.path import SafetyPath
-from hil.safety.supervisor import Mode, Supervisor
+from hil.safety.supervisor import Supervisor
 from hil.scenarios.catalog import Fault, Scenario
 from hil.scenarios.motion import ArmMotion, home, waypoints
 from hil.scenes.catalog import make_scene

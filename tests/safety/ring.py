@@ -18,11 +18,12 @@ from hil.coverage import seen_by
 from hil.radar.frames import Frame
 from hil.robot.kinematics import UR10E
 from hil.robot.modes import SafetyMode
+from hil.safety.commands import CommandKind, Decision
 from hil.safety.config import SafetyConfig, load_safety_config
 from hil.safety.decisions import RecordedRobotState
 from hil.safety.distance import RadarFigures
 from hil.safety.separation import ArmPose
-from hil.safety.supervisor import CommandKind, Decision, Supervisor
+from hil.safety.supervisor import Supervisor
 
 FRAME_PERIOD_S = 0.1
 FIGURES = RadarFigures(FRAME_PERIOD_S, 0.0375, math.radians(28.6), math.radians(28.6))

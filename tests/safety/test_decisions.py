@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import InputError
+from hil.safety.commands import CommandKind, Mode
 from hil.safety.decisions import (
     DecisionLog,
     dumps,
@@ -19,7 +20,6 @@ from hil.safety.decisions import (
     read_log,
     replay,
 )
-from hil.safety.supervisor import CommandKind, Mode
 from tests.safety.ring import RingDriver, make_supervisor
 
 

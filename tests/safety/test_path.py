@@ -29,10 +29,11 @@ from hil.realtime import path_process
 from hil.robot.kinematics import arm_for_series, forward
 from hil.robot.link import RobotLink
 from hil.robot.modes import SafetyMode
+from hil.safety.commands import Mode
 from hil.safety.config import safety_config_from_text
 from hil.safety.decisions import DecisionLog, log_header, read_log, replay
 from hil.safety.path import SafetyPath
-from hil.safety.supervisor import Mode, Supervisor
+from hil.safety.supervisor import Supervisor
 from hil.scenes.bodies import Person
 from hil.scenes.catalog import room
 from hil.scenes.paths import BackAndForth

@@ -7,8 +7,10 @@ import pytest
 
 from hil.coverage import azimuth_coverage
 from hil.robot.modes import SafetyMode
+from hil.safety.commands import CommandKind, Mode
 from hil.safety.config import load_safety_config, safety_config_from_text
-from hil.safety.supervisor import CommandKind, Mode, Supervisor, Timers
+from hil.safety.supervisor import Supervisor
+from hil.safety.transitions import Timers
 from tests.safety.ring import (
     FIGURES,
     FRAME_PERIOD_S,
