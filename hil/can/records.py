@@ -214,136 +214,184 @@ def decode_log(path: str | Path, params: ChannelParams | None = None) -> Decoded
     out = Decoded(str(path), unreadable=bad, timing={
         "node_id": p.module_node_id, "sct_ms": p.sct_ms, "srvt_ms": p.srvt_ms,
         "demand_cob_ids": list(p.demand_cob_ids), "status_cob_ids": list(p.status_cob_ids), "from": source})
-    demand_pairs = PairChecker(p.demand_cob_ids, DEMAND_LENGTH, p.srvt_ms / 1000.0)
-    status_pairs = PairChecker(p.status_cob_ids, STATUS_LENGTH, p.srvt_ms / 1000.0)
-    last_counter: int | None = None
-    last_valid: float | None = None
-    last_status_fault = Fault.NONE
-    node = p.module_node_id
-
-    def is_demand(msg: can.Message) -> bool:
-        return (msg.arbitration_id in p.demand_cob_ids and not msg.is_error_frame and not msg.is_extended_id
-                and not msg.is_remote_frame)
-
-    last_demand = max((i for i, msg in enumerate(messages) if is_demand(msg)), default=None)
-    started = False                 # the module has reported its latch clear: the run began
-    status_seen = False
-    ending: set[int] = set()        # nodes (0: all) sent an NMT stop, pre-operational or reset after the last demand
-    last_heartbeat: dict[int, int] = {}
-    stream_end = float(messages[last_demand].timestamp) if last_demand is not None else None
-
-    def fault(t: float, what: str, detail: str) -> None:
-        out.faults.append({"t": t, "fault": what, "detail": detail})
-
-    def note(t: float, phase: str, detail: str) -> None:
-        out.notes.append({"t": t, "note": phase, "detail": detail})
-
+    judge = _ChannelJudge(p, out, messages)
     for i, msg in enumerate(messages):
+        judge.frame(msg, ended=judge.last_demand is not None and i > judge.last_demand)
+    judge.finish(float(messages[-1].timestamp))
+    out.notes.sort(key=lambda n: n["t"])
+    return out
+
+
+def _is_demand(msg: can.Message, p: ChannelParams) -> bool:
+    return (msg.arbitration_id in p.demand_cob_ids and not msg.is_error_frame and not msg.is_extended_id
+            and not msg.is_remote_frame)
+
+
+class _ChannelJudge:
+    """A log's frames in order, named into `out.records` and judged as the safety channel into its faults and notes.
+
+    A frame is `ended` when it comes after the log's last demand frame (the teardown)."""
+
+    def __init__(self, p: ChannelParams, out: Decoded, messages: list[can.Message]) -> None:
+        self.p = p
+        self.out = out
+        self.node = p.module_node_id
+        self.demand_pairs = PairChecker(p.demand_cob_ids, DEMAND_LENGTH, p.srvt_ms / 1000.0)
+        self.status_pairs = PairChecker(p.status_cob_ids, STATUS_LENGTH, p.srvt_ms / 1000.0)
+        self.last_counter: int | None = None
+        self.last_valid: float | None = None
+        self.last_status_fault = Fault.NONE
+        self.last_demand = max((i for i, msg in enumerate(messages) if _is_demand(msg, p)), default=None)
+        self.started = False                 # the module has reported its latch clear: the run began
+        self.status_seen = False
+        # the nodes (0: all) sent an NMT stop, pre-operational or reset after the last demand
+        self.ending: set[int] = set()
+        self.last_heartbeat: dict[int, int] = {}
+        self.stream_end = float(messages[self.last_demand].timestamp) if self.last_demand is not None else None
+
+    def fault(self, t: float, what: str, detail: str) -> None:
+        self.out.faults.append({"t": t, "fault": what, "detail": detail})
+
+    def note(self, t: float, phase: str, detail: str) -> None:
+        self.out.notes.append({"t": t, "note": phase, "detail": detail})
+
+    def frame(self, msg: can.Message, ended: bool) -> None:
+        """One frame named by its COB-ID, and judged where it belongs to the channel."""
         t = float(msg.timestamp)
         data = bytes(msg.data)
         cid = msg.arbitration_id
-        ended = last_demand is not None and i > last_demand
+        records = self.out.records
         if msg.is_error_frame:
-            out.records.append(Record(t, cid, "error", "error frame"))
-            fault(t, "error_frame", "a bit error on the bus (the frame is resent)")
-            continue
-        if msg.is_extended_id or msg.is_remote_frame:
-            out.records.append(Record(t, cid, "other", "remote frame" if msg.is_remote_frame else "extended frame",
-                                      data.hex()))
-            continue
-        if cid == 0x000:
-            text = (f"NMT {NMT_COMMANDS.get(data[0], f'command 0x{data[0]:02X}')} node {data[1]}" if len(data) == 2
-                    else "NMT (malformed)")
-            out.records.append(Record(t, cid, "nmt", text, data.hex()))
-            if ended and len(data) == 2 and data[0] in NMT_ENDING:
-                ending.add(data[1])
+            records.append(Record(t, cid, "error", "error frame"))
+            self.fault(t, "error_frame", "a bit error on the bus (the frame is resent)")
+        elif msg.is_extended_id or msg.is_remote_frame:
+            records.append(Record(t, cid, "other", "remote frame" if msg.is_remote_frame else "extended frame",
+                                  data.hex()))
+        elif cid == 0x000:
+            self.nmt(t, data, ended)
         elif cid == GFC_COB_ID:
-            out.records.append(Record(t, cid, "gfc", "global fail-safe command", data.hex()))
-            fault(t, "GFC", "global fail-safe command")
-        elif cid in p.demand_cob_ids:
-            if last_valid is not None and t - last_valid > p.sct_ms / 1000.0:
-                fault(t, "SCT", f"{(t - last_valid) * 1000:.1f} ms without a valid demand (SCT {p.sct_ms} ms)")
-                last_counter, last_valid = None, t
-            checked = demand_pairs.feed(cid, data, t)
-            inverted = cid == p.demand_cob_ids[1]
-            text = "demand (inverted)" if inverted else "demand"
-            if isinstance(checked, Fault):
-                fault(t, checked.name, f"demand pair at 0x{cid:03X}")
-            elif checked is not None:
-                demand = decode_demand(checked)
-                if isinstance(demand, Fault):
-                    fault(t, demand.name, "demand fields")
-                else:
-                    text = (f"demand {demand.state.name} counter {demand.counter} to node {demand.destination} "
-                            f"from {demand.source}{' reset' if demand.reset else ''}")
-                    if demand.destination != node:
-                        fault(t, "ADDRESS", f"demand for node {demand.destination}")
-                    elif demand.source != p.host_address:
-                        fault(t, "SOURCE", f"demand from address {demand.source}")
-                    elif last_counter is not None and demand.counter == last_counter:
-                        fault(t, "REPETITION", f"counter {demand.counter} again")
-                    elif last_counter is not None and demand.counter != (last_counter + 1) & 0xFF:
-                        fault(t, "SEQUENCE", f"counter {last_counter} -> {demand.counter}")
-                    last_counter = demand.counter
-                    last_valid = t
-            elif not inverted:
-                state = state_code(data[0]) if data else None
-                text = f"demand {state.name if state else '?'} (normal frame)"
-            out.records.append(Record(t, cid, "demand-inverted" if inverted else "demand", text, data.hex()))
-        elif cid in p.status_cob_ids:
-            checked = status_pairs.feed(cid, data, t)
-            inverted = cid == p.status_cob_ids[1]
-            text = "status (inverted)" if inverted else "status"
-            if isinstance(checked, Fault):
-                fault(t, checked.name, f"status pair at 0x{cid:03X}")
-            elif checked is not None:
-                s = Status.from_payload(checked)
-                if s is not None:
-                    status_seen = True
-                    f = s.fault if isinstance(s.fault, Fault) else Fault.NONE
-                    text = (f"status outputs 0x{int(s.outputs):X} applied {s.applied.name} fault "
-                            f"{f.name} last counter {s.last_counter}")
-                    if f != last_status_fault and f not in (Fault.NONE,):
-                        what = f"module:{f.name}"
-                        if not started and f in START_UP_REPORTS:
-                            note(t, "start-up", f"{what}: the module's latch before its first reset")
-                        elif ended and f in TEARDOWN_TIMEOUTS:
-                            note(t, "teardown", f"{what}: the module's safe state {(t - (stream_end or t)) * 1000:.1f}"
-                                                f" ms after the demand stream ended (SCT {p.sct_ms} ms)")
-                        elif ending & {0, node} and f in START_UP_REPORTS:
-                            note(t, "teardown", f"{what}: the module stopped or reset after the demand stream ended")
-                        else:
-                            fault(t, what, "the module reports its safe state")
-                    last_status_fault = f
-                    started = started or not s.flags & StatusFlags.LATCHED
-            out.records.append(Record(t, cid, "status-inverted" if inverted else "status", text, data.hex()))
+            records.append(Record(t, cid, "gfc", "global fail-safe command", data.hex()))
+            self.fault(t, "GFC", "global fail-safe command")
+        elif cid in self.p.demand_cob_ids:
+            self.demand(t, cid, data)
+        elif cid in self.p.status_cob_ids:
+            self.status(t, cid, data, ended)
         elif 0x701 <= cid <= 0x77F:
-            nmt = HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}") if data else "?"
-            out.records.append(Record(t, cid, "heartbeat", f"heartbeat node {cid - 0x700}: {nmt}", data.hex()))
-            if data and data[0] == 0:
-                booted = cid - 0x700
-                again = " again, with no heartbeat between" if last_heartbeat.get(booted) == 0 else ""
-                if not started:
-                    note(t, "start-up", f"node {booted} booted{again}")
-                elif ending & {0, booted}:
-                    note(t, "teardown", f"node {booted} booted{again} after its stop or reset at the end")
-                else:
-                    fault(t, "boot-up", f"node {booted} booted (reset){again}")
-            if data:
-                last_heartbeat[cid - 0x700] = data[0]
+            self.heartbeat(t, cid, data)
         elif 0x581 <= cid <= 0x5FF or 0x601 <= cid <= 0x67F:
-            out.records.append(Record(t, cid, "sdo", _sdo_text(cid, data), data.hex()))
+            records.append(Record(t, cid, "sdo", _sdo_text(cid, data), data.hex()))
         elif 0x081 <= cid <= 0x0FF:
-            out.records.append(Record(t, cid, "emcy", f"EMCY node {cid - 0x80}", data.hex()))
+            records.append(Record(t, cid, "emcy", f"EMCY node {cid - 0x80}", data.hex()))
         else:
-            out.records.append(Record(t, cid, "other", f"0x{cid:03X}", data.hex()))
-    if status_seen and not started and last_demand is not None:
-        fault(float(messages[-1].timestamp), "no-run", "the module never reported its latch clear while demands came")
-    after_s = float(messages[-1].timestamp) - stream_end if stream_end is not None else 0.0
-    if started and stream_end is not None and after_s > 0.0:
-        note(stream_end, "teardown", f"the demand stream ended; the log goes on {after_s:.3f} s after it")
-    out.notes.sort(key=lambda n: n["t"])
-    return out
+            records.append(Record(t, cid, "other", f"0x{cid:03X}", data.hex()))
+
+    def nmt(self, t: float, data: bytes, ended: bool) -> None:
+        text = (f"NMT {NMT_COMMANDS.get(data[0], f'command 0x{data[0]:02X}')} node {data[1]}" if len(data) == 2
+                else "NMT (malformed)")
+        self.out.records.append(Record(t, 0x000, "nmt", text, data.hex()))
+        if ended and len(data) == 2 and data[0] in NMT_ENDING:
+            self.ending.add(data[1])
+
+    def demand(self, t: float, cid: int, data: bytes) -> None:
+        """One frame of the demand SRDO: the SCT since the last valid demand, then the pair."""
+        p = self.p
+        if self.last_valid is not None and t - self.last_valid > p.sct_ms / 1000.0:
+            self.fault(t, "SCT", f"{(t - self.last_valid) * 1000:.1f} ms without a valid demand (SCT {p.sct_ms} ms)")
+            self.last_counter, self.last_valid = None, t
+        checked = self.demand_pairs.feed(cid, data, t)
+        inverted = cid == p.demand_cob_ids[1]
+        text = "demand (inverted)" if inverted else "demand"
+        if isinstance(checked, Fault):
+            self.fault(t, checked.name, f"demand pair at 0x{cid:03X}")
+        elif checked is not None:
+            text = self.demand_pair(t, checked, text)
+        elif not inverted:
+            state = state_code(data[0]) if data else None
+            text = f"demand {state.name if state else '?'} (normal frame)"
+        self.out.records.append(Record(t, cid, "demand-inverted" if inverted else "demand", text, data.hex()))
+
+    def demand_pair(self, t: float, payload: bytes, text: str) -> str:
+        """A complete demand pair's fields judged (address, source, counter); its text, `text` if the fields are bad."""
+        demand = decode_demand(payload)
+        if isinstance(demand, Fault):
+            self.fault(t, demand.name, "demand fields")
+            return text
+        if demand.destination != self.node:
+            self.fault(t, "ADDRESS", f"demand for node {demand.destination}")
+        elif demand.source != self.p.host_address:
+            self.fault(t, "SOURCE", f"demand from address {demand.source}")
+        elif self.last_counter is not None and demand.counter == self.last_counter:
+            self.fault(t, "REPETITION", f"counter {demand.counter} again")
+        elif self.last_counter is not None and demand.counter != (self.last_counter + 1) & 0xFF:
+            self.fault(t, "SEQUENCE", f"counter {self.last_counter} -> {demand.counter}")
+        self.last_counter = demand.counter
+        self.last_valid = t
+        return (f"demand {demand.state.name} counter {demand.counter} to node {demand.destination} "
+                f"from {demand.source}{' reset' if demand.reset else ''}")
+
+    def status(self, t: float, cid: int, data: bytes, ended: bool) -> None:
+        """One frame of the status SRDO."""
+        checked = self.status_pairs.feed(cid, data, t)
+        inverted = cid == self.p.status_cob_ids[1]
+        text = "status (inverted)" if inverted else "status"
+        if isinstance(checked, Fault):
+            self.fault(t, checked.name, f"status pair at 0x{cid:03X}")
+        elif checked is not None:
+            text = self.status_pair(t, checked, text, ended)
+        self.out.records.append(Record(t, cid, "status-inverted" if inverted else "status", text, data.hex()))
+
+    def status_pair(self, t: float, payload: bytes, text: str, ended: bool) -> str:
+        """A complete status pair: a change of the module's reported fault judged; its text, `text` if unreadable."""
+        s = Status.from_payload(payload)
+        if s is None:
+            return text
+        self.status_seen = True
+        f = s.fault if isinstance(s.fault, Fault) else Fault.NONE
+        text = (f"status outputs 0x{int(s.outputs):X} applied {s.applied.name} fault "
+                f"{f.name} last counter {s.last_counter}")
+        if f != self.last_status_fault and f not in (Fault.NONE,):
+            self.module_report(t, f, ended)
+        self.last_status_fault = f
+        self.started = self.started or not s.flags & StatusFlags.LATCHED
+        return text
+
+    def module_report(self, t: float, f: Fault, ended: bool) -> None:
+        """The module reporting its safe state: a note at start-up or teardown where a healthy run shows it, else a
+        fault."""
+        what = f"module:{f.name}"
+        if not self.started and f in START_UP_REPORTS:
+            self.note(t, "start-up", f"{what}: the module's latch before its first reset")
+        elif ended and f in TEARDOWN_TIMEOUTS:
+            self.note(t, "teardown", f"{what}: the module's safe state {(t - (self.stream_end or t)) * 1000:.1f}"
+                                     f" ms after the demand stream ended (SCT {self.p.sct_ms} ms)")
+        elif self.ending & {0, self.node} and f in START_UP_REPORTS:
+            self.note(t, "teardown", f"{what}: the module stopped or reset after the demand stream ended")
+        else:
+            self.fault(t, what, "the module reports its safe state")
+
+    def heartbeat(self, t: float, cid: int, data: bytes) -> None:
+        """A heartbeat; a boot-up is a note at start-up or after a stop or reset at the end, else a fault."""
+        nmt = HEARTBEAT_STATES.get(data[0] & 0x7F, f"0x{data[0]:02X}") if data else "?"
+        self.out.records.append(Record(t, cid, "heartbeat", f"heartbeat node {cid - 0x700}: {nmt}", data.hex()))
+        if data and data[0] == 0:
+            booted = cid - 0x700
+            again = " again, with no heartbeat between" if self.last_heartbeat.get(booted) == 0 else ""
+            if not self.started:
+                self.note(t, "start-up", f"node {booted} booted{again}")
+            elif self.ending & {0, booted}:
+                self.note(t, "teardown", f"node {booted} booted{again} after its stop or reset at the end")
+            else:
+                self.fault(t, "boot-up", f"node {booted} booted (reset){again}")
+        if data:
+            self.last_heartbeat[cid - 0x700] = data[0]
+
+    def finish(self, last_t: float) -> None:
+        """What the whole log shows at its end (`last_t`, its last frame): a run that never began, the teardown."""
+        if self.status_seen and not self.started and self.last_demand is not None:
+            self.fault(last_t, "no-run", "the module never reported its latch clear while demands came")
+        after_s = last_t - self.stream_end if self.stream_end is not None else 0.0
+        if self.started and self.stream_end is not None and after_s > 0.0:
+            self.note(self.stream_end, "teardown", f"the demand stream ended; the log goes on {after_s:.3f} s after it")
 
 
 def _sdo_text(cid: int, data: bytes) -> str:
