@@ -7,7 +7,7 @@ identities: stitching, discovery, udev rules, the emulators and the PCB checks. 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -214,71 +214,97 @@ def load_board(path: str | Path | None = None) -> Board:
 
 
 def parse_board(top: TomlTable, path: Path) -> Board:
-    positive = (lambda v: v > 0, "greater than 0")
-    non_negative = (lambda v: v >= 0, "0 or more")
-
-    def num(t: TomlTable, key: str, rule: tuple = positive) -> float:
-        return t.get(key, float, check=rule[0], rule=rule[1])
-
-    def rotations(t: TomlTable, key: str) -> tuple[tuple[str, float], ...]:
-        value = t.get(key, list)
-        out = []
-        for item in value:
-            if (
-                not isinstance(item, list)
-                or len(item) != 2
-                or item[0] not in _AXES
-                or not isinstance(item[1], (int, float))
-                or isinstance(item[1], bool)
-                or not -360 <= item[1] <= 360
-            ):
-                raise t.error(key, f'must be a list of ["x"|"y"|"z", degrees in -360..360] pairs, got {item!r}')
-            out.append((item[0], float(item[1])))
-        return tuple(out)
-
-    def usb_id(t: TomlTable) -> UsbId:
-        word = (lambda v: 0 <= v <= 0xFFFF, "a 16-bit id")
-        return UsbId(t.get("vid", int, check=word[0], rule=word[1]), t.get("pid", int, check=word[0], rule=word[1]))
-
     b = top.table("board")
     name, revision = b.get("name", str), b.get("revision", str)
     b.finish()
+    ring = _ring(top.table("ring"))
+    radar = _radar_model(top.table("radar"))
+    usb = top.table("usb")
+    hub = _hub(usb.table("hub"))
+    radar_usb = _radar_usb(usb.table("radar"))
+    sequencer = _sequencer_usb(usb.table("sequencer"), hub, _count(top.data.get("slot")))
+    usb.finish()
+    power = _power(top.table("power"))
+    crystal = _crystal(top.table("crystal"))
+    timing = _timing(top.table("timing"))
+    slots = _slots(top, ring, hub, path)
+    top.finish()
+    return Board(path, name, revision, ring, radar, hub, radar_usb, sequencer, power, crystal, timing, slots)
 
-    r = top.table("ring")
+
+#: A number's check and the rule its error message states.
+_Rule = tuple[Callable[[float], bool], str]
+_POSITIVE: _Rule = (lambda v: v > 0, "greater than 0")
+_NON_NEGATIVE: _Rule = (lambda v: v >= 0, "0 or more")
+
+
+def _num(t: TomlTable, key: str, rule: _Rule = _POSITIVE) -> float:
+    return t.get(key, float, check=rule[0], rule=rule[1])
+
+
+def _rotations(t: TomlTable, key: str) -> tuple[tuple[str, float], ...]:
+    value = t.get(key, list)
+    out = []
+    for item in value:
+        if (
+            not isinstance(item, list)
+            or len(item) != 2
+            or item[0] not in _AXES
+            or not isinstance(item[1], (int, float))
+            or isinstance(item[1], bool)
+            or not -360 <= item[1] <= 360
+        ):
+            raise t.error(key, f'must be a list of ["x"|"y"|"z", degrees in -360..360] pairs, got {item!r}')
+        out.append((item[0], float(item[1])))
+    return tuple(out)
+
+
+def _usb_id(t: TomlTable) -> UsbId:
+    word = (lambda v: 0 <= v <= 0xFFFF, "a 16-bit id")
+    return UsbId(t.get("vid", int, check=word[0], rule=word[1]), t.get("pid", int, check=word[0], rule=word[1]))
+
+
+def _ring(r: TomlTable) -> Ring:
     ring = Ring(
         axis=r.get("axis", str, check=lambda v: v in _AXES, rule='"x", "y" or "z"'),
-        radius_m=num(r, "radius_m"),
-        mount=rotations(r, "mount"),
-        flange_rotation=rotations(r, "flange_rotation"),
+        radius_m=_num(r, "radius_m"),
+        mount=_rotations(r, "mount"),
+        flange_rotation=_rotations(r, "flange_rotation"),
         flange_offset_m=_xyz(r.floats("flange_offset_m", 3)),
     )
     r.finish()
+    return ring
 
-    rd = top.table("radar")
-    fov = (lambda v: 0 < v <= 180, "in (0, 180] degrees")
+
+def _radar_model(rd: TomlTable) -> RadarModel:
+    fov: _Rule = (lambda v: 0 < v <= 180, "in (0, 180] degrees")
     radar = RadarModel(
         rd.get("model", str),
         rd.get("firmware", str, check=lambda v: v in ("xwr64xx-aop", "xwr68xx"), rule='"xwr64xx-aop" or "xwr68xx"'),
-        num(rd, "fov_azimuth_deg", fov),
-        num(rd, "fov_elevation_deg", fov),
+        _num(rd, "fov_azimuth_deg", fov),
+        _num(rd, "fov_elevation_deg", fov),
     )
     rd.finish()
+    return radar
 
-    usb = top.table("usb")
-    h = usb.table("hub")
+
+def _hub(h: TomlTable) -> Hub:
     hub = Hub(
-        h.get("model", str), usb_id(h), h.get("pid_verified", bool),
+        h.get("model", str), _usb_id(h), h.get("pid_verified", bool),
         h.get("ports", int, check=lambda v: 1 <= v <= 15, rule="1..15"), h.get("package", str),
-        num(h, "crystal_mhz"), num(h, "crystal_load_pf"),
+        _num(h, "crystal_mhz"), _num(h, "crystal_load_pf"),
         h.get("power_switching", str, Hub.power_switching, check=lambda v: v in POWER_SWITCHING,
               rule='"per-port", "ganged" or "none"'),
     )
     h.finish()
-    ru = usb.table("radar")
+    return hub
+
+
+def _radar_usb(ru: TomlTable) -> RadarUsb:
     iface = (lambda v: 0 <= v <= 1, "0 or 1 (the CP2105's two interfaces)")
     baud = (lambda v: 1200 <= v <= 3_125_000, "a baud rate in 1200..3125000")
     radar_usb = RadarUsb(
-        ru.get("bridge", str), usb_id(ru),
+        ru.get("bridge", str), _usb_id(ru),
         ru.get("cli_interface", int, check=iface[0], rule=iface[1]),
         ru.get("data_interface", int, check=iface[0], rule=iface[1]),
         ru.get("cli_baud", int, check=baud[0], rule=baud[1]), ru.get("data_baud", int, check=baud[0], rule=baud[1]),
@@ -286,35 +312,47 @@ def parse_board(top: TomlTable, path: Path) -> Board:
     if radar_usb.cli_interface == radar_usb.data_interface:
         raise ru.error("data_interface", "must differ from cli_interface")
     ru.finish()
-    sq = usb.table("sequencer")
+    return radar_usb
+
+
+def _sequencer_usb(sq: TomlTable, hub: Hub, n_slots: int) -> SequencerUsb:
     sequencer = SequencerUsb(
-        sq.get("mcu", str), usb_id(sq),
+        sq.get("mcu", str), _usb_id(sq),
         sq.get("hub_port", int, check=lambda v: 1 <= v <= hub.ports, rule=f"a hub port in 1..{hub.ports}"),
         sq.get("usage_page", int, check=lambda v: 0 <= v <= 0xFFFF, rule="a 16-bit usage page"),
         sq.get("report_bytes", int, check=lambda v: 8 <= v <= 64, rule="8..64 (a full-speed interrupt packet)"),
-        _sequencer_pins(sq, _count(top.data.get("slot"))) if "pins" in sq.data else None,
+        _sequencer_pins(sq, n_slots) if "pins" in sq.data else None,
     )
     sq.finish()
-    usb.finish()
+    return sequencer
 
-    p = top.table("power")
+
+def _power(p: TomlTable) -> Power:
     power = Power(
-        num(p, "input_v"), num(p, "supply_limit_a"), num(p, "cable_limit_a"), num(p, "module_typical_a"),
-        num(p, "module_peak_a"), num(p, "module_inrush_a"), num(p, "hub_a", non_negative), num(p, "sequencer_a", non_negative),
+        _num(p, "input_v"), _num(p, "supply_limit_a"), _num(p, "cable_limit_a"), _num(p, "module_typical_a"),
+        _num(p, "module_peak_a"), _num(p, "module_inrush_a"), _num(p, "hub_a", _NON_NEGATIVE),
+        _num(p, "sequencer_a", _NON_NEGATIVE),
         p.get("module_inrush_s", float, Power.module_inrush_s, check=lambda v: v > 0, rule="greater than 0"))
     p.finish()
+    return power
 
-    c = top.table("crystal")
+
+def _crystal(c: TomlTable) -> Crystal:
     crystal = Crystal(
-        c.get("part", str), num(c, "frequency_mhz"), num(c, "load_pf"), num(c, "c1_pf"), num(c, "c2_pf"),
-        num(c, "stray_pf", non_negative), num(c, "pullability_ppm_per_pf", non_negative),
+        c.get("part", str), _num(c, "frequency_mhz"), _num(c, "load_pf"), _num(c, "c1_pf"), _num(c, "c2_pf"),
+        _num(c, "stray_pf", _NON_NEGATIVE), _num(c, "pullability_ppm_per_pf", _NON_NEGATIVE),
     )
     c.finish()
+    return crystal
 
-    t = top.table("timing")
-    timing = Timing(num(t, "enumeration_timeout_s"), num(t, "banner_timeout_s"), num(t, "dwell_s", non_negative))
+
+def _timing(t: TomlTable) -> Timing:
+    timing = Timing(_num(t, "enumeration_timeout_s"), _num(t, "banner_timeout_s"), _num(t, "dwell_s", _NON_NEGATIVE))
     t.finish()
+    return timing
 
+
+def _slots(top: TomlTable, ring: Ring, hub: Hub, path: Path) -> tuple[Slot, ...]:
     slots = []
     for i, s in enumerate(top.tables("slot")):
         index = s.get("index", int, check=i.__eq__, rule=f"{i} (slots are listed in index order)")
@@ -328,8 +366,7 @@ def parse_board(top: TomlTable, path: Path) -> Board:
         s.finish()
     if not slots:
         raise top.error("slot", "must list at least one slot")
-    top.finish()
-    return Board(path, name, revision, ring, radar, hub, radar_usb, sequencer, power, crystal, timing, tuple(slots))
+    return tuple(slots)
 
 
 def _xyz(values: list[float]) -> tuple[float, float, float]:
