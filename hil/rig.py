@@ -122,7 +122,30 @@ def load_rig(path: str | Path | None = None) -> RigDescription:
 
 
 def parse_rig(top: TomlTable, path: Path) -> RigDescription:
-    r = top.table("rig")
+    name, kind, board_path = _rig_table(top.table("rig"), path)
+    board = load_board(board_path)
+    u = top.table("usb")
+    hub_location = u.get("hub_location", str, check=_is_location, rule='a USB location such as "1-2" or "3-1.4"')
+    u.finish()
+    firmware, ports = _radar_ports(top.table("radar"), board)
+    s = top.table("sequencer", required=False)
+    sequencer = SequencerResource(s.get("path", str, None), s.get("serial", str, None))
+    s.finish()
+    robot = _robot(top.table("robot"), kind)
+    emulation = _emulation(top.table("emulation", required=False))
+    timing = _timing(top.table("timing", required=False), board.timing)
+    can = parse_can(top.table("can"), kind == "emulated") if top.has("can") else None
+    top.finish()
+    return RigDescription(path, name, kind, board, hub_location, firmware, ports, sequencer, robot, emulation,
+                          timing, can)
+
+
+_NON_NEGATIVE = (lambda v: v >= 0, "0 or more seconds")
+_POSITIVE = (lambda v: v > 0, "greater than 0 seconds")
+
+
+def _rig_table(r: TomlTable, path: Path) -> tuple[str, str, Path | None]:
+    """The rig's name, its kind and its board file (None: the shipped default)."""
     name = r.get("name", str)
     kind = r.get("kind", str, check=lambda v: v in KINDS, rule='"emulated" or "bench"')
     board_name = r.get("board", str, "default", check=lambda v: bool(v) and "\x00" not in v,
@@ -135,13 +158,11 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
     if not readable:
         raise r.error("board", f'must be "default" or a board file, got {board_name!r} ({board_path} is no file)')
     r.finish()
-    board = load_board(board_path)
+    return name, kind, board_path
 
-    u = top.table("usb")
-    hub_location = u.get("hub_location", str, check=_is_location, rule='a USB location such as "1-2" or "3-1.4"')
-    u.finish()
 
-    rd = top.table("radar")
+def _radar_ports(rd: TomlTable, board: Board) -> tuple[str, tuple[RadarPorts, ...]]:
+    """The radar firmware and each listed slot's ports."""
     firmware = rd.get("firmware", str, board.radar.firmware,
                       check=lambda v: v in ("xwr64xx-aop", "xwr68xx"), rule='"xwr64xx-aop" or "xwr68xx"')
     ports = []
@@ -152,12 +173,10 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
     if len({p.slot for p in ports}) != len(ports):
         raise rd.error("slot", "lists a slot twice")
     rd.finish()
+    return firmware, tuple(ports)
 
-    s = top.table("sequencer", required=False)
-    sequencer = SequencerResource(s.get("path", str, None), s.get("serial", str, None))
-    s.finish()
 
-    rb = top.table("robot")
+def _robot(rb: TomlTable, kind: str) -> RobotResource:
     host = rb.get("host", str, check=_is_host, rule="an IP address or host name")
     if kind == "emulated" and not _is_loopback(host):
         raise rb.error("host", f"must be a loopback address on an emulated rig (the suite never leaves loopback), got {host!r}")
@@ -167,33 +186,32 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
         rb.get("max_speed_fraction", float, 1.0, check=lambda v: 0 < v <= 1, rule="in (0, 1]"),
     )
     rb.finish()
+    return robot
 
-    e = top.table("emulation", required=False)
-    non_negative = (lambda v: v >= 0, "0 or more seconds")
+
+def _emulation(e: TomlTable) -> Emulation:
     emulation = Emulation(
         e.get("scene", str, Emulation.scene),
-        e.get("enumeration_delay_s", float, Emulation.enumeration_delay_s, *non_negative),
-        e.get("boot_delay_s", float, Emulation.boot_delay_s, *non_negative),
+        e.get("enumeration_delay_s", float, Emulation.enumeration_delay_s, *_NON_NEGATIVE),
+        e.get("boot_delay_s", float, Emulation.boot_delay_s, *_NON_NEGATIVE),
         e.get("wire_pacing", bool, Emulation.wire_pacing),
         e.get("hub_power_switching", str, None, check=lambda v: v in POWER_SWITCHING,
               rule='"per-port", "ganged" or "none"'),
         e.get("sequencer", str, Emulation.sequencer, check=lambda v: v in SEQUENCERS, rule='"model" or "firmware"'),
     )
     e.finish()
+    return emulation
 
-    t = top.table("timing", required=False)
-    positive = (lambda v: v > 0, "greater than 0 seconds")
-    bt = board.timing
+
+def _timing(t: TomlTable, bt: Timing) -> Timing:
+    """The board's bring-up timing `bt` with the rig's overrides."""
     timing = Timing(
-        t.get("enumeration_timeout_s", float, bt.enumeration_timeout_s, *positive),
-        t.get("banner_timeout_s", float, bt.banner_timeout_s, *positive),
-        t.get("dwell_s", float, bt.dwell_s, *non_negative),
+        t.get("enumeration_timeout_s", float, bt.enumeration_timeout_s, *_POSITIVE),
+        t.get("banner_timeout_s", float, bt.banner_timeout_s, *_POSITIVE),
+        t.get("dwell_s", float, bt.dwell_s, *_NON_NEGATIVE),
     )
     t.finish()
-    can = parse_can(top.table("can"), kind == "emulated") if top.has("can") else None
-    top.finish()
-    return RigDescription(path, name, kind, board, hub_location, firmware, tuple(ports), sequencer, robot, emulation,
-                          timing, can)
+    return timing
 
 
 def _is_location(v: str) -> bool:
