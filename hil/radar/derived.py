@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
 
 from hil.radar.grammar import Firmware
 from hil.radar.records import Chirp, GuiMonitor, Profile
@@ -187,25 +188,48 @@ def derive(
 ) -> Derived:
     """The derived parameters of one (sub)frame: `chirps` is one loop (None where a chirp index is undefined)."""
     num_rx = popcount(rx_mask & 0xF) if rx_mask is not None else None
-    slots = list(chirps)
-    loop = [c for c in slots if c is not None]
-    defined = bool(slots) and len(loop) == len(slots)
-    tx_count: int | None = None
-    chirps_per_frame: int | None = None
-    doppler_chirps: int | None = None
-    if defined:
-        tx_count = len(loop)
-        if num_loops is not None:
-            chirps_per_frame = len(loop) * num_loops * num_bursts
-            doppler_chirps = num_loops * num_bursts
-    virtual_antennas: int | None = None
-    azimuth_antennas: int | None = None
+    loop = _defined_loop(chirps)
+    tx_count = len(loop) if loop is not None else None
+    chirps_per_frame = len(loop) * num_loops * num_bursts if loop is not None and num_loops is not None else None
+    doppler_chirps = num_loops * num_bursts if loop is not None and num_loops is not None else None
+    antennas = _virtual_array(firmware, loop, rx_mask)
+    ranging = _range_figures(profile, adc_output_fmt, antennas.virtual)
+    timing = _loop_timing(profile, loop, num_loops, num_bursts, ranging.wavelength_m, doppler_chirps)
+    active_ms = timing.active_frame_time_ms
+    duty_cycle = active_ms / period_ms if active_ms is not None and period_ms else None
+    doppler_bins, doppler_step_mps = _doppler_bins(firmware, doppler_chirps, timing.chirp_loop_time_us,
+                                                   ranging.wavelength_m)
+    memory = _memory(gui, ranging.range_bins, doppler_bins, doppler_chirps, antennas, tx_count, num_rx)
+    max_frame_bytes = frame_bytes(gui, MAX_POINTS, ranging.range_bins, doppler_bins, antennas.azimuth)
+    max_wire_time_ms = wire_time_ms(max_frame_bytes, data_baud) if max_frame_bytes is not None else None
+    return Derived(
+        range_resolution_m=ranging.range_resolution_m, max_range_m=ranging.max_range_m,
+        max_velocity_mps=timing.max_velocity_mps, velocity_resolution_mps=timing.velocity_resolution_mps,
+        chirps_per_frame=chirps_per_frame, tx_count=tx_count, virtual_antennas=antennas.virtual,
+        range_bins=ranging.range_bins, doppler_bins=doppler_bins, radar_cube_bytes=memory.radar_cube_bytes,
+        l3_bytes=memory.l3_bytes, frame_period_ms=period_ms, active_frame_time_ms=active_ms, duty_cycle=duty_cycle,
+        range_bin_m=ranging.range_bin_m, num_rx=num_rx, azimuth_antennas=antennas.azimuth,
+        azimuth_resolution_deg=antennas.azimuth_resolution_deg,
+        elevation_resolution_deg=antennas.elevation_resolution_deg, doppler_chirps=doppler_chirps,
+        doppler_step_mps=doppler_step_mps, sampled_bandwidth_mhz=ranging.sampled_bandwidth_mhz,
+        centre_frequency_ghz=ranging.centre_frequency_ghz, wavelength_m=ranging.wavelength_m,
+        chirp_loop_time_us=timing.chirp_loop_time_us, detection_matrix_bytes=memory.detection_matrix_bytes,
+        heatmap_bytes=memory.heatmap_bytes, hwa_doppler_bytes=memory.hwa_doppler_bytes,
+        max_frame_bytes=max_frame_bytes, max_wire_time_ms=max_wire_time_ms,
+    )
+
+
+class _Antennas(NamedTuple):
+    """The enabled virtual array (None where the loop or the RX mask is undefined)."""
+
+    virtual: int | None = None
+    azimuth: int | None = None                      # in the azimuth heatmap TLV
     azimuth_resolution_deg: float | None = None
     elevation_resolution_deg: float | None = None
-    if tx_count is not None and num_rx is not None and rx_mask is not None:
-        virtual_antennas = tx_count * num_rx
-        azimuth_antennas, azimuth_resolution_deg, elevation_resolution_deg = _antenna_values(
-            firmware, loop, rx_mask, virtual_antennas)
+
+
+class _RangeFigures(NamedTuple):
+    """What the profile's ramp and sampling give (None where the profile cannot say)."""
 
     sampled_bandwidth_mhz: float | None = None
     range_resolution_m: float | None = None
@@ -214,50 +238,116 @@ def derive(
     centre_frequency_ghz: float | None = None
     wavelength_m: float | None = None
     max_range_m: float | None = None
-    if profile is not None and profile.dig_out_sample_rate_ksps > 0 and profile.freq_slope_mhz_us > 0:
-        fs_hz = profile.dig_out_sample_rate_ksps * 1e3
-        slope_hz_s = profile.freq_slope_mhz_us * 1e12
-        ns = profile.num_adc_samples
-        if ns > 0:
-            bandwidth_hz = slope_hz_s * ns / fs_hz
-            sampled_bandwidth_mhz = bandwidth_hz / 1e6
-            range_resolution_m = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * ns)
-            range_bins = next_pow2(ns)
-            if virtual_antennas == 12 and range_bins == 1024:
-                range_bins = 1022   # the demo's work-around for rangeProc with 12 virtual antennas
-            range_bin_m = SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * range_bins)
-            fc_hz = profile.start_freq_ghz * 1e9 + profile.adc_start_time_us * 1e-6 * slope_hz_s + bandwidth_hz / 2
-            if fc_hz > 0:
-                centre_frequency_ghz = fc_hz / 1e9
-                wavelength_m = SPEED_OF_LIGHT_MPS / fc_hz
-        fraction = usable_beat_fraction(adc_output_fmt if adc_output_fmt is not None else 1)
-        beat_hz = min(fraction * fs_hz, IF_BANDWIDTH_HZ)
-        max_range_m = beat_hz * SPEED_OF_LIGHT_MPS / (2 * slope_hz_s)
+
+
+class _LoopTiming(NamedTuple):
+    """What one loop of chirps takes and gives (None where the profile or the loop is undefined)."""
 
     chirp_loop_time_us: float | None = None
     active_frame_time_ms: float | None = None
     max_velocity_mps: float | None = None
     velocity_resolution_mps: float | None = None
-    if profile is not None and defined:
-        loop_us: float = sum(profile.idle_time_us + c.idle_time_var_us + profile.ramp_end_time_us for c in loop)
-        chirp_loop_time_us = loop_us
-        if num_loops is not None:
-            active_frame_time_ms = loop_us * num_loops * num_bursts / 1e3
-        if wavelength_m is not None and loop_us > 0:
-            max_velocity_mps = wavelength_m / (4 * loop_us * 1e-6)
-            if doppler_chirps:
-                velocity_resolution_mps = wavelength_m / (2 * doppler_chirps * loop_us * 1e-6)
-    duty_cycle = active_frame_time_ms / period_ms if active_frame_time_ms is not None and period_ms else None
 
-    doppler_bins: int | None = None
-    doppler_step_mps: float | None = None
-    if doppler_chirps:
-        floor, padded = (8, 4) if firmware is Firmware.XWR64XX_AOP else (16, 8)
-        doppler_bins = floor if doppler_chirps <= padded else next_pow2(doppler_chirps)
-        if chirp_loop_time_us and wavelength_m:
-            doppler_step_mps = wavelength_m / (2 * doppler_bins * chirp_loop_time_us * 1e-6)
 
-    nr, nd, nva, naz = range_bins, doppler_bins, virtual_antennas, azimuth_antennas
+class _Memory(NamedTuple):
+    """The demo's buffers, in bytes (None where a dimension is undefined)."""
+
+    radar_cube_bytes: int | None = None
+    detection_matrix_bytes: int | None = None
+    heatmap_bytes: int | None = None
+    l3_bytes: int | None = None
+    hwa_doppler_bytes: int | None = None
+
+
+def _defined_loop(chirps: Sequence[Chirp | None]) -> list[Chirp] | None:
+    """The loop's chirps; None when it has none or a chirp index is undefined."""
+    slots = list(chirps)
+    loop = [c for c in slots if c is not None]
+    return loop if bool(slots) and len(loop) == len(slots) else None
+
+
+def _virtual_array(firmware: Firmware, loop: Sequence[Chirp] | None, rx_mask: int | None) -> _Antennas:
+    """The virtual antennas the loop's TX and the enabled RX form, and what the board's array makes of them."""
+    if loop is None or rx_mask is None:
+        return _Antennas()
+    virtual = len(loop) * popcount(rx_mask & 0xF)
+    azimuth, azimuth_resolution_deg, elevation_resolution_deg = _antenna_values(firmware, loop, rx_mask, virtual)
+    return _Antennas(virtual, azimuth, azimuth_resolution_deg, elevation_resolution_deg)
+
+
+def _range_figures(profile: Profile | None, adc_output_fmt: int | None, virtual_antennas: int | None) -> _RangeFigures:
+    """Sampled bandwidth, range resolution and bins, centre frequency and wavelength, max range of a profile."""
+    if profile is None or not (profile.dig_out_sample_rate_ksps > 0 and profile.freq_slope_mhz_us > 0):
+        return _RangeFigures()
+    fs_hz = profile.dig_out_sample_rate_ksps * 1e3
+    slope_hz_s = profile.freq_slope_mhz_us * 1e12
+    ns = profile.num_adc_samples
+    fraction = usable_beat_fraction(adc_output_fmt if adc_output_fmt is not None else 1)
+    beat_hz = min(fraction * fs_hz, IF_BANDWIDTH_HZ)
+    max_range_m = beat_hz * SPEED_OF_LIGHT_MPS / (2 * slope_hz_s)
+    if not ns > 0:
+        return _RangeFigures(max_range_m=max_range_m)
+    bandwidth_hz = slope_hz_s * ns / fs_hz
+    range_bins = next_pow2(ns)
+    if virtual_antennas == 12 and range_bins == 1024:
+        range_bins = 1022   # the demo's work-around for rangeProc with 12 virtual antennas
+    fc_hz = profile.start_freq_ghz * 1e9 + profile.adc_start_time_us * 1e-6 * slope_hz_s + bandwidth_hz / 2
+    centre_frequency_ghz, wavelength_m = (fc_hz / 1e9, SPEED_OF_LIGHT_MPS / fc_hz) if fc_hz > 0 else (None, None)
+    return _RangeFigures(
+        sampled_bandwidth_mhz=bandwidth_hz / 1e6,
+        range_resolution_m=SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * ns),
+        range_bins=range_bins,
+        range_bin_m=SPEED_OF_LIGHT_MPS * fs_hz / (2 * slope_hz_s * range_bins),
+        centre_frequency_ghz=centre_frequency_ghz, wavelength_m=wavelength_m, max_range_m=max_range_m,
+    )
+
+
+def _loop_timing(
+    profile: Profile | None,
+    loop: Sequence[Chirp] | None,
+    num_loops: int | None,
+    num_bursts: int,
+    wavelength_m: float | None,
+    doppler_chirps: int | None,
+) -> _LoopTiming:
+    """The time between two chirps of the same TX, the active frame time, and the velocities they allow."""
+    if profile is None or loop is None:
+        return _LoopTiming()
+    loop_us: float = sum(profile.idle_time_us + c.idle_time_var_us + profile.ramp_end_time_us for c in loop)
+    active_frame_time_ms = loop_us * num_loops * num_bursts / 1e3 if num_loops is not None else None
+    max_velocity_mps: float | None = None
+    velocity_resolution_mps: float | None = None
+    if wavelength_m is not None and loop_us > 0:
+        max_velocity_mps = wavelength_m / (4 * loop_us * 1e-6)
+        if doppler_chirps:
+            velocity_resolution_mps = wavelength_m / (2 * doppler_chirps * loop_us * 1e-6)
+    return _LoopTiming(loop_us, active_frame_time_ms, max_velocity_mps, velocity_resolution_mps)
+
+
+def _doppler_bins(
+    firmware: Firmware, doppler_chirps: int | None, chirp_loop_time_us: float | None, wavelength_m: float | None,
+) -> tuple[int | None, float | None]:
+    """The Doppler FFT's size (at least the demo's floor) and the velocity step of one of its bins."""
+    if not doppler_chirps:
+        return None, None
+    floor, padded = (8, 4) if firmware is Firmware.XWR64XX_AOP else (16, 8)
+    doppler_bins = floor if doppler_chirps <= padded else next_pow2(doppler_chirps)
+    if chirp_loop_time_us and wavelength_m:
+        return doppler_bins, wavelength_m / (2 * doppler_bins * chirp_loop_time_us * 1e-6)
+    return doppler_bins, None
+
+
+def _memory(
+    gui: GuiMonitor | None,
+    nr: int | None,
+    nd: int | None,
+    doppler_chirps: int | None,
+    antennas: _Antennas,
+    tx_count: int | None,
+    num_rx: int | None,
+) -> _Memory:
+    """The radar cube, detection matrix and azimuth heatmap in L3, and the HWA's Doppler input."""
+    nva, naz = antennas.virtual, antennas.azimuth
     radar_cube_bytes = nr * doppler_chirps * nva * 4 if nr is not None and doppler_chirps and nva else None
     detection_matrix_bytes = nr * nd * 2 if nr is not None and nd is not None else None
     heatmap_bytes: int | None = None
@@ -268,22 +358,7 @@ def derive(
         l3_bytes = radar_cube_bytes + detection_matrix_bytes + heatmap_bytes
     hwa_doppler_bytes = (tx_count * num_rx * doppler_chirps * 4
                          if tx_count is not None and num_rx is not None and doppler_chirps else None)
-
-    max_frame_bytes = frame_bytes(gui, MAX_POINTS, nr, nd, naz)
-    max_wire_time_ms = wire_time_ms(max_frame_bytes, data_baud) if max_frame_bytes is not None else None
-    return Derived(
-        range_resolution_m=range_resolution_m, max_range_m=max_range_m, max_velocity_mps=max_velocity_mps,
-        velocity_resolution_mps=velocity_resolution_mps, chirps_per_frame=chirps_per_frame, tx_count=tx_count,
-        virtual_antennas=virtual_antennas, range_bins=range_bins, doppler_bins=doppler_bins,
-        radar_cube_bytes=radar_cube_bytes, l3_bytes=l3_bytes, frame_period_ms=period_ms,
-        active_frame_time_ms=active_frame_time_ms, duty_cycle=duty_cycle, range_bin_m=range_bin_m, num_rx=num_rx,
-        azimuth_antennas=azimuth_antennas, azimuth_resolution_deg=azimuth_resolution_deg,
-        elevation_resolution_deg=elevation_resolution_deg, doppler_chirps=doppler_chirps,
-        doppler_step_mps=doppler_step_mps, sampled_bandwidth_mhz=sampled_bandwidth_mhz,
-        centre_frequency_ghz=centre_frequency_ghz, wavelength_m=wavelength_m, chirp_loop_time_us=chirp_loop_time_us,
-        detection_matrix_bytes=detection_matrix_bytes, heatmap_bytes=heatmap_bytes,
-        hwa_doppler_bytes=hwa_doppler_bytes, max_frame_bytes=max_frame_bytes, max_wire_time_ms=max_wire_time_ms,
-    )
+    return _Memory(radar_cube_bytes, detection_matrix_bytes, heatmap_bytes, l3_bytes, hwa_doppler_bytes)
 
 
 def _antenna_values(
