@@ -113,6 +113,37 @@ def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
     """The firmware's detection chain on a set of echoes: range-Doppler cells, CFAR, angle peaks, windows.
 
     Returns (N, 4) float32 points x, y, z, v in the module frame and (N, 2) int16 side info (snr, noise in 0.1 dB)."""
+    cells = _cells(echoes, s, rng)
+    keys, key_power, cell_inv, snr_db = _cfar(cells, s, rng)
+    pick = _angle_peaks(key_power, cell_inv, snr_db >= s.threshold_db, s.multi_object_threshold)
+    found = _points(keys, pick, snr_db[cell_inv[pick]], s)
+    return _limited(_with_false_alarms(found, s, rng, false_alarms_per_frame), s, rng)
+
+
+@dataclass
+class _Cells:
+    """The echoes as the FFTs bin them: range, Doppler (signed) and angle (signed) bins, and their power."""
+
+    r_idx: np.ndarray
+    d_idx: np.ndarray
+    ax_idx: np.ndarray
+    el_idx: np.ndarray
+    power: np.ndarray
+
+
+@dataclass
+class _Points:
+    """Detected points before the windows: range, radial velocity, direction sines (x and z) and SNR in dB."""
+
+    range_m: np.ndarray
+    velocity_mps: np.ndarray
+    wx: np.ndarray
+    wz: np.ndarray
+    snr_db: np.ndarray
+
+
+def _cells(echoes: Echoes, s: Sensing, rng: np.random.Generator) -> _Cells:
+    """Each echo quantised to its bins (Doppler aliased, clutter removed); echoes outside the range bins dropped."""
     nd, na = s.doppler_bins, s.angle_bins
     vbin = s.velocity_bin_mps
     # Noise before each quantisation: the bin a weak echo lands in wanders from frame to frame.
@@ -128,34 +159,46 @@ def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
     if s.clutter_removal:
         power, d_idx = clutter_removed(echoes, s, d_idx)
     ok = (r_idx >= 1) & (r_idx < s.range_bins) & (r_idx * s.range_bin_m <= s.max_range_m) & (power > 0)
-    r_idx, d_idx, ax_idx, el_idx, power = r_idx[ok], d_idx[ok], ax_idx[ok], el_idx[ok], power[ok]
+    return _Cells(r_idx[ok], d_idx[ok], ax_idx[ok], el_idx[ok], power[ok])
 
-    cell = r_idx * nd + (d_idx % nd)
-    angle = (ax_idx + na // 2) * na + (el_idx + na // 2)
+
+def _cfar(c: _Cells, s: Sensing, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The echoes summed per (cell, angle) key and per range-Doppler cell, each cell's power measured: the keys,
+    their power, each key's cell and each cell's SNR in dB (CFAR detects the cells that reach the threshold)."""
+    nd, na = s.doppler_bins, s.angle_bins
+    cell = c.r_idx * nd + (c.d_idx % nd)
+    angle = (c.ax_idx + na // 2) * na + (c.el_idx + na // 2)
     key = cell * (na * na) + angle
     keys, inverse = np.unique(key, return_inverse=True)
-    key_power = np.bincount(inverse, weights=power, minlength=len(keys))
+    key_power = np.bincount(inverse, weights=c.power, minlength=len(keys))
     key_cell = keys // (na * na)
     cells, cell_inv = np.unique(key_cell, return_inverse=True)
     cell_power = np.bincount(cell_inv, weights=key_power, minlength=len(cells))
     # Swerling-1 fluctuation: the cell's echo power is exponentially distributed about its mean, frame by frame.
     measured = cell_power * rng.exponential(1.0, len(cells))
-    snr_db = 10 * np.log10(np.maximum(measured, 1e-12))
-    detected = snr_db >= s.threshold_db
+    return keys, key_power, cell_inv, 10 * np.log10(np.maximum(measured, 1e-12))
 
-    # The strongest angle of each detected cell gives a point; with multiObjBeamForming, also the second strongest
-    # when it reaches the threshold fraction of the first.
+
+def _angle_peaks(key_power: np.ndarray, cell_inv: np.ndarray, detected: np.ndarray,
+                 multi_object_threshold: float | None) -> np.ndarray:
+    """The keys that give a point: the strongest angle of each detected cell; with multiObjBeamForming, also the
+    second strongest when it reaches the threshold fraction of the first."""
     order = np.lexsort((-key_power, cell_inv))
     first = np.ones(len(order), bool)
     first[1:] = cell_inv[order][1:] != cell_inv[order][:-1]
     rank = np.arange(len(order)) - np.maximum.accumulate(np.where(first, np.arange(len(order)), 0))
-    peak_power = np.zeros(len(cells))
+    peak_power = np.zeros(len(detected))
     peak_power[cell_inv[order][first]] = key_power[order][first]
     chosen = rank == 0
-    if s.multi_object_threshold is not None:
-        chosen |= (rank == 1) & (key_power[order] >= s.multi_object_threshold * peak_power[cell_inv[order]])
-    pick = order[chosen & detected[cell_inv[order]]]
+    if multi_object_threshold is not None:
+        chosen |= (rank == 1) & (key_power[order] >= multi_object_threshold * peak_power[cell_inv[order]])
+    return order[chosen & detected[cell_inv[order]]]
 
+
+def _points(keys: np.ndarray, pick: np.ndarray, snr_db: np.ndarray, s: Sensing) -> _Points:
+    """The picked keys as points at their bins' range, velocity and direction; `snr_db` is each one's cell's."""
+    nd, na = s.doppler_bins, s.angle_bins
+    angle_step = 2.0 / na
     pk = keys[pick]
     p_cell = pk // (na * na)
     p_r = p_cell // nd
@@ -164,22 +207,33 @@ def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
     p_angle = pk % (na * na)
     wx = (p_angle // na - na // 2) * angle_step
     wz = (p_angle % na - na // 2) * angle_step
-    p_snr = snr_db[cell_inv[pick]]
-    rng_m = p_r * s.range_bin_m
-    vel = p_d * vbin
+    return _Points(p_r * s.range_bin_m, p_d * s.velocity_bin_mps, wx, wz, snr_db)
 
-    # False detections: noise cells that cross the threshold, fewer the higher it is set.
-    n_false = rng.poisson(false_alarms_per_frame * math.exp(-(s.threshold_db - 15.0) / 5.0))
-    if n_false:
-        lo = max(1.0, s.range_window_m[0] / s.range_bin_m)
-        hi = min(s.range_bins - 1, s.max_range_m / s.range_bin_m, s.range_window_m[1] / s.range_bin_m)
-        if hi > lo:
-            rng_m = np.concatenate([rng_m, np.rint(rng.uniform(lo, hi, n_false)) * s.range_bin_m])
-            vel = np.concatenate([vel, rng.integers(-nd // 2, nd // 2, n_false) * vbin])
-            wx = np.concatenate([wx, rng.integers(-na // 4, na // 4, n_false) * angle_step])
-            wz = np.concatenate([wz, rng.integers(-na // 8, na // 8, n_false) * angle_step])
-            p_snr = np.concatenate([p_snr, s.threshold_db + rng.exponential(1.5, n_false)])
 
+def _with_false_alarms(p: _Points, s: Sensing, rng: np.random.Generator, per_frame: float) -> _Points:
+    """`p` and the false detections: noise cells that cross the threshold, fewer the higher it is set."""
+    nd, na = s.doppler_bins, s.angle_bins
+    angle_step = 2.0 / na
+    n_false = rng.poisson(per_frame * math.exp(-(s.threshold_db - 15.0) / 5.0))
+    if not n_false:
+        return p
+    lo = max(1.0, s.range_window_m[0] / s.range_bin_m)
+    hi = min(s.range_bins - 1, s.max_range_m / s.range_bin_m, s.range_window_m[1] / s.range_bin_m)
+    if not hi > lo:
+        return p
+    return _Points(
+        np.concatenate([p.range_m, np.rint(rng.uniform(lo, hi, n_false)) * s.range_bin_m]),
+        np.concatenate([p.velocity_mps, rng.integers(-nd // 2, nd // 2, n_false) * s.velocity_bin_mps]),
+        np.concatenate([p.wx, rng.integers(-na // 4, na // 4, n_false) * angle_step]),
+        np.concatenate([p.wz, rng.integers(-na // 8, na // 8, n_false) * angle_step]),
+        np.concatenate([p.snr_db, s.threshold_db + rng.exponential(1.5, n_false)]),
+    )
+
+
+def _limited(p: _Points, s: Sensing, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The points inside the cfarFovCfg and aoaFovCfg windows, at most `max_points` of them (the strongest), as the
+    firmware sends them: x, y, z, v and the side info (snr, noise in 0.1 dB)."""
+    wx, wz, rng_m, vel = p.wx, p.wz, p.range_m, p.velocity_mps
     wy = np.sqrt(np.maximum(1.0 - wx**2 - wz**2, 0.0))
     az = np.degrees(np.arctan2(wx, wy))
     el = np.degrees(np.arcsin(np.clip(wz, -1, 1)))
@@ -190,12 +244,12 @@ def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
             & (el >= s.elevation_window_deg[0]) & (el <= s.elevation_window_deg[1]))
     idx = np.flatnonzero(keep)
     if len(idx) > s.max_points:
-        idx = idx[np.argsort(-p_snr[idx], kind="stable")[: s.max_points]]
+        idx = idx[np.argsort(-p.snr_db[idx], kind="stable")[: s.max_points]]
         idx.sort()
     r_k = rng_m[idx]
     points = np.stack([r_k * wx[idx], r_k * wy[idx], r_k * wz[idx], vel[idx]], axis=1).astype(np.float32)
     noise = NOISE_FLOOR_DB + rng.normal(0, 1.0, len(idx)) + 3.0 * np.exp(-r_k / 0.5)
-    side = np.stack([np.clip(np.rint(p_snr[idx] * 10), 0, 32767), np.rint(noise * 10)], axis=1).astype(np.int16)
+    side = np.stack([np.clip(np.rint(p.snr_db[idx] * 10), 0, 32767), np.rint(noise * 10)], axis=1).astype(np.int16)
     return points.reshape(-1, 4), side.reshape(-1, 2)
 
 
