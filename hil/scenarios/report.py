@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,10 +23,13 @@ from hil.board import Board
 from hil.bringup import BootReport
 from hil.robot.kinematics import ArmModel, forward
 from hil.scenarios import logs
-from hil.scenarios.judge import Verdict
+from hil.scenarios.judge import Timeline, Verdict
 from hil.scenarios.latency import StopLatency, by_channel_ms, first_arrivals, summary_ms
 from hil.scenarios.motion import home
 from hil.scenarios.world import Recording
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 MODE_COLOURS = {"NORMAL": "#cfeccf", "REDUCED": "#fbe7b0", "STOP": "#f6c3c3"}
 #: How far the top view draws each module's field of view.
@@ -163,14 +166,23 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Wedge
 
     v, rec = outcome.verdict, outcome.recording
-    tl = v.timeline
     fig = plt.figure(figsize=(13, 6.5), constrained_layout=True)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.7, 1.0), height_ratios=(2.2, 1.0))
     ax, ax_speed, ax_top = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[:, 1])
-    end = rec.t_end - rec.t0
+    _modes_and_stops(ax, ax_speed, v, rec.t_end - rec.t0)
+    _separation_and_speed(ax, ax_speed, v)
+    _time_labels(ax, ax_speed, v, rec)
+    _top_view(ax_top, board, arm, v.timeline)
+    path = Path(path)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _modes_and_stops(ax: Axes, ax_speed: Axes, v: Verdict, end: float) -> None:
+    """The modes' coloured bands and the stops' arrivals on both time axes, and which stop channel came first."""
     for a in (ax, ax_speed):
         for t_a, t_b, mode in _bands(v, end):
             a.axvspan(t_a, t_b, color=MODE_COLOURS.get(mode, "#eeeeee"), lw=0)
@@ -184,22 +196,34 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
         channel = "CAN (Safeguard Stop input)" if what == logs.SAFEGUARD_STOP else "RTDE (protective stop)"
         ax.annotate(f"first stop: {channel}", (t_first, 1.0), xycoords=("data", "axes fraction"),
                     xytext=(3, -12), textcoords="offset points", fontsize=8, color=STOP_MARKS[what][0])
-    if tl is not None and len(tl.t):
-        sep = np.where(np.isfinite(tl.separation_m), tl.separation_m, np.nan)
-        ax.plot(tl.t, sep, color="#1f4e9e", lw=1.6, label="true separation")
-        ax.plot(tl.t, tl.s_p_m, color="#b03030", lw=1.2, label="S_p owed (truth)")
-        for viol in v.violations:
-            ax.plot(viol.t, viol.separation_m, "x", color="black", ms=6)
-        ax_speed.plot(tl.t, tl.speed_fraction, color="#333333", lw=1.2, label="slider")
-        ax_speed.plot(tl.t, tl.arm_speed_mps, color="#2f8f2f", lw=1.0, label="arm speed [m/s]")
-        p = v.productivity
-        if p is not None and len(p.baseline_fraction) == len(tl.t):
-            ax_speed.plot(tl.t, p.baseline_fraction, color="#d07000", lw=1.0, ls="--",
-                          label="two-field scanner: slider")
-            ax_speed.plot(tl.t, p.baseline_speed_mps, color="#d07000", lw=0.8, alpha=0.7,
-                          label="two-field scanner: arm speed")
-            ax_speed.set_title(f"productivity: path {p.path:.2f}, two-field scanner {p.two_field_baseline:.2f}",
-                               fontsize=9)
+
+
+def _separation_and_speed(ax: Axes, ax_speed: Axes, v: Verdict) -> None:
+    """The true separation against the S_p owed, the violations; the slider and arm speed beside the baseline's."""
+    tl = v.timeline
+    if tl is None or not len(tl.t):
+        return
+    sep = np.where(np.isfinite(tl.separation_m), tl.separation_m, np.nan)
+    ax.plot(tl.t, sep, color="#1f4e9e", lw=1.6, label="true separation")
+    ax.plot(tl.t, tl.s_p_m, color="#b03030", lw=1.2, label="S_p owed (truth)")
+    for viol in v.violations:
+        ax.plot(viol.t, viol.separation_m, "x", color="black", ms=6)
+    ax_speed.plot(tl.t, tl.speed_fraction, color="#333333", lw=1.2, label="slider")
+    ax_speed.plot(tl.t, tl.arm_speed_mps, color="#2f8f2f", lw=1.0, label="arm speed [m/s]")
+    p = v.productivity
+    if p is not None and len(p.baseline_fraction) == len(tl.t):
+        ax_speed.plot(tl.t, p.baseline_fraction, color="#d07000", lw=1.0, ls="--",
+                      label="two-field scanner: slider")
+        ax_speed.plot(tl.t, p.baseline_speed_mps, color="#d07000", lw=0.8, alpha=0.7,
+                      label="two-field scanner: arm speed")
+        ax_speed.set_title(f"productivity: path {p.path:.2f}, two-field scanner {p.two_field_baseline:.2f}",
+                           fontsize=9)
+
+
+def _time_labels(ax: Axes, ax_speed: Axes, v: Verdict, rec: Recording) -> None:
+    """The time axes' titles, units and legends (the modes' colours among them)."""
+    import matplotlib.pyplot as plt
+
     ax.set_ylabel("m")
     ax.set_title(f"{rec.scenario.name}: {rec.scenario.title} - "
                  f"{'PASS' if v.passed else 'FAIL'}, {len(v.violations)} violation(s)")
@@ -210,7 +234,11 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
     ax_speed.set_ylim(0, 1.1)
     ax_speed.legend(loc="upper right", fontsize=8)
 
-    # top view: the ring at the motion's home, each module's field of view, the paths
+
+def _top_view(ax_top: Axes, board: Board, arm: ArmModel, tl: Timeline | None) -> None:
+    """The ring at the motion's home, each module's field of view, the paths of the ring and of the people."""
+    from matplotlib.patches import Wedge
+
     flange = forward(arm, home(arm))
     to_flange = board.ring.ring_to_flange()
     half = board.radar.fov_azimuth_deg / 2
@@ -233,10 +261,6 @@ def picture(outcome: Outcome, path: str | Path, board: Board, arm: ArmModel) -> 
     ax_top.set_ylim(-6.5, 6.5)
     ax_top.set_title(f"top view: fields of view to {VIEW_RANGE_M:g} m, paths (dot: start)")
     ax_top.legend(loc="lower left", fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
 
 
 def _bands(v: Verdict, end: float) -> list[tuple[float, float, str]]:
