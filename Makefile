@@ -72,8 +72,8 @@ test-channels: setup firmware
 test-stress:
 	.ci/hogs 2 $(MAKE) --no-print-directory test
 
-# make test on N fresh clones in a row (default 5), as CI runs it, beside HOGS CPU hogs (default 0); prints per
-# test how many runs failed it.
+# .ci/run (lint, then test) on N fresh clones in a row (default 5), as CI runs it, beside HOGS CPU hogs (default 0);
+# prints per test how many runs failed it.
 N ?= 5
 HOGS ?= 0
 test-repeat:
