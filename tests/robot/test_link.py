@@ -212,6 +212,9 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
 
 
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
+    # the stall must find every interface up: a control interface still connecting when it begins waits it out in
+    # ur_rtde's constructor, and its child sees no gap to reconnect from
+    wait_for(lambda: (link.kick_watchdog() or True) and running(link), 15.0, "the control script")
     ur_emulator.inject("stall", seconds=3.0)
     wait_for(link.is_stale, 5.0, "the link to go stale")
     slowest = 0.0
