@@ -5,7 +5,8 @@ platform, frameNumber, subFrameNumber, chirpProcessingMargin, frameProcessingTim
 uartSendingTimeInUsec, and u16 numTLVs, u16 checksum (`~((s >> 16) + (s & 0xFFFF))` over the header's 24 u16 words,
 computed with the checksum zero). TLV lengths *include* their 8-byte header, and there is no padding. TLVs:
 6 point cloud (5 float units, then N x 8-byte compressed points), 7 target list (N x 112 bytes), 8 target index (one
-byte per point of the previous frame; 253-255 = not associated), 11 presence (u32).
+byte per point of the previous frame; 253-255 = not associated), 11 presence (u32). The compressed point and the
+target record are the 3D People Tracking demo's too (`hil.radar.tracking3d`).
 
 The decoder follows the same rules as `hil.radar.frames.FrameDecoder` (it shares its stream machinery): resync on the
 magic word, validate every frame, treat a magic word inside a claimed frame as lost bytes, never raise on bad bytes.
@@ -75,23 +76,33 @@ class PeopleCountingFrame:
 
     def spherical(self) -> np.ndarray:
         """(N, 5) float32 range [m], azimuth [rad], elevation [rad], doppler [m/s], snr."""
-        if self.points is None or self.point_units is None:
-            return np.zeros((0, 5), np.float32)
-        u = self.point_units
-        p = self.points
-        return np.stack([p["range"] * u[3], p["azimuth"] * u[1], p["elevation"] * u[0], p["doppler"] * u[2],
-                         p["snr"] * u[4]], axis=1).astype(np.float32)
+        return spherical_points(self.points, self.point_units)
 
     def cartesian(self) -> np.ndarray:
         """(N, 4) float32 x, y, z [m], v [m/s] in the module frame (y along boresight, as the lab's GUI does)."""
-        r, az, el, v, _ = self.spherical().T
-        return np.stack([r * np.cos(el) * np.sin(az), r * np.cos(el) * np.cos(az), r * np.sin(el), v],
-                        axis=1).astype(np.float32)
+        return cartesian_points(self.spherical())
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PeopleCountingFrame):
             return NotImplemented
         return encode_people_counting(self) == encode_people_counting(other)
+
+
+def spherical_points(points: np.ndarray | None, units: np.ndarray | None) -> np.ndarray:
+    """(N, 5) float32 range [m], azimuth [rad], elevation [rad], doppler [m/s], snr of compressed points (POINT_DTYPE)
+    times their units (elevation, azimuth, doppler, range, snr); empty without either."""
+    if points is None or units is None:
+        return np.zeros((0, 5), np.float32)
+    u, p = units, points
+    return np.stack([p["range"] * u[3], p["azimuth"] * u[1], p["elevation"] * u[0], p["doppler"] * u[2],
+                     p["snr"] * u[4]], axis=1).astype(np.float32)
+
+
+def cartesian_points(spherical: np.ndarray) -> np.ndarray:
+    """(N, 4) float32 x, y, z [m], v [m/s] of `spherical_points` in the module frame (y along boresight)."""
+    r, az, el, v, _ = spherical.T
+    return np.stack([r * np.cos(el) * np.sin(az), r * np.cos(el) * np.cos(az), r * np.sin(el), v],
+                    axis=1).astype(np.float32)
 
 
 def header_checksum(header: bytes) -> int:
