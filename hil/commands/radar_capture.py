@@ -1,12 +1,17 @@
-"""`hil capture record` and `hil capture decode`: record a radar data port to a file; decode a recording or a dump.
+"""`hil capture record|decode|stats|export`: record a radar data port to a file; decode, measure or export a capture.
 
     hil capture record --port P [--baud B] [--seconds S] OUT     P: a device path, a pty or a pyserial URL
     hil capture record --rig PATH --slot K [--seconds S] OUT     the slot's data port as the rig file names it
-    hil capture decode [--json] [--format sdk3|pplcount] FILE    FILE: a recording or a raw dump (cat /dev/ttyUSB1)
+    hil capture decode [--json] [--format F] FILE                FILE: a recording or a raw dump (cat /dev/ttyUSB1)
+    hil capture stats [--json] [--format F] [--height M] [--tilt DEG] [--period-ms MS] FILE
+    hil capture export --jsonl [--format F] FILE                 one JSON line per frame: t, frame, points
 
-`decode --json` prints one object: {"frames", "points", "rejected", "bytes_skipped", "bytes", "rejected_by_reason",
-"tlv_types", "frame_number_gaps", "kind", "format", ...}, counting only accepted frames and their points. Exit codes:
-0 fine; 1 a recording ended by a disconnect, or a capture with no frame in it; 2 bad usage or unreadable input.
+F is sdk3, pplcount or tracking3d; without --format it is read from the first frames (`sniff_format`), and a file
+with no frame of any is bad input. `decode --json` prints one object: {"frames", "points", "rejected",
+"bytes_skipped", "bytes", "rejected_by_reason", "tlv_types", "frame_number_gaps", "kind", "format", "sniffed", ...},
+counting only accepted frames and their points. `stats` gives the reference's figures (`hil.radar.capture_stats`).
+Exit codes: 0 fine; 1 a recording ended by a disconnect, or a capture with no frame in it; 2 bad usage or
+unreadable input.
 """
 
 from __future__ import annotations
@@ -14,11 +19,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from hil.errors import InputError
 from hil.radar.capture import FORMATS, decode_file, record
 from hil.radar.port import DATA_BAUD
 from hil.rig import load_rig
+
+_FORMAT_HELP = ("sdk3: the out-of-box demo; pplcount: the 3D People Counting lab; tracking3d: the 3D People "
+                "Tracking demo (default: read from the first frames)")
 
 
 def register(tree) -> None:
@@ -34,8 +43,23 @@ def register(tree) -> None:
 
     p = tree.add("capture decode", None, run_decode)
     p.add_argument("--json", action="store_true", help="print the counts as one JSON object")
-    p.add_argument("--format", choices=FORMATS, default="sdk3",
-                   help="sdk3: the out-of-box demo (default); pplcount: the 3D People Counting lab")
+    p.add_argument("--format", choices=FORMATS, help=_FORMAT_HELP)
+    p.add_argument("file", metavar="FILE", help="a recording (hil capture record) or a raw dump")
+
+    p = tree.add("capture stats", None, run_stats)
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    p.add_argument("--format", choices=FORMATS, help=_FORMAT_HELP)
+    p.add_argument("--height", type=float, metavar="M",
+                   help="sensor height above the floor (default 2.0: the reference recording's cfg)")
+    p.add_argument("--tilt", type=float, metavar="DEG",
+                   help="sensor tilt down from level (default 15: the reference recording's cfg)")
+    p.add_argument("--period-ms", type=float, metavar="MS", help="frame period (default: the median interval)")
+    p.add_argument("file", metavar="FILE", help="a recording (hil capture record) or a raw dump")
+
+    p = tree.add("capture export", None, run_export)
+    p.add_argument("--jsonl", action="store_true", required=True,
+                   help="one JSON object per frame: t (s, recordings only), frame, points [x, y, z, v, snr_db]")
+    p.add_argument("--format", choices=FORMATS, help=_FORMAT_HELP)
     p.add_argument("file", metavar="FILE", help="a recording (hil capture record) or a raw dump")
 
 
@@ -74,7 +98,7 @@ def run_decode(args: argparse.Namespace) -> int:
         print(json.dumps(summary.as_dict()))
     else:
         s = summary
-        print(f"{s.path}: {s.kind}, {s.format} frames")
+        print(f"{s.path}: {s.kind}, {s.format} frames" + (" (format read from the stream)" if s.sniffed else ""))
         print(f"  frames {s.frames} (numbers {s.first_frame}..{s.last_frame}, {s.frame_number_gaps} missing), "
               f"points {s.points}")
         print(f"  bytes {s.bytes}, skipped {s.bytes_skipped}, rejected {s.rejected}"
@@ -84,3 +108,88 @@ def run_decode(args: argparse.Namespace) -> int:
             print(f"  recorded from {s.port} at {s.baud} baud, {s.duration_s:.3f} s in {s.chunks} chunks"
                   + (" (cut short)" if s.truncated else ""))
     return 0 if summary.frames else 1
+
+
+def run_stats(args: argparse.Namespace) -> int:
+    # scipy (the linkage) is imported by this command only
+    from hil.radar.capture_stats import CloudStats, Mounting
+    from hil.radar.cloud import cloud
+    if args.height is not None and not 0 < args.height < 20:
+        raise InputError(f"--height {args.height}: give the sensor's height above the floor in metres (0-20)")
+    if args.tilt is not None and not -90 <= args.tilt <= 90:
+        raise InputError(f"--tilt {args.tilt}: give the tilt down from level in degrees (-90..90)")
+    if args.period_ms is not None and not args.period_ms > 0:
+        raise InputError(f"--period-ms {args.period_ms}: give a positive frame period")
+    given = args.height is not None or args.tilt is not None
+    mounting = Mounting(2.0 if args.height is None else args.height, 15.0 if args.tilt is None else args.tilt, given)
+    stats = CloudStats(mounting, args.period_ms)
+    summary = decode_file(args.file, format=args.format, on_frame=lambda f: stats.add(cloud(f), f.arrival_time))
+    figures = {"path": summary.path, "kind": summary.kind, "format": summary.format, "sniffed": summary.sniffed,
+               **stats.figures()}
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print("\n".join(_stats_lines(figures)))
+    return 0 if summary.frames else 1
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from hil.radar.cloud import frame_record
+
+    def write(frame: Any) -> None:
+        sys.stdout.write(json.dumps(frame_record(frame)) + "\n")
+
+    summary = decode_file(args.file, format=args.format, on_frame=write)
+    return 0 if summary.frames else 1
+
+
+def _stats_lines(f: dict[str, Any]) -> list[str]:
+    """The figures as the reference tabulates them, a line per group."""
+    m, pp, ps, st, iv = f["mounting"], f["person"], f["points_per_frame"], f["stray"], f["intervals"]
+    where = (f"sensor {m['height_m']:g} m up, tilted {m['tilt_deg']:g}° down"
+             + ("" if m["given"] else " (⚠ the reference recording's mounting: give --height and --tilt)"))
+    lines = [
+        f"{f['path']}: {f['kind']}, {f['format']} frames{' (format read from the stream)' if f['sniffed'] else ''},"
+        f" {f['frames']} frames; {where}",
+        f"  points per frame p5/p25/p50/p75/p95 {_qs(ps, (5, 25, 50, 75, 95))} (mean {_n(ps['mean'])}); "
+        f"frames < 10 points {_pc(f['frames_under_10_points'])}, < 5 {_pc(f['frames_under_5_points'])}; "
+        f"count CV {_n(f['count_cv'])}, mean change {_pc(f['count_mean_change'])} of the mean",
+        f"  near field (< 0.4 m) {_n(f['near_field_per_frame'])} per frame; below the floor or above 2.6 m "
+        f"{_n(f['below_floor_or_above_2_6_m_per_frame'])} per frame; |v| < 0.08 m/s {_pc(f['slow_share'])}; "
+        f"Doppler p90-p10 {_n(f['doppler_spread_mps'])} m/s; SNR p5/p50/p95 {_qs(f['snr_db'], (5, 50, 95))} dB",
+        f"  person (single linkage 0.5 m, range >= 0.4 m, >= 5 points) in {_pc(pp['frames_share'])} of frames: "
+        f"points p5/p50/p95 {_qs(pp['points_per_frame'], (5, 50, 95))} (mean {_n(pp['points_per_frame']['mean'])}); "
+        f"< 10 {_pc(pp['frames_under_10_points'])}, < 5 {_pc(pp['frames_under_5_points'])}; "
+        f"CV {_n(pp['count_cv'])}, mean change {_pc(pp['count_mean_change'])}",
+        f"    by range {', '.join(f'{k} m {_n(v)}' for k, v in pp['points_by_range_m'].items())}",
+        f"    height span {_n(pp['height_span_m']['p50'])} m ({_n(pp['height_span_m']['p25'])}-"
+        f"{_n(pp['height_span_m']['p75'])}), x + y span {_n(pp['xy_span_m_p50'])} m; Doppler spread "
+        f"{' / '.join(_n(v) for v in pp['doppler_spread_mps_by_speed'].values())} m/s at "
+        f"{' / '.join(pp['doppler_spread_mps_by_speed'])} m/s; SNR p5/p50/p95 {_qs(pp['snr_db'], (5, 50, 95))} dB",
+        f"  stray points {_n(st['per_frame_with_person']['mean'])} per frame with the person (p50 "
+        f"{_n(st['per_frame_with_person']['p50'])}, p95 {_n(st['per_frame_with_person']['p95'])}), "
+        f"{_n(st['per_frame_without_person'])} without; {_pc(st['near_person_doppler_share'])} within 0.15 m/s of "
+        f"the person's Doppler; SNR p50 {_n(st['snr_db_p50'])} dB",
+    ]
+    if iv is None:
+        lines.append("  frame intervals: no arrival times (a raw dump)")
+    else:
+        period = f"{iv['period_ms']:g} ms" + ("" if iv["period_given"] else ", ⚠ the median interval")
+        lines.append(f"  frame intervals p1/p5/p50/p95/p99 {_qs(iv, (1, 5, 50, 95, 99), '_ms')} ms, std "
+                     f"{_n(iv['std_ms'])} ms; over 1.5 periods {_pc(iv['over_1_5_periods'])}, under half a period "
+                     f"{_pc(iv['under_half_period'])} (period {period})")
+    if f["non_finite_points"]:
+        lines.append(f"  {f['non_finite_points']} points with non-finite coordinates left out of the geometry")
+    return lines
+
+
+def _n(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def _pc(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.3g} %"
+
+
+def _qs(d: dict[str, float | None], qs: tuple[int, ...], suffix: str = "") -> str:
+    return "/".join(_n(d[f"p{q}{suffix}"]) for q in qs)

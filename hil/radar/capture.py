@@ -11,7 +11,8 @@ Recording format (little-endian; one file per port):
 A chunk is what one read of the port returned, so a replay reproduces the stream's timing and chunking. A recording
 cut short (the recorder was killed) is read up to its last whole chunk, and the bytes of a partial last chunk are
 kept too; `CaptureReader.truncated` says so. A raw dump (`cat /dev/ttyUSB1 > dump.bin`) has no times; `decode_file`
-tells the two apart by the magic. This module knows files; ports are `FrameReader`'s.
+tells the two apart by the magic, and the data-port format (FORMATS) by the frames it finds first (`sniff_format`).
+This module knows files; ports are `FrameReader`'s.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import json
 import struct
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -33,6 +34,7 @@ from hil.radar.frames import FrameDecoder, StreamDecoder
 from hil.radar.port import DATA_BAUD, open_serial, port_label
 from hil.radar.pplcount import PeopleCountingDecoder
 from hil.radar.reader import READ_TIMEOUT_S, FrameReader
+from hil.radar.tracking3d import Tracking3dDecoder
 
 MAGIC = b"\x89HILCAP\n"
 FORMAT_VERSION = 1
@@ -125,23 +127,22 @@ class CaptureReader:
 
     def chunks(self) -> Iterator[tuple[float, bytes]]:
         """(seconds after the recording started, data) of every chunk, in order."""
-        f = self._file
-        while True:
-            head = f.read(_CHUNK.size)
-            if not head:
-                break
-            if len(head) < _CHUNK.size:
-                self.truncated = True
-                break
-            t_ns, n = _CHUNK.unpack(head)
-            data = f.read(n)
-            if len(data) < n:
-                self.truncated = True
-            if data:
-                yield t_ns / 1e9, data
-            if len(data) < n:
-                break
-        f.close()
+        with self._file as f:   # closed at the end, or when the caller stops early
+            while True:
+                head = f.read(_CHUNK.size)
+                if not head:
+                    break
+                if len(head) < _CHUNK.size:
+                    self.truncated = True
+                    break
+                t_ns, n = _CHUNK.unpack(head)
+                data = f.read(n)
+                if len(data) < n:
+                    self.truncated = True
+                if data:
+                    yield t_ns / 1e9, data
+                if len(data) < n:
+                    break
 
     def close(self) -> None:
         self._file.close()
@@ -223,7 +224,7 @@ class DecodeSummary:
 
     path: str
     kind: str                   # "recording" or "raw"
-    format: str                 # "sdk3" or "pplcount"
+    format: str                 # one of FORMATS
     frames: int = 0
     points: int = 0
     rejected: int = 0
@@ -239,18 +240,58 @@ class DecodeSummary:
     duration_s: float | None = None
     chunks: int | None = None
     truncated: bool = False
+    sniffed: bool = False       # the format was read from the stream, not given
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
 
-FORMATS = ("sdk3", "pplcount")
+#: The data-port formats: the SDK 3.x out-of-box demo, the 3D People Counting lab (4.x header with checksum), the
+#: 3D People Tracking demo (SDK 3.5 header, tracking TLVs). Their decoders refuse each other's frames.
+FORMATS = ("sdk3", "pplcount", "tracking3d")
+_DECODERS: dict[str, Callable[..., StreamDecoder]] = {
+    "sdk3": FrameDecoder, "pplcount": PeopleCountingDecoder, "tracking3d": Tracking3dDecoder}
+#: How much of a capture `sniff_format` reads: many frames of any format.
+SNIFF_BYTES = 1 << 18
 
 
-def decode_file(path: str | Path, *, format: str = "sdk3") -> DecodeSummary:
-    """Decode a recording or a raw dump of a data port; `format` is "sdk3" (out-of-box demo) or "pplcount"."""
-    decoder = _decoder(format, str(path))
-    summary = DecodeSummary(str(path), "recording" if is_recording(path) else "raw", format)
+def sniff_format(path: str | Path) -> str:
+    """The format of a capture: the one whose decoder accepts the most frames in its first `SNIFF_BYTES` (a tie,
+    such as frames with no TLV at all, goes to the first in FORMATS). An `InputError` when none accepts any."""
+    prefix = _prefix(path, SNIFF_BYTES)
+    accepted = {}
+    for name, make in _DECODERS.items():
+        decoder = make(name=str(path))
+        accepted[name] = len(decoder.feed(prefix, 0.0) + decoder.finish())
+    best = max(FORMATS, key=lambda name: accepted[name])
+    if not accepted[best]:
+        what = (f"no intact frame of {', '.join(FORMATS)} in its first {len(prefix)} bytes" if prefix
+                else "the recording holds no data-port bytes" if is_recording(path) else "the file is empty")
+        raise InputError(f"not a radar data-port capture: {what} (give --format to force one)", path=str(path))
+    return best
+
+
+def _prefix(path: str | Path, size: int) -> bytes:
+    """The first `size` bytes of the stream in a recording or a raw dump."""
+    chunks = (data for _, data in CaptureReader(path).chunks()) if is_recording(path) else _raw_blocks(path)
+    out = bytearray()
+    for data in chunks:
+        out += data
+        if len(out) >= size:
+            break
+    return bytes(out[:size])
+
+
+def decode_file(path: str | Path, *, format: str | None = None,
+                on_frame: Callable[[Any], None] | None = None) -> DecodeSummary:
+    """Decode a recording or a raw dump of a data port. `format` is one of FORMATS, or None: `sniff_format` picks it.
+    `on_frame` sees every accepted frame in order, its `arrival_time` in seconds after the recording started (None
+    in a raw dump, which has no times)."""
+    sniffed = format is None
+    name = sniff_format(path) if format is None else format
+    decoder = _decoder(name, str(path))
+    summary = DecodeSummary(str(path), "recording" if is_recording(path) else "raw", name, sniffed=sniffed)
+    raw = summary.kind == "raw"
     previous: int | None = None
 
     def take(frames: list) -> None:
@@ -264,6 +305,10 @@ def decode_file(path: str | Path, *, format: str = "sdk3") -> DecodeSummary:
             if summary.first_frame is None:
                 summary.first_frame = number
             summary.last_frame = previous = number
+            if on_frame is not None:
+                if raw:
+                    frame.arrival_time = None
+                on_frame(frame)
 
     if summary.kind == "recording":
         capture = CaptureReader(path)
@@ -280,12 +325,8 @@ def decode_file(path: str | Path, *, format: str = "sdk3") -> DecodeSummary:
         summary.duration_s = round(last_t - first_t, 6) if last_t is not None and first_t is not None else 0.0
         summary.truncated = capture.truncated
     else:
-        try:
-            with open(path, "rb") as f:
-                while block := f.read(_RAW_BLOCK_BYTES):
-                    take(decoder.feed(block, 0.0))
-        except OSError as err:
-            raise InputError(f"cannot read: {err.strerror}", path=str(path)) from None
+        for block in _raw_blocks(path):
+            take(decoder.feed(block, 0.0))
     take(decoder.finish())
     c = decoder.counters
     summary.frames, summary.bytes, summary.bytes_skipped = c.frames, c.bytes, c.bytes_skipped
@@ -294,9 +335,25 @@ def decode_file(path: str | Path, *, format: str = "sdk3") -> DecodeSummary:
     return summary
 
 
+def _raw_blocks(path: str | Path) -> Iterator[bytes]:
+    """A raw dump in blocks; a read error is the file's (an error of what takes the blocks is not)."""
+    try:
+        f = open(path, "rb")
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", path=str(path)) from None
+    with f:
+        while True:
+            try:
+                block = f.read(_RAW_BLOCK_BYTES)
+            except OSError as err:
+                raise InputError(f"cannot read: {err.strerror}", path=str(path)) from None
+            if not block:
+                return
+            yield block
+
+
 def _decoder(format: str, path: str) -> StreamDecoder:
-    if format == "sdk3":
-        return FrameDecoder(name=path)
-    if format == "pplcount":
-        return PeopleCountingDecoder(name=path)
-    raise InputError(f"unknown format {format!r}: sdk3 or pplcount")
+    make = _DECODERS.get(format)
+    if make is None:
+        raise InputError(f"unknown format {format!r}: {', '.join(FORMATS)}")
+    return make(name=path)

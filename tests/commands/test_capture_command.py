@@ -51,10 +51,10 @@ def test_decode_human_output(tmp_path, capsys):
     assert "frames 3 (numbers 0..2, 0 missing), points 9" in out and "TLV types: 1 x3, 6 x3" in out
 
 
-def test_decode_of_a_capture_without_frames_exits_1(tmp_path, capsys):
+def test_decode_of_a_capture_without_frames_in_a_forced_format_exits_1(tmp_path, capsys):
     dump = tmp_path / "noise.bin"
     dump.write_bytes(os.urandom(2000).replace(b"\x02", b"\x03"))
-    assert hil(["capture", "decode", "--json", str(dump)]) == 1
+    assert hil(["capture", "decode", "--json", "--format", "sdk3", str(dump)]) == 1
     assert json.loads(capsys.readouterr().out)["frames"] == 0
 
 
