@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from fixtures.waits import start_when, wait_for
 from hil.errors import InputError
 from hil.radar.capture import (
+    FORMATS,
     MAGIC,
     CaptureReader,
     CaptureWriter,
@@ -23,9 +24,11 @@ from hil.radar.capture import (
     is_recording,
     iter_chunks,
     record,
+    sniff_format,
 )
 from hil.radar.frames import Frame, encode_frame, temperature_array
-from hil.radar.pplcount import PeopleCountingFrame, encode_people_counting
+from hil.radar.pplcount import POINT_DTYPE, PeopleCountingFrame, encode_people_counting
+from hil.radar.tracking3d import Tracking3dFrame, encode_tracking3d
 
 from .ptys import PtyPeer
 
@@ -151,16 +154,92 @@ def test_a_recording_and_a_raw_dump_of_the_same_bytes_decode_alike(tmp_path):
 
 
 def test_decode_people_counting_captures(tmp_path):
-    from hil.radar.pplcount import POINT_DTYPE
     frames = [encode_people_counting(PeopleCountingFrame(k, point_units=np.ones(5, np.float32),
                                                          points=np.zeros(3, POINT_DTYPE), presence=1))
               for k in range(3)]
     raw = tmp_path / "ppl.bin"
     raw.write_bytes(b"".join(frames))
     s = decode_file(raw, format="pplcount")
-    assert (s.frames, s.points, s.tlv_types) == (3, 9, {"6": 3, "11": 3})
+    assert (s.frames, s.points, s.tlv_types, s.sniffed) == (3, 9, {"6": 3, "11": 3}, False)
     with pytest.raises(InputError, match="unknown format"):
         decode_file(raw, format="nope")
+
+
+UNITS = np.array([0.01, 0.01, 0.00028, 0.00025, 0.04], np.float32)
+
+
+def compressed_points(n: int, rng: np.random.Generator) -> np.ndarray:
+    p = np.zeros(n, POINT_DTYPE)
+    p["range"], p["azimuth"] = rng.integers(4000, 16000, n), rng.integers(-50, 50, n)
+    p["doppler"], p["snr"] = rng.integers(-3000, 3000, n), rng.integers(100, 600, n)
+    return p
+
+
+def format_stream(format: str, count: int, n: int = 5) -> list[bytes]:
+    """`count` frames of `format`, numbered from 1, `n` points each."""
+    rng = np.random.default_rng(1)
+    if format == "sdk3":
+        return frames_stream(count, 1, n)
+    if format == "pplcount":
+        return [encode_people_counting(PeopleCountingFrame(k, point_units=UNITS, points=compressed_points(n, rng)))
+                for k in range(1, count + 1)]
+    return [encode_tracking3d(Tracking3dFrame(k, point_units=UNITS, points=compressed_points(n, rng), presence=1))
+            for k in range(1, count + 1)]
+
+
+@pytest.mark.parametrize("kind", ["raw", "recording"])
+@pytest.mark.parametrize("format", FORMATS)
+def test_the_format_is_read_from_the_first_frames(tmp_path, format, kind):
+    stream = b"line noise" + b"".join(format_stream(format, 6))
+    if kind == "raw":
+        path = tmp_path / "dump.bin"
+        path.write_bytes(stream)
+    else:
+        path = write_recording(tmp_path / "r.cap", [(0.01 * k, stream[k * 100:(k + 1) * 100])
+                                                     for k in range(len(stream) // 100 + 1)])
+    assert sniff_format(path) == format
+    s = decode_file(path)
+    assert (s.format, s.sniffed, s.kind, s.frames, s.points, s.rejected) == (format, True, kind, 6, 30, 0)
+
+
+def test_frames_without_tlvs_are_sdk3_unless_frames_of_another_format_come_too(tmp_path):
+    path = tmp_path / "dump.bin"
+    bare = encode_frame(Frame(1))   # the SDK 3.5 header and no TLV: both 40-byte formats accept it
+    path.write_bytes(bare * 3)
+    assert sniff_format(path) == "sdk3"
+    path.write_bytes(bare * 3 + b"".join(format_stream("tracking3d", 1)))
+    assert sniff_format(path) == "tracking3d" and decode_file(path).frames == 4
+
+
+@pytest.mark.parametrize("content, why", [
+    (b"", "the file is empty"),
+    (bytes(range(256)) * 8, "no intact frame of sdk3, pplcount, tracking3d in its first 2048 bytes"),
+    (b"".join(format_stream("tracking3d", 1))[:-40], "no intact frame"),   # the one frame cut short
+    (b"".join(format_stream("pplcount", 1))[:47], "no intact frame"),      # inside the header
+    (MAGIC + struct.pack("<I", 27) + b'{"format": 1, "baud": 9600}', "the recording holds no data-port bytes"),
+    (MAGIC + struct.pack("<I", 40) + b"{", "broken recording"),
+])
+def test_a_capture_of_no_known_format_is_an_input_error_naming_the_file(tmp_path, content, why):
+    path = tmp_path / "capture.bin"
+    path.write_bytes(content)
+    with pytest.raises(InputError, match=why) as info:
+        decode_file(path)
+    assert str(info.value).startswith(f"{path}: ") and info.value.exit_code == 2 and "\n" not in str(info.value)
+    if "broken" not in why:   # forced, the same bytes decode to no frame (the commands exit 1)
+        assert decode_file(path, format="sdk3").frames == 0
+
+
+def test_each_frame_comes_with_its_arrival_time_in_a_recording_and_none_in_a_dump(tmp_path):
+    parts = format_stream("tracking3d", 3)
+    rec = write_recording(tmp_path / "r.cap", [(0.055 * k, part) for k, part in enumerate(parts)])
+    raw = tmp_path / "dump.bin"
+    raw.write_bytes(b"".join(parts))
+    seen: list[tuple[int, float | None]] = []
+    decode_file(rec, on_frame=lambda f: seen.append((f.frame_number, f.arrival_time)))
+    assert seen == [(1, 0.0), (2, 0.055), (3, 0.11)]
+    seen.clear()
+    decode_file(raw, on_frame=lambda f: seen.append((f.frame_number, f.arrival_time)))
+    assert seen == [(1, None), (2, None), (3, None)]
 
 
 def test_record_a_pty_data_port_and_decode_the_recording(tmp_path):
