@@ -10,8 +10,8 @@ F is sdk3, pplcount or tracking3d; without --format it is read from the first fr
 with no frame of any is bad input. `decode --json` prints one object: {"frames", "points", "rejected",
 "bytes_skipped", "bytes", "rejected_by_reason", "tlv_types", "frame_number_gaps", "kind", "format", "sniffed", ...},
 counting only accepted frames and their points. `stats` gives the reference's figures (`hil.radar.capture_stats`).
-Exit codes: 0 fine; 1 a recording ended by a disconnect, or a capture with no frame in it; 2 bad usage or
-unreadable input.
+Exit codes: 0 fine; 1 a recording ended by a disconnect, or no frame in a capture of a forced --format; 2 bad usage,
+or a file unreadable, broken or of no known format (one line naming it and why).
 """
 
 from __future__ import annotations

@@ -247,7 +247,8 @@ class DecodeSummary:
 
 
 #: The data-port formats: the SDK 3.x out-of-box demo, the 3D People Counting lab (4.x header with checksum), the
-#: 3D People Tracking demo (SDK 3.5 header, tracking TLVs). Their decoders refuse each other's frames.
+#: 3D People Tracking demo (SDK 3.5 header, tracking TLVs). Their decoders refuse each other's frames, but for a
+#: frame with no TLV, which fits both 40-byte formats.
 FORMATS = ("sdk3", "pplcount", "tracking3d")
 _DECODERS: dict[str, Callable[..., StreamDecoder]] = {
     "sdk3": FrameDecoder, "pplcount": PeopleCountingDecoder, "tracking3d": Tracking3dDecoder}

@@ -7,7 +7,8 @@ length counts its payload only. The TLVs are the tracker's:
     1020 compressed point cloud  5 x f32 units (elevation, azimuth, Doppler, range, SNR), then per point i8 elevation,
                                  i8 azimuth, i16 Doppler, u16 range, u16 SNR (`pplcount.POINT_DTYPE`); each value
                                  times its unit, angles in rad, SNR a linear ratio
-    1010 target list             112 bytes per track (`pplcount.TARGET_DTYPE`: tid, pos, vel, acc, ec[16], g, confidence)
+    1010 target list             112 bytes per track (`pplcount.TARGET_DTYPE`: tid u32, pos, vel, acc 3 x f32 each,
+                                 ec[16] f32 error covariance, g f32, confidence f32)
     1011 target index            one u8 per point (253-255: no track)
     1012 target height           12 bytes per track: tid u32, maxZ f32, minZ f32
     1021 presence                u32
