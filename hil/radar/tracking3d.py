@@ -9,7 +9,7 @@ length counts its payload only. The TLVs are the tracker's:
                                  times its unit, angles in rad, SNR a linear ratio
     1010 target list             112 bytes per track (`pplcount.TARGET_DTYPE`: tid u32, pos, vel, acc 3 x f32 each,
                                  ec[16] f32 error covariance, g f32, confidence f32)
-    1011 target index            one u8 per point (253-255: no track)
+    1011 target index            one u8 per point (253-255: no track, ⚠ as in the People Counting lab)
     1012 target height           12 bytes per track: tid u32, maxZ f32, minZ f32
     1021 presence                u32
 

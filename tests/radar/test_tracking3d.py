@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hil.radar.frames import MAGIC, FrameDecoder
+from hil.radar.frames import MAGIC, Frame, FrameDecoder, encode_frame
 from hil.radar.pplcount import POINT_DTYPE, TARGET_DTYPE, PeopleCountingDecoder
 from hil.radar.tracking3d import HEIGHT_DTYPE, Tracking3dDecoder, Tracking3dFrame, encode_tracking3d
 
@@ -18,14 +18,15 @@ from .corruption import corrupt, corruption_ops, is_subsequence, untouched
 
 
 def hand_built(tlvs: list[tuple[int, bytes]], *, number: int = 42, n_obj: int | None = None, pad: bool = True,
-               total: int | None = None, version: int = 0x03050004, subframe: int = 0) -> bytes:
+               total: int | None = None, version: int = 0x03050004, platform: int = 0xA6843,
+               subframe: int = 0) -> bytes:
     """A frame as the reference describes it, built without the codec: TLV lengths count the payload only."""
     body = b"".join(struct.pack("<II", t, len(p)) + p for t, p in tlvs)
     used = 40 + len(body)
     pad_n = -used % 32 if pad else 0
     if n_obj is None:
         n_obj = next(((len(p) - 20) // 8 for t, p in tlvs if t == 1020), 0)
-    header = MAGIC + struct.pack("<8I", version, total if total is not None else used + pad_n, 0xA6843, number,
+    header = MAGIC + struct.pack("<8I", version, total if total is not None else used + pad_n, platform, number,
                                  123456, n_obj, len(tlvs), subframe)
     return header + body + b"\x5a" * pad_n
 
@@ -85,6 +86,7 @@ GOOD = hand_built([(1021, struct.pack("<I", 1))], number=99)
 
 @pytest.mark.parametrize("bad, reason", [
     (hand_built([(1021, b"\0" * 4)], version=0x04010000), "version"),
+    (hand_built([(1021, b"\0" * 4)], platform=0x1443), "platform"),
     (hand_built([(1021, b"\0" * 4)], subframe=4), "subframe"),
     (hand_built([(1021, b"\0" * 4)], total=20), "length"),
     (hand_built([(1021, b"\0" * 4)], total=50), "tlv_length"),
@@ -119,7 +121,6 @@ def test_the_other_formats_decoders_refuse_a_tracking_stream_and_this_one_refuse
     stream = hand_built([(1020, UNITS + POINTS), (1010, TARGET)]) * 3
     for other in (FrameDecoder(), PeopleCountingDecoder()):
         assert other.feed(stream, 0.0) + other.finish() == [] and other.counters.rejected_total >= 3
-    from hil.radar.frames import Frame, encode_frame
     sdk3 = encode_frame(Frame(1, points=np.zeros((2, 4), np.float32))) * 3
     frames, decoder = decode(sdk3)
     assert frames == [] and decoder.counters.rejected == {"tlv_type": 3}
