@@ -2,7 +2,10 @@
 
 `RingDriver` advances time in small steps and feeds the supervisor what a running path would: a robot state every
 step, each slot's frame at its own phase of the frame period (points where the slot sees the person), ticks at the
-supervisor's deadlines. Frames are `Frame` values and robot states `RobotState` values: data, not mocks.
+supervisor's deadlines. Its robot honours the protective stop and the 5 s unlock rule, and its Safeguard Stop input
+follows the CAN demand; an unlock and a demand may reach the robot some time after they are sent (`unlock_lag_s`,
+`outputs_lag_s`: the RTDE round trip, the SRDO pair and the module's output response). Frames are `Frame` values and
+robot states `RobotState` values: data, not mocks.
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ class RingDriver:
     qd: tuple[float, ...] = (0.0,) * 6
     rejected: dict[int, int] = field(default_factory=dict)
     module_latched: bool = False                            # the CAN safety module's outputs low until a reset
+    unlock_lag_s: float = 0.0                               # the robot takes an unlock this much after it is sent
+    outputs_lag_s: float = 0.0                              # the module's outputs follow a demand this much later
 
     def __post_init__(self) -> None:
         self.decisions.append(self.supervisor.start(self.t))
@@ -79,28 +84,39 @@ class RingDriver:
         self.next_frame = {s: self.t + self.phase[s] for s in slots}
         self.protective_since: float | None = None
         self.unlocked = False
+        self.unlock_at: float | None = None                 # an unlock the robot takes then (it was sent in time)
         self.demanded: str | None = None                    # the safe state last demanded on CAN
+        self.outputs: list[tuple[float, str]] = []          # (from when, the state the module's outputs show)
 
     # what the emulated robot does with our commands
     def _robot_mode(self) -> int:
+        if self.unlock_at is not None and self.t >= self.unlock_at:
+            self.protective_since = self.unlock_at = None
         if self.protective_since is not None and self.t >= self.protective_since + self.robot_stop_delay_s:
             return SafetyMode.PROTECTIVE_STOP
-        if self.module_latched or self.demanded == "STOP":
+        if self.module_latched or self._outputs_show() == "STOP":
             return SafetyMode.SAFEGUARD_STOP
         return SafetyMode.NORMAL
+
+    def _outputs_show(self) -> str | None:
+        """The demanded state the module's outputs (the robot's Safeguard Stop input) show now."""
+        while len(self.outputs) > 1 and self.outputs[1][0] <= self.t:
+            del self.outputs[0]
+        return self.outputs[0][1] if self.outputs and self.outputs[0][0] <= self.t else None
 
     def _apply(self, decision: Decision) -> None:
         self.decisions.append(decision)
         for c in decision.commands:
             if c.kind is CommandKind.PROTECTIVE_STOP:
-                self.protective_since = self.t
+                self.protective_since, self.unlock_at = self.t, None    # an unlock sent before lands before it
             elif c.kind is CommandKind.SAFETY_DEMAND:
                 self.demanded = str(c.value)
+                self.outputs.append((self.t + self.outputs_lag_s, self.demanded))
             elif c.kind is CommandKind.SAFETY_RESET:
                 self.module_latched = False
             elif c.kind is CommandKind.UNLOCK_PROTECTIVE_STOP and self.protective_since is not None:
                 if self.t >= self.protective_since + self.robot_stop_delay_s + 5.0:
-                    self.protective_since = None
+                    self.unlock_at = self.t + self.unlock_lag_s
 
     def run(self, seconds: float) -> list[Decision]:
         start = len(self.decisions)

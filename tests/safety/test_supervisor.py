@@ -7,7 +7,7 @@ import pytest
 
 from hil.coverage import azimuth_coverage
 from hil.robot.modes import SafetyMode
-from hil.safety.commands import CommandKind, Mode
+from hil.safety.commands import CommandKind, Decision, Mode
 from hil.safety.config import load_safety_config, safety_config_from_text
 from hil.safety.supervisor import Supervisor
 from hil.safety.transitions import Timers
@@ -618,6 +618,56 @@ def test_a_module_that_trips_on_its_own_is_a_stop_resumed_with_a_reset():
     assert commanded(decisions, CommandKind.SAFETY_RESET)
     assert not driver.module_latched and driver.supervisor.mode is Mode.NORMAL
     assert modes(decisions) == ["STOP", "NORMAL"]         # adopted once, not again while the reset takes
+
+
+def resumed_on_both_channels() -> tuple[RingDriver, Decision]:
+    """A protective stop on both channels (a person appearing close), the person gone, run up to the resume: the
+    driver, stopped at the decision that resumes (its reset, slider and unlock handed over, RUN demanded), and that
+    decision. The robot has not reported since."""
+    driver = stopped_driver(config=channel_config("both"))
+    sup = driver.supervisor
+    driver.person = lambda t: None
+    end = driver.t + M.unlock_delay_s + M.clear_hold_s + 1.0
+    step: list[Decision] = []
+    while sup.mode is Mode.STOP and driver.t < end:
+        step = driver.run(driver.step_s)
+    resume = next(d for d in step if d.mode is not Mode.STOP)
+    kinds = [c.kind for c in resume.commands]
+    assert CommandKind.SAFETY_RESET in kinds and CommandKind.UNLOCK_PROTECTIVE_STOP in kinds, kinds
+    assert driver.supervisor.demanded == "RUN"
+    return driver, resume
+
+
+@pytest.mark.xfail(strict=True, reason="issue 29: a PROTECTIVE_STOP state ends the reset's grace")
+def test_on_both_channels_the_unlock_landing_before_the_run_demand_is_no_new_stop():
+    """Issue 29. The resume hands the module's reset and RUN to the CAN channel and the unlock to RTDE at once. The
+    robot reports the protective stop once more (the unlock not taken yet), then takes the unlock while the RUN
+    pair and the module's output response still hold its Safeguard Stop input low: a few ms of SAFEGUARD_STOP that
+    the reset's grace covers. That protective stop hid the input: it is no sign the reset took."""
+    driver, resume = resumed_on_both_channels()
+    sup, t0 = driver.supervisor, resume.t
+    for dt, mode in ((0.004, SafetyMode.PROTECTIVE_STOP), (0.008, SafetyMode.SAFEGUARD_STOP),
+                     (0.014, SafetyMode.NORMAL)):
+        d = sup.on_robot_state(robot_state(t0 + dt, safety_mode=mode), t0 + dt)
+        assert d is None or not d.stops, (SafetyMode(mode).name, d.reason)
+        assert sup.mode is not Mode.STOP, (SafetyMode(mode).name, sup.reason)
+    driver.t = t0 + 0.014
+    decisions = driver.run(1.0)
+    assert Mode.STOP.value not in modes(decisions)
+    assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 29: a PROTECTIVE_STOP state ends the reset's grace")
+def test_on_both_channels_a_stop_is_resumed_once_when_the_unlock_outruns_the_run_demand():
+    """The same race through the driver's robot: the unlock taken 6 ms after it was sent, the module's outputs
+    following a demand 12 ms after (the SRDO pair and the output response), a robot state every 4 ms."""
+    driver = stopped_driver(config=channel_config("both"), unlock_lag_s=0.006, outputs_lag_s=0.012)
+    driver.person = lambda t: None
+    decisions = driver.run(M.unlock_delay_s + M.clear_hold_s + 2.0)
+    assert modes(decisions) == ["STOP", "NORMAL"]
+    assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
+    robot_modes = [d.inputs["robot"]["safety_mode"] for d in driver.decisions if d.inputs.get("robot")]
+    assert SafetyMode.SAFEGUARD_STOP in robot_modes                  # the robot did show the low input
 
 
 def test_the_can_channel_is_not_used_on_rtde_alone():
