@@ -44,7 +44,9 @@ Stop channels (`[stop] channel`): on RTDE a stop is a protective stop; on CAN th
 otherwise) for the safety I/O module on the robot's Safeguard Stop and Reduced Mode inputs, and asks the module
 for a reset with every resume (`SAFETY_RESET`: a module that latched a fault keeps its outputs low until then). A
 Safeguard Stop the robot reports while the supervisor demands RUN (the module tripped on its own: a lost SRDO
-stream, a corrupted one) is adopted as a stop and resumed from by the same rules.
+stream, a corrupted one) is adopted as a stop and resumed from by the same rules; within `RESET_GRACE_S` of a
+reset request it is the reset still taking, until the robot reports NORMAL or REDUCED (a protective stop not yet
+unlocked hides the input: on both channels the unlock may land before the RUN that raises it).
 """
 
 from __future__ import annotations
@@ -72,8 +74,11 @@ UNLOCK_RETRY_S = 1.0
 STATE_HISTORY = 64
 #: After a reset request, how long the robot may still report a Safeguard Stop before it counts as the module's own
 #: (one SCT of valid stream before the module takes the reset, its output response, the robot's next state); over
-#: as soon as the robot reports it has left the stop.
+#: as soon as the robot reports a mode that shows its Safeguard Stop input high (`SHOWS_SAFEGUARD_HIGH`).
 RESET_GRACE_S = 0.5
+#: The safety modes in which a low Safeguard Stop input would show as SAFEGUARD_STOP: any other stop (a protective
+#: stop not yet unlocked, a fault, an emergency stop) hides the input, so it says nothing of whether the reset took.
+SHOWS_SAFEGUARD_HIGH = (SafetyMode.NORMAL, SafetyMode.REDUCED)
 
 
 class Supervisor:
@@ -186,8 +191,8 @@ class Supervisor:
         if t.unlock_sent_at is not None and state.safety_mode != SafetyMode.PROTECTIVE_STOP:
             t.unlock_sent_at = None
         if (t.reset_sent_at is not None and state.received_at > t.reset_sent_at
-                and state.safety_mode != SafetyMode.SAFEGUARD_STOP):
-            t.reset_sent_at = None               # the robot has left its Safeguard Stop: the reset took
+                and state.safety_mode in SHOWS_SAFEGUARD_HIGH):
+            t.reset_sent_at = None               # the robot runs with its Safeguard Stop input high: the reset took
         if (state.safety_mode == SafetyMode.SAFEGUARD_STOP and self.config.stop.can and self.mode is not Mode.STOP
                 and (t.reset_sent_at is None or state.received_at - t.reset_sent_at > RESET_GRACE_S)):
             self._safeguard = (f"safeguard stop at the robot while {self.demanded} was demanded: the safety I/O "

@@ -23,7 +23,7 @@ class Timers:
     stopped_at: float | None = None      # the last stop began (None before the first: in STOP, the start-up hold)
     stop_seen_at: float | None = None    # the robot first reported the protective stop in force
     unlock_sent_at: float | None = None  # the last unlock, until the robot reports it has left the protective stop
-    reset_sent_at: float | None = None   # the last SAFETY_RESET, until the robot reports it has left Safeguard Stop
+    reset_sent_at: float | None = None   # the last SAFETY_RESET, until the robot reports NORMAL or REDUCED
     clear_since: float | None = None     # in STOP: the zone has been clear since (the resume's hold)
     raise_since: float | None = None     # moving: a higher fraction has been allowed since (the raise hold)
     raise_held: bool = False             # the raise hold was served since the last lowering: raises follow at once

@@ -9,7 +9,7 @@ from hil.coverage import azimuth_coverage
 from hil.robot.modes import SafetyMode
 from hil.safety.commands import CommandKind, Decision, Mode
 from hil.safety.config import load_safety_config, safety_config_from_text
-from hil.safety.supervisor import Supervisor
+from hil.safety.supervisor import RESET_GRACE_S, Supervisor
 from hil.safety.transitions import Timers
 from tests.safety.ring import (
     FIGURES,
@@ -638,7 +638,6 @@ def resumed_on_both_channels() -> tuple[RingDriver, Decision]:
     return driver, resume
 
 
-@pytest.mark.xfail(strict=True, reason="issue 29: a PROTECTIVE_STOP state ends the reset's grace")
 def test_on_both_channels_the_unlock_landing_before_the_run_demand_is_no_new_stop():
     """Issue 29. The resume hands the module's reset and RUN to the CAN channel and the unlock to RTDE at once. The
     robot reports the protective stop once more (the unlock not taken yet), then takes the unlock while the RUN
@@ -657,7 +656,6 @@ def test_on_both_channels_the_unlock_landing_before_the_run_demand_is_no_new_sto
     assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 29: a PROTECTIVE_STOP state ends the reset's grace")
 def test_on_both_channels_a_stop_is_resumed_once_when_the_unlock_outruns_the_run_demand():
     """The same race through the driver's robot: the unlock taken 6 ms after it was sent, the module's outputs
     following a demand 12 ms after (the SRDO pair and the output response), a robot state every 4 ms."""
@@ -668,6 +666,35 @@ def test_on_both_channels_a_stop_is_resumed_once_when_the_unlock_outruns_the_run
     assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
     robot_modes = [d.inputs["robot"]["safety_mode"] for d in driver.decisions if d.inputs.get("robot")]
     assert SafetyMode.SAFEGUARD_STOP in robot_modes                  # the robot did show the low input
+
+
+def test_a_safeguard_stop_that_outlasts_the_reset_s_grace_after_the_unlock_is_a_stop():
+    """The module latched a fault during the stop and does not take the reset: the Safeguard Stop the unlock
+    exposes stays, and once the grace is over it is a stop."""
+    driver, resume = resumed_on_both_channels()
+    sup, t0 = driver.supervisor, resume.t
+    assert sup.on_robot_state(robot_state(t0 + 0.004, safety_mode=SafetyMode.PROTECTIVE_STOP), t0 + 0.004) is None
+    stops = []
+    for k in range(2, int(RESET_GRACE_S / 0.004) + 5):
+        t = t0 + 0.004 * k
+        d = sup.on_robot_state(robot_state(t, safety_mode=SafetyMode.SAFEGUARD_STOP), t)
+        if d is not None and d.stops:
+            stops.append(d)
+    assert len(stops) == 1 and "safeguard stop at the robot" in stops[0].reason
+    assert RESET_GRACE_S < stops[0].t - t0 < RESET_GRACE_S + 0.008          # the first state past the grace
+    assert sup.mode is Mode.STOP and sup.protective
+
+
+def test_a_safeguard_stop_after_the_robot_has_left_it_is_a_stop_at_once():
+    """Once the robot has reported NORMAL after the reset, the reset has taken: a Safeguard Stop after that is the
+    module's own (it tripped again), within the grace or not."""
+    driver, resume = resumed_on_both_channels()
+    sup, t0 = driver.supervisor, resume.t
+    for dt, mode in ((0.004, SafetyMode.PROTECTIVE_STOP), (0.008, SafetyMode.SAFEGUARD_STOP),
+                     (0.014, SafetyMode.NORMAL)):
+        sup.on_robot_state(robot_state(t0 + dt, safety_mode=mode), t0 + dt)
+    d = sup.on_robot_state(robot_state(t0 + 0.020, safety_mode=SafetyMode.SAFEGUARD_STOP), t0 + 0.020)
+    assert d is not None and d.stops and "safeguard stop at the robot" in d.reason
 
 
 def test_the_can_channel_is_not_used_on_rtde_alone():
