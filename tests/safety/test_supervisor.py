@@ -639,7 +639,7 @@ def resumed_on_both_channels() -> tuple[RingDriver, Decision]:
 
 
 def test_on_both_channels_the_unlock_landing_before_the_run_demand_is_no_new_stop():
-    """Issue 29. The resume hands the module's reset and RUN to the CAN channel and the unlock to RTDE at once. The
+    """The resume hands the module's reset and RUN to the CAN channel and the unlock to RTDE at once. The
     robot reports the protective stop once more (the unlock not taken yet), then takes the unlock while the RUN
     pair and the module's output response still hold its Safeguard Stop input low: a few ms of SAFEGUARD_STOP that
     the reset's grace covers. That protective stop hid the input: it is no sign the reset took."""

@@ -57,7 +57,7 @@ def played(world, judge, name: str, **options) -> Outcome:
             # Stopping at once is safe, and the estimate may call for it: from full speed every slower fraction
             # owes about the same S_p (the slider's ramp, not the new fraction, sets the speed at the next
             # decision), so a separation that falls below it leaves only the stop. A productivity matter
-            # (issue 10), printed; a path that skips the slowdown for anything else fails.
+            # printed; a path that skips the slowdown for anything else fails.
             print(f"{name}: no REDUCED: the path stopped at once for a person ({at_once})")
             continue
         assert mode in seen, f"{name}: no {mode} in {' -> '.join(seen)}; " + "; ".join(v.problems())
