@@ -56,7 +56,7 @@ def played(world, judge, name: str, **options) -> Outcome:
         if mode == "REDUCED" and mode not in seen and (at_once := _stopped_at_once_for_a_person(v.modes)):
             # Stopping at once is safe, and the estimate may call for it: from full speed every slower fraction
             # owes about the same S_p (the slider's ramp, not the new fraction, sets the speed at the next
-            # decision), so a separation that falls below it leaves only the stop. A productivity matter
+            # decision), so a separation that falls below it leaves only the stop. A productivity matter,
             # printed; a path that skips the slowdown for anything else fails.
             print(f"{name}: no REDUCED: the path stopped at once for a person ({at_once})")
             continue
