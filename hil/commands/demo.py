@@ -1,5 +1,5 @@
 """`hil demo [--scenario NAME] [--stop-channel rtde|can|both] [--json] [--out DIR] [--list] [--rig PATH]
-[--safety FILE]`: the main job.
+[--safety FILE] [--mcap FILE]`: the main job.
 
 Brings up the whole emulated rig as a user would (the UR emulator and the robot link, the six radars booted one at a
 time through the sequencer and the hub, each cfg validated and sent), starts the safety path and the arm's work,
@@ -9,7 +9,8 @@ stop_issued, fail_safe, min_separation_m, stop_latency_ms {p50, p99, max}, stop_
 {rtde: {...}, can: {...}}, modes [{t, mode, reason}], productivity {path, two_field_baseline}, baseline_violations,
 report, realtime).
 Everything it writes goes under `--out` (default `./out/demo/`): the picture `<scenario>.png`, the decision log, the
-UR emulator's and the radars' logs. Exit 0 when the verdict passes, 1 when it fails, 2 for bad usage.
+UR emulator's and the radars' logs; `--mcap FILE` writes the run for ROS 2 tools as well (`hil.scenarios.mcap`).
+Exit 0 when the verdict passes, 1 when it fails, 2 for bad usage.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def register(tree) -> None:
                    "(default %(default)s)")
     p.add_argument("--rig", metavar="PATH", help="an emulated rig description (default: rigs/emulated.toml)")
     p.add_argument("--safety", metavar="FILE", help="a safety config over the shipped defaults")
+    p.add_argument("--mcap", metavar="FILE", help="also write the run as an MCAP of ROS 2 messages (ros2 bag play, "
+                   "RViz, Foxglove), from its logs once it has been judged")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("the demo plays scenarios on the emulated rig (ground truth, fault injection); "
                          f"{description.path} describes a bench", path=str(description.path))
     config = load_safety_config(args.safety)
+    mcap = Path(args.mcap) if args.mcap else None
+    if mcap is not None and not mcap.parent.is_dir():
+        raise InputError("--mcap: no such directory", path=str(mcap.parent))
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
     world = World(description, out, config=config, stop_channel=args.stop_channel, progress=progress.line)
@@ -73,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         progress.done()
         world.close()
+    if mcap is not None:
+        from hil.scenarios.mcap import write_run
+        progress.line(write_run(outcome.recording, world.board, world.arm, world.config, mcap).line())
     if args.json:
         print(json.dumps(as_json(outcome), indent=2))
     else:

@@ -5,6 +5,7 @@
     hil capture decode [--json] [--format F] FILE                FILE: a recording or a raw dump (cat /dev/ttyUSB1)
     hil capture stats [--json] [--format F] [--height M] [--tilt DEG] [--period-ms MS] FILE
     hil capture export --jsonl [--format F] FILE                 one JSON line per frame: t, frame, points
+    hil capture export --mcap OUT [--slot K] [--format F] FILE   ROS 2 point clouds in an MCAP (rosbag2's format)
 
 F is sdk3, pplcount or tracking3d; without --format it is read from the first frames (`sniff_format`), and a file
 with no frame of any is bad input. `decode --json` prints one object: {"frames", "points", "rejected",
@@ -57,8 +58,15 @@ def register(tree) -> None:
     p.add_argument("file", metavar="FILE", help="a recording (hil capture record) or a raw dump")
 
     p = tree.add("capture export", None, run_export)
-    p.add_argument("--jsonl", action="store_true", required=True,
-                   help="one JSON object per frame: t (s, recordings only), frame, points [x, y, z, v, snr_db]")
+    to = p.add_mutually_exclusive_group(required=True)
+    to.add_argument("--jsonl", action="store_true",
+                    help="one JSON object per frame: t (s, recordings only), frame, points [x, y, z, v, snr_db]")
+    to.add_argument("--mcap", metavar="OUT", help="an MCAP of ROS 2 sensor_msgs/PointCloud2, one per frame "
+                                                  "(hil.recordings.capture)")
+    p.add_argument("--slot", type=int, metavar="K", help="with --mcap: the board slot the capture came from (frame "
+                   "radar_K, placed on the ring by /tf; default: frame radar)")
+    p.add_argument("--period-ms", type=float, metavar="MS", help="with --mcap: the period a raw dump's frames are "
+                   "stamped at (a dump has no arrival times; default 100)")
     p.add_argument("--format", choices=FORMATS, help=_FORMAT_HELP)
     p.add_argument("file", metavar="FILE", help="a recording (hil capture record) or a raw dump")
 
@@ -134,6 +142,8 @@ def run_stats(args: argparse.Namespace) -> int:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    if args.mcap is not None:
+        return _export_mcap(args)
     from hil.radar.cloud import frame_record
 
     def write(frame: Any) -> None:
@@ -141,6 +151,21 @@ def run_export(args: argparse.Namespace) -> int:
 
     summary = decode_file(args.file, format=args.format, on_frame=write)
     return 0 if summary.frames else 1
+
+
+def _export_mcap(args: argparse.Namespace) -> int:
+    from hil.board import load_board
+    from hil.recordings.capture import RAW_PERIOD_S, export_capture
+    if args.period_ms is not None and not args.period_ms > 0:
+        raise InputError(f"--period-ms {args.period_ms}: give a positive frame period")
+    board = load_board() if args.slot is not None else None
+    if board is not None and args.slot not in {s.index for s in board.slots}:
+        raise InputError(f"--slot {args.slot}: the board has slots {', '.join(str(s.index) for s in board.slots)}",
+                         path=str(board.path))
+    written = export_capture(args.file, args.mcap, format=args.format, slot=args.slot, board=board,
+                             raw_period_s=RAW_PERIOD_S if args.period_ms is None else args.period_ms / 1000.0)
+    print(written.line())
+    return 0 if written.frames else 1
 
 
 def _stats_lines(f: dict[str, Any]) -> list[str]:
