@@ -100,7 +100,7 @@ def _marker_times(t: np.ndarray) -> np.ndarray:
     """Indices into the state times `t` (s, sorted) of the first state in each `MARKER_PERIOD_S` bin."""
     if not len(t):
         return np.empty(0, dtype=int)
-    bins = np.floor((t - t[0]) / MARKER_PERIOD_S).astype(int)
+    bins = np.floor((t - t[0]) / MARKER_PERIOD_S + 1e-6).astype(int)     # a state on a bin's edge opens it
     return np.flatnonzero(np.r_[True, np.diff(bins) > 0])
 
 
