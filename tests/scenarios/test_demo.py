@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fixtures.waits import machine_load
@@ -61,8 +62,8 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
         pytest.skip("the demo runs the emulated rig")
     out = tmp_path / "demo"
     done = subprocess.run([sys.executable, "-m", "hil.cli", "demo", "--scenario", "radar_loss", "--json",
-                           "--out", str(out)], capture_output=True, text=True, timeout=180, cwd=tmp_path,
-                          env={**os.environ, "PYTHONPATH": str(REPO)})
+                           "--out", str(out), "--mcap", str(tmp_path / "radar_loss.mcap")], capture_output=True,
+                          text=True, timeout=180, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:
         doc = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -88,3 +89,58 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):
         assert (out / log).stat().st_size > 0
     assert "CAN safety channel up" in done.stderr
+    assert f"ROS 2 recording {tmp_path / 'radar_loss.mcap'}: " in done.stderr
+    _check_the_runs_recording(tmp_path / "radar_loss.mcap", out / "decisions.jsonl")
+
+
+TOPIC_TYPES = {"/tf": "tf2_msgs/msg/TFMessage", "/joint_states": "sensor_msgs/msg/JointState",
+               "/arm/capsules": "visualization_msgs/msg/MarkerArray",
+               "/person/truth": "visualization_msgs/msg/MarkerArray",
+               "/safety/s_p": "visualization_msgs/msg/MarkerArray", "/safety/mode": "std_msgs/msg/String",
+               "/safety/decisions": "diagnostic_msgs/msg/DiagnosticStatus",
+               **{f"/radar_{k}/points": "sensor_msgs/msg/PointCloud2" for k in range(6)}}
+
+
+def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
+    """The demo's MCAP as the mcap library reads it: every topic with its type; as many clouds and decisions as the
+    decision log holds in the scenario's window, each cloud the logged frame's points; and the clouds, placed in
+    the base frame by the recording's own TF tree, on the scene's true person."""
+    from mcap.reader import make_reader
+
+    from hil.radar.cloud import cloud
+    from hil.radar.frames import Frame
+    from hil.recordings.messages import cloud_points
+    from hil.safety.decisions import logged_array, read_log
+    from hil.scenes.catalog import make_scene
+    from tests.recordings.readback import chain, read_back
+
+    with open(path, "rb") as f:
+        meta = next(m.metadata for m in make_reader(f).iter_metadata() if m.name == "hil")
+    t0 = float(meta["t0_monotonic_s"])
+    back = read_back(path)
+    assert {topic: reads[0].type for topic, reads in back.items()} == TOPIC_TYPES
+    last = back["/safety/decisions"][-1].log_time_s
+    records = [r for r in read_log(decision_log).records if 0.0 <= r.t - t0 <= last + 1e-6]
+    assert len(records) == len(back["/safety/decisions"]) and len(back["/tf"]) == len(back["/joint_states"]) > 400
+    for k in range(6):
+        frames = [r for r in records if r.event == "frame" and r.inputs["slot"] == k]
+        clouds = back[f"/radar_{k}/points"]
+        assert len(frames) == len(clouds) > 0
+        for r, c in zip(frames, clouds, strict=True):
+            frame = Frame(0, points=logged_array(r.inputs["points"], np.float32, 4),
+                          side_info=logged_array(r.inputs["side_info"], np.int16, 2))
+            assert np.array_equal(cloud_points(c.message), cloud(frame).astype(np.float32), equal_nan=True)
+    scene = make_scene(meta["scene"], t0=0.0)
+    tf_times = np.array([r.log_time_s for r in back["/tf"]])
+    near = []
+    for k in range(6):
+        for c in back[f"/radar_{k}/points"]:
+            points = cloud_points(c.message)
+            if len(points) < 5:
+                continue
+            tf = back["/tf"][min(int(np.searchsorted(tf_times, c.log_time_s)), len(tf_times) - 1)]
+            m = chain(tf.message.transforms, f"radar_{k}", "base")
+            in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
+            gap = np.min([p.distance_to(in_base) for p in scene.people_at(c.log_time_s)], axis=0)
+            near.append(float(np.median(gap)) < 0.3)
+    assert near and np.mean(near) > 0.5, f"{sum(near)} of {len(near)} clouds on the person"
