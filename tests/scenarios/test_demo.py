@@ -140,7 +140,16 @@ def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
                 continue
             tf = back["/tf"][min(int(np.searchsorted(tf_times, c.log_time_s)), len(tf_times) - 1)]
             m = chain(tf.message.transforms, f"radar_{k}", "base")
+            people = scene.people_at(c.log_time_s)
+            if not any(_in_view(p.centre - m[:3, 3], m[:3, 1]) for p in people):
+                continue
             in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
-            gap = np.min([p.distance_to(in_base) for p in scene.people_at(c.log_time_s)], axis=0)
+            gap = np.min([p.distance_to(in_base) for p in people], axis=0)
             near.append(float(np.median(gap)) < 0.3)
-    assert near and np.mean(near) > 0.5, f"{sum(near)} of {len(near)} clouds on the person"
+    assert len(near) > 20 and np.mean(near) > 0.8, f"{sum(near)} of {len(near)} clouds on the person"
+
+
+def _in_view(offset: np.ndarray, boresight: np.ndarray) -> bool:
+    """Whether a person `offset` from a module stands well inside its view: within 50° of boresight, 5.5 m."""
+    distance = float(np.linalg.norm(offset))
+    return distance < 5.5 and float(offset @ boresight) > distance * np.cos(np.radians(50.0))
