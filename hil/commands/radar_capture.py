@@ -144,6 +144,8 @@ def run_stats(args: argparse.Namespace) -> int:
 def run_export(args: argparse.Namespace) -> int:
     if args.mcap is not None:
         return _export_mcap(args)
+    if args.slot is not None or args.period_ms is not None:
+        raise InputError("--slot and --period-ms go with --mcap (a JSON line has the sensor's frame, no stamp)")
     from hil.radar.cloud import frame_record
 
     def write(frame: Any) -> None:

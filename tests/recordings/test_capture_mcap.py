@@ -198,6 +198,14 @@ def test_bad_options_are_one_line(tmp_path, capsys, argv, message):
     assert len(err) == 1 and message in err[0] and not (tmp_path / "o.mcap").exists()
 
 
+def test_the_mcap_options_are_refused_without_mcap(tmp_path, capsys):
+    rng = np.random.default_rng(7)
+    recording(tmp_path / "s.cap", [sdk3_frame(0, 2, rng)])
+    assert hil(["capture", "export", "--jsonl", "--slot", "1", str(tmp_path / "s.cap")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "--slot and --period-ms go with --mcap" in captured.err
+
+
 def test_an_unwritable_output_is_one_line(tmp_path, capsys):
     rng = np.random.default_rng(5)
     recording(tmp_path / "s.cap", [sdk3_frame(0, 2, rng)])
