@@ -118,12 +118,12 @@ def main() -> int:
             in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
             gap = float(np.median(np.min([p.distance_to(in_base) for p in people], axis=0)))
             offsets = [p.centre - m[:3, 3] for p in people]
-            seen = any(np.linalg.norm(o) < 5.5 and o @ m[:3, 1] > np.linalg.norm(o) * np.cos(np.radians(50))
+            seen = any(np.linalg.norm(o) < 6.0 and o @ m[:3, 1] > np.linalg.norm(o) * np.cos(np.radians(65))
                        for o in offsets)
             gaps.append((gap, seen))
     print(f"read back: {equal} of {total} clouds equal the decision log's frames")
     for label, g in (("all clouds of >= 5 points", np.array([x for x, _ in gaps])),
-                     ("those of a module the person stands in front of (50°, 5.5 m)",
+                     ("those of a module the person stands in front of (65°, 6 m)",
                       np.array([x for x, seen in gaps if seen]))):
         if len(g):
             print(f"  {label}, placed in base by the file's /tf: median gap to the person's body p50 "

@@ -132,7 +132,7 @@ def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
             assert np.array_equal(cloud_points(c.message), cloud(frame).astype(np.float32), equal_nan=True)
     scene = make_scene(meta["scene"], t0=0.0)
     tf_times = np.array([r.log_time_s for r in back["/tf"]])
-    near = []
+    gaps: list[float] = []
     for k in range(6):
         for c in back[f"/radar_{k}/points"]:
             points = cloud_points(c.message)
@@ -145,11 +145,12 @@ def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
                 continue
             in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
             gap = np.min([p.distance_to(in_base) for p in people], axis=0)
-            near.append(float(np.median(gap)) < 0.3)
-    assert len(near) > 20 and np.mean(near) > 0.8, f"{sum(near)} of {len(near)} clouds on the person"
+            gaps.append(float(np.median(gap)))
+    # a typical cloud lies on the body (a few cm: the radar's cells); a wrong transform puts it a metre off
+    assert len(gaps) > 20 and float(np.median(gaps)) < 0.15, f"median gap {np.median(gaps):.2f} m, {len(gaps)} clouds"
 
 
 def _in_view(offset: np.ndarray, boresight: np.ndarray) -> bool:
-    """Whether a person `offset` from a module stands well inside its view: within 50° of boresight, 5.5 m."""
+    """Whether a person `offset` from a module stands in its view: within 65° of boresight and the path's 6 m."""
     distance = float(np.linalg.norm(offset))
-    return distance < 5.5 and float(offset @ boresight) > distance * np.cos(np.radians(50.0))
+    return distance < 6.0 and float(offset @ boresight) > distance * np.cos(np.radians(65.0))
