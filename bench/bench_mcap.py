@@ -108,10 +108,11 @@ def main() -> int:
     tf_times = np.array([t for t, _ in by_topic["/tf"]])
     gaps = []
     for slot in range(6):
-        for t, msg in by_topic.get(f"/radar_{slot}/points", []):
+        for _, msg in by_topic.get(f"/radar_{slot}/points", []):
             points = cloud_points(msg)
             if len(points) < 5 or not scene.people:
                 continue
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9      # the instant of the scene it shows
             tf = by_topic["/tf"][min(int(np.searchsorted(tf_times, t)), len(tf_times) - 1)][1]
             m = chain(tf.transforms, f"radar_{slot}", "base")
             people = scene.people_at(t)

@@ -2,12 +2,15 @@
 
 Written after the run from what the run logged (the logs are the record, and the real-time path never waits on
 this): the UR emulator's arm states, the decision log (each frame's points exactly as the decoder produced them,
-each decision's mode, reason, commands and judged persons) and the scene's ground truth, which is a function of
-scene time. Every stamp (header and log time) is scene time: seconds since the scenario's `t0`.
+each decision's mode, reason, commands and judged persons), the radar emulator's frame log (when each frame's chirps
+began) and the scene's ground truth, which is a function of scene time. Every stamp (header and log time) is scene
+time: seconds since the scenario's `t0`. A cloud's header stamp is the instant its chirps began, the instant of the
+scene it shows, so the arm's transforms and the person's truth at that stamp are what the radar saw (a frame missing
+from the frame log is stamped at its arrival less its time on the wire); its log time is its arrival at the host.
 
 | topic | type | from |
 | --- | --- | --- |
-| `/radar_<k>/points` | sensor_msgs/msg/PointCloud2 | each frame the path took from slot k: x, y, z, doppler, snr in frame `radar_<k>`, stamped at its arrival |
+| `/radar_<k>/points` | sensor_msgs/msg/PointCloud2 | each frame the path took from slot k: x, y, z, doppler, snr in frame `radar_<k>` |
 | `/tf` | tf2_msgs/msg/TFMessage | each arm state: `base` -> `shoulder` -> `upper_arm` -> `forearm` -> `wrist_1` -> `wrist_2` -> `flange` (UR's DH frames), `flange` -> `ring`, `ring` -> `radar_<k>` (the board description) |
 | `/joint_states` | sensor_msgs/msg/JointState | each arm state: q and qd under the UR driver's joint names |
 | `/arm/capsules` | visualization_msgs/msg/MarkerArray | the path's capsule model of the arm in `base`, every `MARKER_PERIOD_S` |
@@ -24,6 +27,7 @@ one fixed frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,6 +55,9 @@ JOINT_NAMES = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wris
                "wrist_3_joint")
 #: How often the capsule markers (arm, persons, S_p) are written: 25 Hz, against the arm log's 125 Hz.
 MARKER_PERIOD_S = 0.04
+#: How far a frame's last byte in the radar emulator's log may be from its arrival at the host to be the same frame
+#: (frame numbers restart when a module does).
+MATCH_S = 1.0
 LEVELS = {"NORMAL": msg.OK, "REDUCED": msg.WARN, "STOP": msg.ERROR}
 ARM_COLOR = (0.55, 0.62, 0.72, 0.6)
 PERSON_COLOR = (0.2, 0.75, 0.3, 0.75)
@@ -92,7 +99,8 @@ def write_run(rec: Recording, board: Board, arm: ArmModel, config: SafetyConfig,
     with RosRecording(out, metadata=meta) as bag:
         arm_states = _write_arm(bag, states, rec.t0, board, capsules)
         _write_people(bag, rec, arm_states.tau)
-        _write_decisions(bag, records, rec.t0, arm_states)
+        chirps = chirps_from(logs.frame_records(rec.frame_log, rec.t0 - 2.0, rec.t_end + 2.0))
+        _write_decisions(bag, records, rec.t0, arm_states, chirps)
     return RunExport(str(out), rec.scenario.name, rec.t_end - rec.t0, dict(bag.topics), dict(bag.counts))
 
 
@@ -165,7 +173,25 @@ def _write_people(bag: RosRecording, rec: Recording, tau: np.ndarray) -> None:
         bag.write("/person/truth", msg.MARKERS, msg.marker_array(markers), float(t))
 
 
-def _write_decisions(bag: RosRecording, records: list[dict[str, Any]], t0: float, arm: _Arm) -> None:
+def chirps_from(frame_records: list[dict[str, Any]]) -> Callable[[int, int, float], float | None]:
+    """When a frame's chirps began (the instant of the scene it shows), by slot, frame number and host arrival,
+    from the radar emulator's frame log: the record of that slot and number whose last byte is nearest the
+    arrival, within `MATCH_S`; None when there is none."""
+    by_frame: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for f in frame_records:
+        by_frame.setdefault((int(f["slot"]), int(f["frame_number"])), []).append(
+            (float(f["last_byte_s"]), float(f["frame_start_s"])))
+
+    def find(slot: int, number: int, arrival: float) -> float | None:
+        sent = by_frame.get((slot, number), [])
+        best = min(sent, key=lambda e: abs(e[0] - arrival), default=None)
+        return best[1] if best is not None and abs(best[0] - arrival) <= MATCH_S else None
+
+    return find
+
+
+def _write_decisions(bag: RosRecording, records: list[dict[str, Any]], t0: float, arm: _Arm,
+                     chirps: Callable[[int, int, float], float | None]) -> None:
     """The clouds each frame decision took, every decision's status, the mode's changes and S_p."""
     mode = None
     next_sp, shown = 0.0, False
@@ -176,10 +202,12 @@ def _write_decisions(bag: RosRecording, records: list[dict[str, Any]], t0: float
         if r["event"] == "frame":
             frame = Frame(int(inputs["frame_number"]), points=logged_array(inputs["points"], np.float32, 4),
                           side_info=logged_array(inputs["side_info"], np.int16, 2))
-            slot = int(inputs["slot"])
-            arrival = max(0.0, float(inputs["arrival_time"]) - t0)
-            bag.write(radar_topic(slot), msg.POINT_CLOUD, msg.point_cloud(cloud(frame), arrival, f"radar_{slot}"),
-                      arrival)
+            slot, arrival = int(inputs["slot"]), float(inputs["arrival_time"])
+            sampled = chirps(slot, frame.frame_number, arrival)
+            if sampled is None:
+                sampled = arrival - float(inputs.get("wire_s") or 0.0)
+            bag.write(radar_topic(slot), msg.POINT_CLOUD,
+                      msg.point_cloud(cloud(frame), max(0.0, sampled - t0), f"radar_{slot}"), max(0.0, arrival - t0))
         if r["mode"] != mode:
             mode = r["mode"]
             bag.write("/safety/mode", msg.STRING, msg.string(mode), t)

@@ -138,9 +138,10 @@ def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
             points = cloud_points(c.message)
             if len(points) < 5:
                 continue
-            tf = back["/tf"][min(int(np.searchsorted(tf_times, c.log_time_s)), len(tf_times) - 1)]
+            stamp = c.message.header.stamp.sec + c.message.header.stamp.nanosec / 1e9     # the scene it shows
+            tf = back["/tf"][min(int(np.searchsorted(tf_times, stamp)), len(tf_times) - 1)]
             m = chain(tf.message.transforms, f"radar_{k}", "base")
-            people = scene.people_at(c.log_time_s)
+            people = scene.people_at(stamp)
             if not any(_in_view(p.centre - m[:3, 3], m[:3, 1]) for p in people):
                 continue
             in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]

@@ -77,11 +77,29 @@ def decision_log(path) -> list[dict]:
         persons = [person(2.5 - 0.1 * k, 1.8), person(4.0, 1.0)] if k >= 4 else []
         records.append(_Decision(t, "frame", mode, f"reason {k}", {
             "slot": slot, "frame_number": 100 + k, "arrival_time": T0 + t - 0.003, "points": points,
-            "side_info": side, "persons": persons}, [{"kind": "speed_slider", "value": 0.5}] if k == 6 else []))
+            "side_info": side, "wire_s": 0.01, "persons": persons},
+            [{"kind": "speed_slider", "value": 0.5}] if k == 6 else []))
         records.append(_Decision(t + 0.02, "tick", mode, "tick", {"due": T0 + t + 0.02}))
     header = {"kind": "header", "version": 1}
     write_lines(path, [json.dumps(header)] + [dumps(d.record) for d in records])
     return [d.record for d in records if d.record["t"] >= T0]
+
+
+def chirp_start(k: int) -> float:
+    """When frame 100 + k's chirps began (scene s): 40 ms before its arrival, as the frame log has it."""
+    return 0.05 + 0.08 * k - 0.003 - 0.04
+
+
+def frame_log(path) -> None:
+    """The radar emulator's frame log of those frames but frame 107's, which is there only from before a module
+    restart, 2 s earlier: not the same frame, so that one is stamped by the fallback."""
+    lines = [json.dumps({"slot": 0 if k % 2 == 0 else 3, "frame_number": 100 + k, "subframe": 0,
+                         "frame_start_s": T0 + chirp_start(k), "scheduled_s": T0 + chirp_start(k) + 0.03,
+                         "last_byte_s": T0 + chirp_start(k) + 0.038, "bytes": 200, "points": 3}) for k in range(12)
+             if k != 7]
+    lines.append(json.dumps({"slot": 3, "frame_number": 107, "subframe": 0, "frame_start_s": T0 - 1.5,
+                             "scheduled_s": T0 - 1.47, "last_byte_s": T0 - 1.46, "bytes": 200, "points": 3}))
+    write_lines(path, lines)
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +108,7 @@ def run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("run")
     qs = arm_log(folder / "ur.jsonl")
     records = decision_log(folder / "decisions.jsonl")
+    frame_log(folder / "frames.jsonl")
     scenario = SCENARIOS["approach_leave"]
     rec = Recording(scenario, make_scene(scenario.scene, t0=T0), T0, T0 + DURATION_S, folder / "decisions.jsonl",
                     folder / "ur.jsonl", folder / "frames.jsonl")
@@ -119,7 +138,7 @@ def test_every_topic_has_its_type_and_count(run):
     assert profile(written.path) == "ros2"
 
 
-def test_each_cloud_holds_the_logged_points_stamped_at_their_arrival_on_the_scene_clock(run):
+def test_each_cloud_holds_the_logged_points_stamped_when_its_chirps_began(run):
     _, back, _, records, _ = run
     for slot in (0, 3):
         frames = [r for r in records if r["event"] == "frame" and r["inputs"]["slot"] == slot]
@@ -130,7 +149,11 @@ def test_each_cloud_holds_the_logged_points_stamped_at_their_arrival_on_the_scen
                 [pts, side[:, 0] / 10.0]).astype(np.float32)
             assert np.array_equal(cloud_points(c.message), expected)
             assert c.message.header.frame_id == f"radar_{slot}"
-            assert c.log_time_s == pytest.approx(r["inputs"]["arrival_time"] - T0, abs=1e-9)
+            arrival = r["inputs"]["arrival_time"] - T0
+            k = r["inputs"]["frame_number"] - 100
+            stamp = c.message.header.stamp.sec + c.message.header.stamp.nanosec / 1e9
+            assert c.log_time_s == pytest.approx(arrival, abs=1e-9)              # the host had it then
+            assert stamp == pytest.approx(arrival - 0.01 if k == 7 else chirp_start(k), abs=1e-9)
 
 
 def test_the_tf_tree_is_the_arm_the_ring_and_each_radar_on_it(run):
