@@ -26,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "capture decode": ("hil.commands.radar_capture", "decode a recording or a raw byte dump of a data port"),
     "capture stats": ("hil.commands.radar_capture",
                       "a capture's point-cloud and timing figures, as the reference measured real recordings"),
-    "capture export": ("hil.commands.radar_capture", "a capture's frames as JSON lines, or as ROS 2 point clouds in an MCAP"),
+    "capture export": ("hil.commands.radar_capture", "a capture's frames as JSON lines or ROS 2 point clouds (MCAP)"),
     "emulate radar": ("hil.commands.radar_emulate", "run emulated radar modules on pseudo-terminals"),
     "rig boot": ("hil.commands.rig", "power the ring one module at a time and report where each enumerated"),
     "safety config": ("hil.commands.safety",
