@@ -68,8 +68,11 @@ def run(args: argparse.Namespace) -> int:
                          f"{description.path} describes a bench", path=str(description.path))
     config = load_safety_config(args.safety)
     mcap = Path(args.mcap) if args.mcap else None
-    if mcap is not None and not mcap.parent.is_dir():
-        raise InputError("--mcap: no such directory", path=str(mcap.parent))
+    if mcap is not None:                      # made as --out is, before the run rather than refused after it
+        try:
+            mcap.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise InputError(f"--mcap: cannot make the directory: {err.strerror}", path=str(mcap.parent)) from None
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
     world = World(description, out, config=config, stop_channel=args.stop_channel, progress=progress.line)

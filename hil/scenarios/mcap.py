@@ -8,16 +8,21 @@ time: seconds since the scenario's `t0`. A cloud's header stamp is the instant i
 scene it shows, so the arm's transforms and the person's truth at that stamp are what the radar saw (a frame missing
 from the frame log is stamped at its arrival less its time on the wire); its log time is its arrival at the host.
 
-| topic | type | from |
-| --- | --- | --- |
-| `/radar_<k>/points` | sensor_msgs/msg/PointCloud2 | each frame the path took from slot k: x, y, z, doppler, snr in frame `radar_<k>` |
-| `/tf` | tf2_msgs/msg/TFMessage | each arm state: `base` -> `shoulder` -> `upper_arm` -> `forearm` -> `wrist_1` -> `wrist_2` -> `flange` (UR's DH frames), `flange` -> `ring`, `ring` -> `radar_<k>` (the board description) |
-| `/joint_states` | sensor_msgs/msg/JointState | each arm state: q and qd under the UR driver's joint names |
-| `/arm/capsules` | visualization_msgs/msg/MarkerArray | the path's capsule model of the arm in `base`, every `MARKER_PERIOD_S` |
-| `/person/truth` | visualization_msgs/msg/MarkerArray | each person's body capsules (the judge's truth) in `base`, every `MARKER_PERIOD_S` |
-| `/safety/s_p` | visualization_msgs/msg/MarkerArray | the most constraining person of a frame decision: its nearest arm capsule grown by S_p, the line to the person, the figures |
-| `/safety/mode` | std_msgs/msg/String | the supervisor's mode, at the first decision and each change |
-| `/safety/decisions` | diagnostic_msgs/msg/DiagnosticStatus | every decision: level OK/WARN/ERROR for NORMAL/REDUCED/STOP, the reason, event, slider, commands, separation and S_p |
+Topics (types in ROS 2's names):
+- `/radar_<k>/points`, sensor_msgs/msg/PointCloud2: each frame the path took from slot k (x, y, z, doppler, snr)
+  in frame `radar_<k>`;
+- `/tf`, tf2_msgs/msg/TFMessage, at each arm state: `base` -> `shoulder` -> `upper_arm` -> `forearm` -> `wrist_1` ->
+  `wrist_2` -> `flange` (UR's DH frames), `flange` -> `ring`, `ring` -> `radar_<k>` (the board description);
+- `/joint_states`, sensor_msgs/msg/JointState, at each arm state: q and qd under the UR driver's joint names;
+- `/arm/capsules`, visualization_msgs/msg/MarkerArray: the path's capsule model of the arm in `base`, every
+  `MARKER_PERIOD_S`;
+- `/person/truth`, visualization_msgs/msg/MarkerArray: each person's body capsules (the judge's truth) in `base`,
+  every `MARKER_PERIOD_S`;
+- `/safety/s_p`, visualization_msgs/msg/MarkerArray: for the most constraining person of a frame decision, its
+  nearest arm capsule grown by S_p, the line to the person, the figures;
+- `/safety/mode`, std_msgs/msg/String: the supervisor's mode, at the first decision and each change;
+- `/safety/decisions`, diagnostic_msgs/msg/DiagnosticStatus: every decision, level OK/WARN/ERROR for
+  NORMAL/REDUCED/STOP, the reason, and the event, slider, commands, separation and S_p as values.
 
 The transforms ride on `/tf` with every state, the fixed ones too: a recording played by `ros2 bag play` offers
 its topics with the default (volatile) QoS, which tf2's transient-local `/tf_static` subscription does not accept.

@@ -56,13 +56,19 @@ def test_a_bad_safety_config_is_refused_naming_the_key(tmp_path, capsys):
     assert "approach_speed_mps" in capsys.readouterr().err
 
 
+def test_an_mcap_where_no_folder_can_be_made_is_refused_before_the_run(capsys):
+    assert main(["demo", "--mcap", "/proc/no-such-process/run.mcap"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["hil: /proc/no-such-process: --mcap: cannot make the directory: No such file or directory"]
+
+
 @pytest.mark.slow
 def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_path):
     if not rig.emulated:
         pytest.skip("the demo runs the emulated rig")
     out = tmp_path / "demo"
     done = subprocess.run([sys.executable, "-m", "hil.cli", "demo", "--scenario", "radar_loss", "--json",
-                           "--out", str(out), "--mcap", str(tmp_path / "radar_loss.mcap")], capture_output=True,
+                           "--out", str(out), "--mcap", str(tmp_path / "ros" / "radar_loss.mcap")], capture_output=True,
                           text=True, timeout=180, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:
         doc = json.loads(done.stdout)
@@ -89,8 +95,8 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):
         assert (out / log).stat().st_size > 0
     assert "CAN safety channel up" in done.stderr
-    assert f"ROS 2 recording {tmp_path / 'radar_loss.mcap'}: " in done.stderr
-    _check_the_runs_recording(tmp_path / "radar_loss.mcap", out / "decisions.jsonl")
+    assert f"ROS 2 recording {tmp_path / 'ros' / 'radar_loss.mcap'}: " in done.stderr     # its folder made
+    _check_the_runs_recording(tmp_path / "ros" / "radar_loss.mcap", out / "decisions.jsonl")
 
 
 TOPIC_TYPES = {"/tf": "tf2_msgs/msg/TFMessage", "/joint_states": "sensor_msgs/msg/JointState",
