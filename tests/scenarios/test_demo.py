@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fixtures.waits import machine_load
@@ -55,14 +56,20 @@ def test_a_bad_safety_config_is_refused_naming_the_key(tmp_path, capsys):
     assert "approach_speed_mps" in capsys.readouterr().err
 
 
+def test_an_mcap_where_no_folder_can_be_made_is_refused_before_the_run(capsys):
+    assert main(["demo", "--mcap", "/proc/no-such-process/run.mcap"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["hil: /proc/no-such-process: --mcap: cannot make the directory: No such file or directory"]
+
+
 @pytest.mark.slow
 def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_path):
     if not rig.emulated:
         pytest.skip("the demo runs the emulated rig")
     out = tmp_path / "demo"
     done = subprocess.run([sys.executable, "-m", "hil.cli", "demo", "--scenario", "radar_loss", "--json",
-                           "--out", str(out)], capture_output=True, text=True, timeout=180, cwd=tmp_path,
-                          env={**os.environ, "PYTHONPATH": str(REPO)})
+                           "--out", str(out), "--mcap", str(tmp_path / "ros" / "radar_loss.mcap")], capture_output=True,
+                          text=True, timeout=180, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:
         doc = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -88,3 +95,69 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):
         assert (out / log).stat().st_size > 0
     assert "CAN safety channel up" in done.stderr
+    assert f"ROS 2 recording {tmp_path / 'ros' / 'radar_loss.mcap'}: " in done.stderr     # its folder made
+    _check_the_runs_recording(tmp_path / "ros" / "radar_loss.mcap", out / "decisions.jsonl")
+
+
+TOPIC_TYPES = {"/tf": "tf2_msgs/msg/TFMessage", "/joint_states": "sensor_msgs/msg/JointState",
+               "/arm/capsules": "visualization_msgs/msg/MarkerArray",
+               "/person/truth": "visualization_msgs/msg/MarkerArray",
+               "/safety/s_p": "visualization_msgs/msg/MarkerArray", "/safety/mode": "std_msgs/msg/String",
+               "/safety/decisions": "diagnostic_msgs/msg/DiagnosticStatus",
+               **{f"/radar_{k}/points": "sensor_msgs/msg/PointCloud2" for k in range(6)}}
+
+
+def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
+    """The demo's MCAP as the mcap library reads it: every topic with its type; as many clouds and decisions as the
+    decision log holds in the scenario's window, each cloud the logged frame's points; and the clouds, placed in
+    the base frame by the recording's own TF tree, on the scene's true person."""
+    from mcap.reader import make_reader
+
+    from hil.radar.cloud import cloud
+    from hil.radar.frames import Frame
+    from hil.recordings.messages import cloud_points
+    from hil.safety.decisions import logged_array, read_log
+    from hil.scenes.catalog import make_scene
+    from tests.recordings.readback import chain, read_back
+
+    with open(path, "rb") as f:
+        meta = next(m.metadata for m in make_reader(f).iter_metadata() if m.name == "hil")
+    t0 = float(meta["t0_monotonic_s"])
+    back = read_back(path)
+    assert {topic: reads[0].type for topic, reads in back.items()} == TOPIC_TYPES
+    last = back["/safety/decisions"][-1].log_time_s
+    records = [r for r in read_log(decision_log).records if 0.0 <= r.t - t0 <= last + 1e-6]
+    assert len(records) == len(back["/safety/decisions"]) and len(back["/tf"]) == len(back["/joint_states"]) > 400
+    for k in range(6):
+        frames = [r for r in records if r.event == "frame" and r.inputs["slot"] == k]
+        clouds = back[f"/radar_{k}/points"]
+        assert len(frames) == len(clouds) > 0
+        for r, c in zip(frames, clouds, strict=True):
+            frame = Frame(0, points=logged_array(r.inputs["points"], np.float32, 4),
+                          side_info=logged_array(r.inputs["side_info"], np.int16, 2))
+            assert np.array_equal(cloud_points(c.message), cloud(frame).astype(np.float32), equal_nan=True)
+    scene = make_scene(meta["scene"], t0=0.0)
+    tf_times = np.array([r.log_time_s for r in back["/tf"]])
+    gaps: list[float] = []
+    for k in range(6):
+        for c in back[f"/radar_{k}/points"]:
+            points = cloud_points(c.message)
+            if len(points) < 5:
+                continue
+            stamp = c.message.header.stamp.sec + c.message.header.stamp.nanosec / 1e9     # the scene it shows
+            tf = back["/tf"][min(int(np.searchsorted(tf_times, stamp)), len(tf_times) - 1)]
+            m = chain(tf.message.transforms, f"radar_{k}", "base")
+            people = scene.people_at(stamp)
+            if not any(_in_view(p.centre - m[:3, 3], m[:3, 1]) for p in people):
+                continue
+            in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
+            gap = np.min([p.distance_to(in_base) for p in people], axis=0)
+            gaps.append(float(np.median(gap)))
+    # a typical cloud lies on the body (a few cm: the radar's cells); a wrong transform puts it a metre off
+    assert len(gaps) > 20 and float(np.median(gaps)) < 0.15, f"median gap {np.median(gaps):.2f} m, {len(gaps)} clouds"
+
+
+def _in_view(offset: np.ndarray, boresight: np.ndarray) -> bool:
+    """Whether a person `offset` from a module stands in its view: within 65° of boresight and the path's 6 m."""
+    distance = float(np.linalg.norm(offset))
+    return distance < 6.0 and float(offset @ boresight) > distance * np.cos(np.radians(65.0))
