@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean docs
 
 setup: $(STAMP) toolchain
 
@@ -37,7 +37,7 @@ flash: firmware
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	($(BIN)/python -m pip install --quiet 'uv>=0.5' && $(BIN)/uv pip install --quiet --python $(BIN)/python \
-	    --compile-bytecode -e '.[test,lint]') || $(BIN)/python -m pip install --quiet -e '.[test,lint]'
+	    --compile-bytecode -e '.[test,lint,docs]') || $(BIN)/python -m pip install --quiet -e '.[test,lint,docs]'
 	touch $(STAMP)
 
 demo: setup
@@ -79,8 +79,22 @@ HOGS ?= 0
 test-repeat:
 	.ci/repeat $(N) --hogs $(HOGS)
 
+# The docs site (mkdocs.yml), built strictly into build/site: a broken link or anchor, a page outside the nav, a
+# command without its reference page (docs/hooks/argparse_reference.py) or a missing picture fails it. The demo's
+# pictures come from real `hil demo` runs, the two in parallel, made again whenever the package's code changed.
+DEMO_PICTURES := approach_leave radar_loss
+DEMO_DIR      := build/docs-demo
+HIL_SOURCES   := $(shell find hil -name '*.py' -o -name '*.toml' -o -name '*.cfg') rigs/emulated.toml
+docs: $(STAMP) $(DEMO_PICTURES:%=docs/figures/demo/%.png)
+	$(BIN)/mkdocs build --strict --quiet
+
+docs/figures/demo/%.png: $(HIL_SOURCES) | $(STAMP)
+	@mkdir -p $(DEMO_DIR)/$* $(@D)
+	$(BIN)/hil demo --scenario $* --out $(DEMO_DIR)/$* > $(DEMO_DIR)/$*.txt 2>&1 || { tail -n 20 $(DEMO_DIR)/$*.txt; exit 1; }
+	cp $(DEMO_DIR)/$*/$*.png $@
+
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build docs/figures/demo

@@ -83,7 +83,7 @@ class ThreadPolicy:
         except (PermissionError, AttributeError, OSError) as err:
             reason = "not permitted" if isinstance(err, PermissionError) else f"not available ({err})"
             warn(f"{role} runs at normal priority: {self} is {reason} (grant CAP_SYS_NICE or an rtprio limit; see "
-                 f"the README's section on scheduling)")
+                 f"docs/guides/safety-path.md#scheduling)")
             return f"normal ({self} {reason})"
         return str(self)
 

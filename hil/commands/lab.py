@@ -1,7 +1,7 @@
 """`hil lab export RIG [--host H] [--base-port N] [--place NAME] [--serial served|usb] [-o FILE]`
 `hil lab serve RIG [--host H] [--base-port N] [--world DIR]`
 
-The bench rigs as labgrid places (README "Many rigs: labgrid places"). `export` writes the labgrid exporter
+The bench rigs as labgrid places (docs/guides/labgrid.md). `export` writes the labgrid exporter
 configuration of a rig (YAML, stdout or FILE): one group named for the place, a resource per slot port, the
 sequencer, the port list, the robot, the hub's ports and the CAN adapter. `serve` serves the rig's devices on the
 bench host as that configuration says (RFC 2217, hidtcp, portlist), prints one JSON line with what it serves, and

@@ -11,7 +11,7 @@ them only at `sensorStart`, in this order (each stage stops the start at its fir
 Each `Violation` names the cfg line whose values break the rule (not the `sensorStart` line), so a user knows what
 to change. Warnings are configurations the firmware accepts but that cannot do what they say. Numbers come from
 `control/mmwavelink/include/rl_sensor.h`, `demo/utils/mmwdemo_rfparser.c`, the DPU sources and the SDK 3.5 release
-notes (see the reference notes in the README section "Validating radar configurations").
+notes (docs/guides/validating-cfgs.md#the-rules; the sources in docs/guides/validating-cfgs.md#from-python).
 
 `Finding` (one reported problem: line, command, message) lives here so the firmware model and the checker share it.
 """
@@ -67,7 +67,7 @@ class Outcome(enum.Enum):
 
 @dataclass(frozen=True)
 class Violation:
-    rule: str                # a short name, listed in the README
+    rule: str                # a short name, as docs/guides/validating-cfgs.md#the-rules lists it
     outcome: Outcome
     command: str | None
     line: int | None

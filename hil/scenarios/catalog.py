@@ -58,7 +58,7 @@ class Scenario:
     scene: str
     duration_s: float
     expect_modes: tuple[str, ...]
-    shows: str                           # what the scenario demonstrates, for the report and the README
+    shows: str                           # what it demonstrates: the report, `hil demo --list`, the docs
     final_mode: str | None = None
     faults: tuple[Fault, ...] = ()
 

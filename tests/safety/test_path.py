@@ -71,7 +71,7 @@ def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
     arm = arm_for_series(ur_series)
     config = safety_config_from_text(RELAXED, "relaxed.toml")
     rt = config.realtime
-    # scheduled as the README's plan (and the scenario world) has it: a loaded machine must not starve the path
+    # scheduled as docs/guides/safety-path.md#scheduling (and the scenario world) has it: a loaded machine must not starve the path
     with path_process(rt.policy("path_process")):
         link = RobotLink(ur_emulator.host, series=ur_series, realtime=rt.link)
         link.start()

@@ -26,7 +26,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
 
 STOP_LATENCIES: list = []
 #: (scenario, path, two-field baseline, min true separation, S_p there, path stopped s, baseline stopped s): the
-#: figures, printed by the last test (measured, not asserted: see the README on what the defaults give)
+#: figures, printed by the last test (measured, not asserted: docs/measurements/ssm-productivity.md)
 PRODUCTIVITY: list = []
 
 
@@ -113,7 +113,7 @@ def test_approach_and_leave(world, judge):
     assert 0 < doc["min_separation_m"] < 2.0
     assert set(doc["stop_latency_ms"]) == {"p50", "p99", "max"}
     assert all(set(m) == {"t", "mode", "reason"} for m in doc["modes"])
-    assert set(doc["productivity"]) == {"path", "two_field_baseline"}     # printed, compared in the README
+    assert set(doc["productivity"]) == {"path", "two_field_baseline"}     # printed; docs/measurements/ssm-productivity.md
     assert doc["baseline_violations"] == outcome.verdict.productivity.baseline_violations >= 0
     assert doc["report"] is None                           # no picture asked for
 
