@@ -81,17 +81,27 @@ test-repeat:
 
 # The docs site (mkdocs.yml), built strictly into build/site: a broken link or anchor, a page outside the nav, a
 # command without its reference page (docs/hooks/argparse_reference.py) or a missing picture fails it. The demo's
-# pictures come from real `hil demo` runs, the two in parallel, made again whenever the package's code changed.
+# pictures and summaries come from real `hil demo` runs, made again whenever the package's code changed; a run whose
+# verdict fails stops the build. DEMO_JOBS=2 plays the two at once (a loaded 2-core machine fails their verdicts).
 DEMO_PICTURES := approach_leave radar_loss
-DEMO_DIR      := build/docs-demo
+DEMO_JOBS     ?= 1
 HIL_SOURCES   := $(shell find hil -name '*.py' -o -name '*.toml' -o -name '*.cfg') rigs/emulated.toml
-docs: $(STAMP) $(DEMO_PICTURES:%=docs/figures/demo/%.png)
+DEMO_FILES    := $(foreach s,$(DEMO_PICTURES),docs/figures/demo/$(s).png docs/figures/demo/$(s).txt)
+docs: $(STAMP)
+	@$(MAKE) --no-print-directory -j$(DEMO_JOBS) $(DEMO_FILES)
 	$(BIN)/mkdocs build --strict --quiet
 
-docs/figures/demo/%.png: $(HIL_SOURCES) | $(STAMP)
-	@mkdir -p $(DEMO_DIR)/$* $(@D)
-	$(BIN)/hil demo --scenario $* --out $(DEMO_DIR)/$* > $(DEMO_DIR)/$*.txt 2>&1 || { tail -n 20 $(DEMO_DIR)/$*.txt; exit 1; }
-	cp $(DEMO_DIR)/$*/$*.png $@
+# One run: its picture and its summary (stdout, then the wall time and the load); stderr beside it in build/.
+docs/figures/demo/%.png docs/figures/demo/%.txt: $(HIL_SOURCES) | $(STAMP)
+	@mkdir -p build/docs-demo/$* $(@D)
+	@echo "hil demo --scenario $* (for the docs)"
+	@start=$$(date +%s); $(BIN)/hil demo --scenario $* --out build/docs-demo/$* > build/docs-demo/$*.txt \
+	    2> build/docs-demo/$*.err; rc=$$?; \
+	echo "wall time $$(( $$(date +%s) - start )) s; load average $$(cut -d' ' -f1-3 /proc/loadavg) after it, $$(nproc) cores" \
+	    >> build/docs-demo/$*.txt; \
+	if [ $$rc != 0 ]; then tail -n 25 build/docs-demo/$*.txt; exit 1; fi
+	cp build/docs-demo/$*/$*.png docs/figures/demo/$*.png
+	cp build/docs-demo/$*.txt docs/figures/demo/$*.txt
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
