@@ -1,4 +1,4 @@
-"""Every example in the README and the docs site runs, as a reader would run it.
+"""Every example of README.md and of the docs site runs, as a reader would run it.
 
 Sybil's Markdown lexers find the examples and the skip directives (`<!-- skip: next "reason" -->` before a block);
 each block is one test, run in a subprocess from the repository's top with this interpreter's `bin/` first on PATH:
