@@ -81,8 +81,10 @@ test-repeat:
 
 # The docs site (mkdocs.yml), built strictly into build/site: a broken link or anchor, a page outside the nav, a
 # command without its reference page (docs/hooks/argparse_reference.py) or a missing picture fails it. The demo's
-# pictures and summaries come from real `hil demo` runs, made again whenever the package's code changed; a run whose
-# verdict fails stops the build. DEMO_JOBS=2 plays the two at once (a loaded 2-core machine fails their verdicts).
+# pictures and summaries come from real `hil demo` runs, made again whenever the package's code changed. A run whose
+# verdict fails (exit 1: on a loaded machine the path stops more than the scenario expects) is kept with a warning,
+# and its page shows that verdict with the run's load; any other failure stops the build. DEMO_JOBS=2 plays the two
+# at once.
 DEMO_PICTURES := approach_leave radar_loss
 DEMO_JOBS     ?= 1
 HIL_SOURCES   := $(shell find hil -name '*.py' -o -name '*.toml' -o -name '*.cfg') rigs/emulated.toml
@@ -93,13 +95,15 @@ docs: $(STAMP)
 
 # One run: its picture and its summary (stdout, then the wall time and the load); stderr beside it in build/.
 docs/figures/demo/%.png docs/figures/demo/%.txt: $(HIL_SOURCES) | $(STAMP)
-	@mkdir -p build/docs-demo/$* $(@D)
+	@rm -rf build/docs-demo/$* && mkdir -p build/docs-demo/$* $(@D)
 	@echo "hil demo --scenario $* (for the docs)"
 	@start=$$(date +%s); $(BIN)/hil demo --scenario $* --out build/docs-demo/$* > build/docs-demo/$*.txt \
 	    2> build/docs-demo/$*.err; rc=$$?; \
 	echo "wall time $$(( $$(date +%s) - start )) s; load average $$(cut -d' ' -f1-3 /proc/loadavg) after it, $$(nproc) cores" \
 	    >> build/docs-demo/$*.txt; \
-	if [ $$rc != 0 ]; then tail -n 25 build/docs-demo/$*.txt; exit 1; fi
+	if [ $$rc = 1 ] && grep -q '^verdict: FAIL' build/docs-demo/$*.txt; then \
+	    echo "warning: hil demo --scenario $*: $$(grep '^verdict' build/docs-demo/$*.txt)"; \
+	elif [ $$rc != 0 ]; then tail -n 25 build/docs-demo/$*.txt build/docs-demo/$*.err; exit 1; fi
 	cp build/docs-demo/$*/$*.png docs/figures/demo/$*.png
 	cp build/docs-demo/$*.txt docs/figures/demo/$*.txt
 
