@@ -90,6 +90,7 @@ nav:
   - Measurements:
       - measurements/index.md
       - Frame decoding: measurements/decode.md
+      - Capture statistics: measurements/capture-stats.md
       - Radar emulator jitter: measurements/emulator-jitter.md
       - Ring bring-up: measurements/bring-up.md
       - Sequencer firmware: measurements/sequencer-firmware.md
@@ -99,4 +100,5 @@ nav:
       - CAN channel: measurements/can.md
       - SSM productivity: measurements/ssm-productivity.md
       - Command start-up: measurements/cli.md
+      - The suite's time: measurements/suite-time.md
       - Suite stability: measurements/suite-stability.md
