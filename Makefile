@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean docs
 
 setup: $(STAMP) toolchain
 
@@ -37,7 +37,7 @@ flash: firmware
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	($(BIN)/python -m pip install --quiet 'uv>=0.5' && $(BIN)/uv pip install --quiet --python $(BIN)/python \
-	    --compile-bytecode -e '.[test,lint]') || $(BIN)/python -m pip install --quiet -e '.[test,lint]'
+	    --compile-bytecode -e '.[test,lint,docs]') || $(BIN)/python -m pip install --quiet -e '.[test,lint,docs]'
 	touch $(STAMP)
 
 demo: setup
@@ -79,8 +79,36 @@ HOGS ?= 0
 test-repeat:
 	.ci/repeat $(N) --hogs $(HOGS)
 
+# The docs site (mkdocs.yml), built strictly into build/site: a broken link or anchor, a page outside the nav, a
+# command without its reference page (docs/hooks/argparse_reference.py) or a missing picture fails it. The demo's
+# pictures and summaries come from real `hil demo` runs, made again whenever the package's code changed. A run whose
+# verdict fails (exit 1: on a loaded machine the path stops more than the scenario expects) is kept with a warning,
+# and its page shows that verdict with the run's load; any other failure stops the build. DEMO_JOBS=2 plays the two
+# at once.
+DEMO_PICTURES := approach_leave radar_loss
+DEMO_JOBS     ?= 1
+HIL_SOURCES   := $(shell find hil -name '*.py' -o -name '*.toml' -o -name '*.cfg') rigs/emulated.toml
+DEMO_FILES    := $(foreach s,$(DEMO_PICTURES),docs/figures/demo/$(s).png docs/figures/demo/$(s).txt)
+docs: $(STAMP)
+	@$(MAKE) --no-print-directory -j$(DEMO_JOBS) $(DEMO_FILES)
+	$(BIN)/mkdocs build --strict --quiet
+
+# One run: its picture and its summary (stdout, then the wall time and the load); stderr beside it in build/.
+docs/figures/demo/%.png docs/figures/demo/%.txt: $(HIL_SOURCES) | $(STAMP)
+	@rm -rf build/docs-demo/$* && mkdir -p build/docs-demo/$* $(@D)
+	@echo "hil demo --scenario $* (for the docs)"
+	@start=$$(date +%s); $(BIN)/hil demo --scenario $* --out build/docs-demo/$* > build/docs-demo/$*.txt \
+	    2> build/docs-demo/$*.err; rc=$$?; \
+	echo "wall time $$(( $$(date +%s) - start )) s; load average $$(cut -d' ' -f1-3 /proc/loadavg) after it, $$(nproc) cores" \
+	    >> build/docs-demo/$*.txt; \
+	if [ $$rc = 1 ] && grep -q '^verdict: FAIL' build/docs-demo/$*.txt; then \
+	    echo "warning: hil demo --scenario $*: $$(grep '^verdict' build/docs-demo/$*.txt)"; \
+	elif [ $$rc != 0 ]; then tail -n 25 build/docs-demo/$*.txt build/docs-demo/$*.err; exit 1; fi
+	cp build/docs-demo/$*/$*.png docs/figures/demo/$*.png
+	cp build/docs-demo/$*.txt docs/figures/demo/$*.txt
+
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build docs/figures/demo
