@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 
 from hil.errors import HilError
+from hil.paths import PathOption, PathRule, check_path
 
 Runner = Callable[[argparse.Namespace], int]
 
@@ -40,6 +41,33 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+_READ, _WRITE, _DIR = PathOption(PathRule.READ), PathOption(PathRule.WRITE), PathOption(PathRule.DIR)
+_RIG_OR_PLACE = PathOption(PathRule.READ, passes=("labgrid://", "place:"))     # hil.lab.spec's place forms
+#: python-can's writers, chosen by the suffix (`can.Logger`)
+_CAN_LOG = PathOption(PathRule.WRITE, suffixes=(".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc", ".txt"))
+
+#: Every option of every command whose value is a path (by its argparse dest) and the rule it follows. The tree
+#: checks them all before it runs the command (`check_paths`), so a bad path is one line and exit 2 before any
+#: emulator or device is started; `tests/commands/test_paths.py` finds every option that looks like a path and
+#: requires it here.
+PATH_OPTIONS: dict[str, dict[str, PathOption]] = {
+    "cfg check": {"files": PathOption(PathRule.READ, each=True)},
+    "capture record": {"port": PathOption(PathRule.PORT), "rig": _READ, "out": _WRITE},
+    "capture decode": {"file": _READ},
+    "capture stats": {"file": _READ},
+    "capture export": {"file": _READ},
+    "emulate radar": {"replay": _READ, "rig": _READ, "board": _READ, "frame_log": _WRITE},
+    "rig boot": {"rig": _RIG_OR_PLACE},
+    "safety config": {"file": _READ},
+    "safety log": {"file": _READ},
+    "emulate ur": {"log": _WRITE, "can_log": _CAN_LOG},
+    "demo": {"out": _DIR, "rig": _READ, "safety": _READ},
+    "can log": {"file": _READ},
+    "lab export": {"rig": _READ, "output": _WRITE},
+    "lab serve": {"rig": _READ, "world": _DIR},
+}
+
+
 class CommandTree:
     """Subcommands addressed by their path ("cfg check", "emulate radar"); groups are made as paths need them.
 
@@ -52,6 +80,7 @@ class CommandTree:
         self._subparsers: dict[tuple[str, ...], argparse._SubParsersAction] = {(): self.parser.add_subparsers(dest="command", metavar="COMMAND", required=True)}
         self._prog = prog
         self._commands = dict(commands or {})
+        self.parsers: dict[str, argparse.ArgumentParser] = {}     # each registered command's own parser
 
     def add(self, path: str, help: str | None, run: Runner,
             description: str | None = None) -> argparse.ArgumentParser:
@@ -61,7 +90,8 @@ class CommandTree:
             help = self._commands[path][1]
         parent = self._group(words[:-1])
         parser = parent.add_parser(words[-1], help=help, description=description or help)
-        parser.set_defaults(run=run)
+        parser.set_defaults(run=run, command_path=path)
+        self.parsers[path] = parser
         return parser
 
     def load(self, argv: Sequence[str]) -> None:
@@ -94,6 +124,7 @@ class CommandTree:
         """Parse `argv`, run the command, and map errors to exit codes."""
         args = self.parser.parse_args(argv)
         try:
+            self.check_paths(args)
             return int(args.run(args))
         except HilError as err:
             print(f"{self._prog}: {err}", file=sys.stderr)
@@ -102,6 +133,23 @@ class CommandTree:
             return 130
         except BrokenPipeError:
             return 0
+
+
+    def check_paths(self, args: argparse.Namespace) -> None:
+        """Hold every path the command was given to its rule in `PATH_OPTIONS` (`InputError` at the first bad one)."""
+        path = getattr(args, "command_path", None)
+        parser = self.parsers.get(path) if path else None
+        if parser is None:
+            return
+        options = PATH_OPTIONS.get(path, {})
+        for action in parser._actions:
+            spec = options.get(action.dest)
+            value = getattr(args, action.dest, None)
+            if spec is None or spec.each or value is None:
+                continue
+            name = action.option_strings[-1] if action.option_strings else str(action.metavar or action.dest)
+            for item in value if isinstance(value, list) else [value]:
+                check_path(str(item), name, spec)
 
 
 def build_tree(argv: Sequence[str] | None = None) -> CommandTree:

@@ -10,6 +10,7 @@ import argparse
 import sys
 
 from hil.errors import InputError
+from hil.paths import PathRule, check_path
 from hil.radar.check import (
     PROFILES,
     check_file,
@@ -43,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     results, unreadable = [], False
     for path in args.files:
         try:
+            check_path(path, "FILE", PathRule.READ)
             results.append(check_file(path, firmware=Firmware(args.firmware), requires=args.require,
                                       profile=args.profile))
         except InputError as err:
