@@ -10,8 +10,9 @@ F is sdk3, pplcount or tracking3d; without --format it is read from the first fr
 with no frame of any is bad input. `decode --json` prints one object: {"frames", "points", "rejected",
 "bytes_skipped", "bytes", "rejected_by_reason", "tlv_types", "frame_number_gaps", "kind", "format", "sniffed", ...},
 counting only accepted frames and their points. `stats` gives the reference's figures (`hil.radar.capture_stats`).
-Exit codes: 0 fine; 1 a recording ended by a disconnect, or no frame in a capture of a forced --format; 2 bad usage,
-or a file unreadable, broken or of no known format (one line naming it and why).
+Exit codes: 0 fine; 1 a recording ended by a disconnect or holding no frame, or no frame in a capture of a forced
+--format; 2 bad usage, or a file unreadable, broken or of no known format (one line naming it and why). A recording
+longer than a few seconds prints its progress on stderr every `hil.radar.capture.PROGRESS_EVERY_S`.
 """
 
 from __future__ import annotations
@@ -80,7 +81,12 @@ def run_record(args: argparse.Namespace) -> int:
     baud = baud or DATA_BAUD
     if baud <= 0:
         raise InputError(f"--baud {baud}: give a positive baud")
-    summary = record(port, args.seconds, args.out, baud=baud, label=label)
+
+    def progress(elapsed_s: float, size: int, frames: int) -> None:
+        print(f"hil: recording {port}: {elapsed_s:.0f} s of {args.seconds:g}, {size} bytes, {frames} frames",
+              file=sys.stderr, flush=True)
+
+    summary = record(port, args.seconds, args.out, baud=baud, label=label, progress=progress)
     if args.json:
         print(json.dumps(summary.as_dict()))
     else:
@@ -88,6 +94,11 @@ def run_record(args: argparse.Namespace) -> int:
               f"{summary.seconds:.1f} s from {summary.port} at {summary.baud} baud")
     if summary.disconnected:
         print(f"hil: {summary.disconnected}; the recording up to then is in {summary.path}", file=sys.stderr)
+        return 1
+    if not summary.frames:
+        print(f"hil: {summary.path}: no frame recorded in {summary.seconds:.1f} s from {summary.port} "
+              f"({summary.bytes} bytes: {'silent' if not summary.bytes else 'none of them a frame'} at {baud} baud)",
+              file=sys.stderr)
         return 1
     return 0
 

@@ -181,11 +181,16 @@ class RecordSummary:
         return dict(self.__dict__)
 
 
+#: How often `record` reports its progress (elapsed seconds, bytes and frames so far) to its `progress` callback.
+PROGRESS_EVERY_S = 2.0
+
+
 def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, baud: int = DATA_BAUD,
-           label: str = "radar data") -> RecordSummary:
+           label: str = "radar data",
+           progress: Callable[[float, int, int], None] | None = None) -> RecordSummary:
     """Record the data port `port` (a path, a pyserial URL or an open port) for `seconds` into `out`; frames are
     decoded on the way, to count them. A disconnect ends the recording early: what came before it stays in the file
-    and the summary says so."""
+    and the summary says so. `progress(elapsed_s, bytes, frames)` is called every `PROGRESS_EVERY_S` meanwhile."""
     owns = isinstance(port, str)
     if isinstance(port, str):
         ser = open_serial(port, baud, timeout_s=READ_TIMEOUT_S, name=port_label(label, port))
@@ -199,7 +204,13 @@ def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, ba
             started = time.monotonic()
             reader.start()
             try:
-                reader.wait(seconds)
+                deadline = started + seconds
+                while not reader.wait(min(PROGRESS_EVERY_S, max(0.0, deadline - time.monotonic()))):
+                    now = time.monotonic()
+                    if now >= deadline:
+                        break
+                    if progress is not None:
+                        progress(now - started, writer.bytes, reader.counters.frames)
             finally:
                 reader.stop()
             elapsed = time.monotonic() - started

@@ -62,9 +62,10 @@ def test_decode_of_a_capture_without_frames_in_a_forced_format_exits_1(tmp_path,
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["capture", "decode", "/nonexistent/dump.bin"], "/nonexistent/dump.bin: cannot read"),
+    (["capture", "decode", "/nonexistent/dump.bin"], "/nonexistent/dump.bin: no such file"),
     (["capture", "record", "--port", "nosuch://x", "out.cap"], "not a serial port path or pyserial URL"),
-    (["capture", "record", "--port", "/dev/pts/no-such-pty", "--seconds", "1", "out.cap"], "cannot open the port"),
+    (["capture", "record", "--port", "/dev/pts/no-such-pty", "--seconds", "1", "out.cap"],
+     "/dev/pts/no-such-pty: no such file"),
     (["capture", "record", "--port", "loop://", "--seconds", "0", "out.cap"], "--seconds 0"),
     (["capture", "record", "--slot", "0", "out.cap"], "names no data port for slot 0"),
     (["capture", "record", "--slot", "9", "out.cap"], "--slot 9"),
@@ -100,6 +101,23 @@ def test_record_then_decode(tmp_path, capsys):
     assert hil(["capture", "decode", "--json", str(out)]) == 0
     decoded = json.loads(capsys.readouterr().out)
     assert decoded["kind"] == "recording" and decoded["frames"] == 5 and decoded["points"] == 15
+
+
+def test_a_recording_of_no_frame_exits_1_as_its_decode_does(tmp_path, capsys):
+    master, slave = os.openpty()
+    tty.setraw(master)
+    out, port = tmp_path / "silent.cap", os.ttyname(slave)
+    try:
+        code = hil(["capture", "record", "--port", port, "--seconds", "0.3", "--json", str(out)])
+    finally:
+        os.close(master)
+        os.close(slave)
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["frames"] == 0
+    assert code == 1
+    assert captured.err.strip().splitlines() == [f"hil: {out}: no frame recorded in 0.3 s from {port} "
+                                                 "(0 bytes: silent at 921600 baud)"]
+    assert hil(["capture", "decode", "--format", "sdk3", str(out)]) == 1
 
 
 def test_the_hil_command_decodes_as_a_subprocess(tmp_path):
