@@ -216,7 +216,10 @@ def _follow_robot(where: str, series: str, arm_echoes: bool) -> tuple[_Follower,
         port = int(port_text) if port_text else RTDE_PORT
     except ValueError:
         raise InputError(f"--pose-rtde {where!r}: give HOST or HOST:PORT") from None
-    follower = _Follower(host, port)
+    try:
+        follower = _Follower(host, port)
+    except HilError as err:       # no controller there to ride on: the option names a wrong place
+        raise InputError(f"--pose-rtde {where}: {err}") from None
     model = arm_for_series(series)
     pose = JointStatePose(model, follower.state)
     if not arm_echoes:

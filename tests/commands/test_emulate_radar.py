@@ -121,6 +121,8 @@ def test_the_end_of_stdin_ends_a_controlled_emulator_cleanly():
     (["--scene", "moon"], "unknown scene 'moon'"),
     (["--replay", "/nonexistent/rec.cap"], "rec.cap"),
     (["--flange-pose", "[[1]]"], "4x4"),
+    (["--pose-rtde", "127.0.0.1:1"], "--pose-rtde 127.0.0.1:1: "),       # no controller listens there
+    (["--frame-log", "/nonexistent/frames.jsonl"], "/nonexistent/frames.jsonl: no such file"),
 ])
 def test_bad_options_give_one_line_and_exit_2(args, message, capsys):
     assert main(["emulate", "radar", *args]) == 2       # in this process: the subprocess tests above run the rest
