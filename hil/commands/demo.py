@@ -22,9 +22,12 @@ import time
 from pathlib import Path
 
 from hil.errors import InputError
+from hil.safety.config import STOP_CHANNEL_ENV
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
 
 DEFAULT_OUT = Path("out") / "demo"
+#: The demo's own default for `[stop] channel`: it shows both channels (the shipped default is RTDE alone).
+DEFAULT_STOP_CHANNEL = "both"
 
 
 def register(tree) -> None:
@@ -34,9 +37,10 @@ def register(tree) -> None:
                              "the ground truth: no instant where the arm moves while a person is within S_p.")
     p.add_argument("--scenario", metavar="NAME", default=DEFAULT_SCENARIO,
                    help=f"what to play (default {DEFAULT_SCENARIO}; --list shows them all)")
-    p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default="both",
+    p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default=None,
                    help="what carries a stop: RTDE's protective stop, the CAN safety channel to the robot's "
-                        "Safeguard Stop input, or both at once (default %(default)s)")
+                        f"Safeguard Stop input, or both at once (default: {STOP_CHANNEL_ENV}, else the --safety "
+                        f"file's [stop] channel, else {DEFAULT_STOP_CHANNEL})")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--json", action="store_true", help="print one JSON document (progress goes to stderr)")
     p.add_argument("--out", metavar="DIR", default=str(DEFAULT_OUT), help="where the picture and logs go "
@@ -54,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     chosen = scenario(args.scenario)
     from hil.rig import load_rig
-    from hil.safety.config import load_safety_config
+    from hil.safety.config import resolve_safety_config
     from hil.scenarios.report import as_json, summary
     from hil.scenarios.run import play
     from hil.scenarios.world import World
@@ -63,10 +67,13 @@ def run(args: argparse.Namespace) -> int:
     if not description.emulated:
         raise InputError("the demo plays scenarios on the emulated rig (ground truth, fault injection); "
                          f"{description.path} describes a bench", path=str(description.path))
-    config = load_safety_config(args.safety)
+    config = resolve_safety_config(args.safety, command="hil demo",
+                                   command_defaults={"stop.channel": DEFAULT_STOP_CHANNEL},
+                                   options={"stop.channel": ("--stop-channel", args.stop_channel)})
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
-    world = World(description, out, config=config, stop_channel=args.stop_channel, progress=progress.line)
+    progress.line(f"stop channel {config.stop.channel} ({config.sources['stop.channel']})")
+    world = World(description, out, config=config, stop_channel=None, progress=progress.line)
     try:
         world.start()
         outcome = play(world, chosen, picture_dir=out, progress=progress.status)

@@ -1,7 +1,9 @@
 """`hil safety config [FILE] [--json]` and `hil safety log FILE [--replay] [--json]`.
 
-`config` validates a safety configuration (the shipped defaults, or FILE over them) and prints every value with the
-protective distances it gives on the default ring. `log` summarises a decision log (mode changes, stops, the closest
+`config` validates a safety configuration (the shipped defaults, or FILE over them, then the environment's
+`HIL_SCENARIO_SAFETY` and `HIL_STOP_CHANNEL` and the options, as `hil.safety.config.resolve_safety_config` layers
+them) and prints every value with where it came from (default, file, environment, option) and the protective
+distances it gives on the default ring. `log` summarises a decision log (mode changes, stops, the closest
 approach against S_p, frame latencies); with `--replay` it also runs the recorded events through a fresh supervisor
 and fails (exit 1) if any decision comes out differently. Exit 2 for a file that cannot be read or is malformed.
 """
@@ -14,7 +16,7 @@ import json
 import numpy as np
 
 from hil.board import load_board
-from hil.safety.config import load_safety_config
+from hil.safety.config import STOP_CHANNELS, resolve_safety_config
 from hil.safety.distance import (
     DistanceModel,
     position_uncertainty_m,
@@ -29,6 +31,7 @@ REFERENCE_RANGES_M = (1.0, 2.0, 3.0)
 def register(tree) -> None:
     p = tree.add("safety config", None, run_config)
     p.add_argument("file", nargs="?", metavar="FILE", help="a safety config over the shipped defaults")
+    p.add_argument("--stop-channel", choices=STOP_CHANNELS, help="[stop] channel, as `hil demo --stop-channel`")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p = tree.add("safety log", None, run_log)
     p.add_argument("file", metavar="FILE", help="a decision log (JSON lines)")
@@ -37,7 +40,7 @@ def register(tree) -> None:
 
 
 def run_config(args: argparse.Namespace) -> int:
-    config = load_safety_config(args.file)
+    config = resolve_safety_config(args.file, options={"stop.channel": ("--stop-channel", args.stop_channel)})
     board = load_board()
     figures = radar_figures(board, config)[board.slots[0].index]
     model = DistanceModel(config)
@@ -49,14 +52,14 @@ def run_config(args: argparse.Namespace) -> int:
         rows.append({"range_m": r, "z_d_m": round(z_d, 3), "s_p_slowest_m": round(float(grid[0]), 3),
                      "s_p_full_speed_m": round(float(grid[-1]), 3)})
     if args.json:
-        print(json.dumps({"source": config.source, "config": config.as_dict(), "t_r_s": round(t_r, 4),
-                          "protective_distance": rows}, indent=2))
+        print(json.dumps({"source": config.source, "config": config.as_dict(), "sources": dict(config.sources),
+                          "t_r_s": round(t_r, 4), "protective_distance": rows}, indent=2))
         return 0
     print(f"safety config: {config.source}")
     for section, values in config.as_dict().items():
         print(f"[{section}]")
         for key, value in values.items():
-            print(f"  {key:<26} {value}")
+            print(f"  {key:<26} {_toml(value):<12} {config.sources[f'{section}.{key}']}")
     print(f"\nS_p for a person walking at ISO 13855's speed, T_r {1000 * t_r:.0f} ms ({config.radar.lost_after_periods:g} "
           f"frame periods of {board.slots[0].cfg.name} + command + the longer of deadline and watchdog; the wire "
           f"time adds per frame):")
@@ -65,6 +68,13 @@ def run_config(args: argparse.Namespace) -> int:
         print(f"  {row['range_m']:>6.1f}m {row['z_d_m']:>6.2f}m {row['s_p_slowest_m']:>8.2f}m "
               f"{row['s_p_full_speed_m']:>10.2f}m")
     return 0
+
+
+def _toml(value: object) -> str:
+    """A value as the TOML file spells it (true, "rtde", 0.85), so a line can be copied into a file."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return json.dumps(value) if isinstance(value, str) else str(value)
 
 
 def run_log(args: argparse.Namespace) -> int:

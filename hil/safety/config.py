@@ -5,12 +5,19 @@ overrides any subset; an unknown key, a value of the wrong type or one outside i
 the file, the key and the rule (read through `hil.tomlfile`). The schema is the dataclasses below: each field
 carries its rule, so the default file, user files and a decision log's recorded configuration are all read by the
 same parser and nothing restates the rules.
+
+Every value remembers where it came from (`SafetyConfig.sources`, "section.key" -> source). A command resolves its
+configuration with `resolve_safety_config`, in this order, each over the one before: the shipped default, the
+command's own default (`hil demo` stops on both channels), the user's file (or the one `HIL_SCENARIO_SAFETY`
+names), the environment (`HIL_STOP_CHANNEL`), the command's options. So a key a user's file sets is never replaced
+by a default, and `hil safety config` can say of each value which of these gave it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -20,6 +27,10 @@ from hil.realtime import ThreadPolicy
 from hil.tomlfile import TomlTable, load_toml, parse_toml
 
 DEFAULT_CONFIG = Path(str(resources.files("hil.safety") / "default.toml"))
+#: The environment: a safety file over the shipped defaults, and the stop channel (`make test-channels` sets it).
+SAFETY_FILE_ENV = "HIL_SCENARIO_SAFETY"
+STOP_CHANNEL_ENV = "HIL_STOP_CHANNEL"
+DEFAULT_SOURCE = "default"
 
 Rule = tuple[Callable[[Any], bool], str]
 
@@ -192,6 +203,9 @@ class SafetyConfig:
     stop: StopConfig
     realtime: RealtimeConfig
     source: str = field(default="", compare=False)    # the file(s) it was read from, for messages and logs
+    # "section.key" -> where its value came from: "default", "default of hil demo", "file cell.toml",
+    # "environment HIL_STOP_CHANNEL", "option --stop-channel"
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """The parameters as nested plain data (TOML-shaped), e.g. for a decision log's header."""
@@ -199,15 +213,57 @@ class SafetyConfig:
 
 
 def _sections() -> list[dataclasses.Field]:
-    return [f for f in dataclasses.fields(SafetyConfig) if f.name != "source"]
+    return [f for f in dataclasses.fields(SafetyConfig) if f.name not in ("source", "sources")]
+
+
+def resolve_safety_config(path: str | Path | None = None, *, command: str = "",
+                          command_defaults: Mapping[str, Any] | None = None,
+                          options: Mapping[str, tuple[str, Any]] | None = None,
+                          environ: Mapping[str, str] | None = None) -> SafetyConfig:
+    """A command's configuration, each layer over the one before: the shipped defaults; `command_defaults`
+    ("section.key" -> value: the command's own defaults); the file at `path`, else the one `HIL_SCENARIO_SAFETY`
+    names; `HIL_STOP_CHANNEL`; `options` ("section.key" -> (option, value); a None value: the option was not
+    given). Every value is held to its rule, and a bad one is an `InputError` naming where it came from."""
+    env = os.environ if environ is None else environ
+    config = load_safety_config()
+    if command_defaults:
+        config = override(config, command_defaults, f"default of {command}" if command else DEFAULT_SOURCE)
+    if path is None and env.get(SAFETY_FILE_ENV):
+        config = _over_file(config, env[SAFETY_FILE_ENV], f"environment {SAFETY_FILE_ENV}")
+    elif path is not None:
+        config = _over_file(config, path, "file")
+    if env.get(STOP_CHANNEL_ENV):
+        config = override(config, {"stop.channel": env[STOP_CHANNEL_ENV]}, f"environment {STOP_CHANNEL_ENV}")
+    for key, (option, value) in (options or {}).items():
+        if value is not None:
+            config = override(config, {key: value}, f"option {option}")
+    return config
+
+
+def _over_file(config: SafetyConfig, path: str | Path, how: str) -> SafetyConfig:
+    parsed = parse_safety_config(load_toml(path), config)
+    label = f"{how} {path}" if how == "file" else f"{how} ({path})"
+    return dataclasses.replace(parsed, sources={k: label if v == str(path) else v for k, v in parsed.sources.items()})
+
+
+def override(config: SafetyConfig, values: Mapping[str, Any], source: str) -> SafetyConfig:
+    """`config` with `values` ("section.key" -> value) held to their rules and recorded as coming from `source`;
+    its `source` (the files read) stays as it was."""
+    nested: dict[str, dict[str, Any]] = {}
+    for key, value in values.items():
+        section, _, name = key.partition(".")
+        nested.setdefault(section, {})[name] = value
+    parsed = parse_safety_config(TomlTable(nested, source, ""), config)
+    return dataclasses.replace(parsed, source=config.source)
 
 
 def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
     """The shipped defaults, overridden by the file at `path` when one is given."""
     defaults = parse_safety_config(load_toml(DEFAULT_CONFIG), None)
+    defaults = dataclasses.replace(defaults, sources=dict.fromkeys(defaults.sources, DEFAULT_SOURCE))
     if path is None:
         return defaults
-    return parse_safety_config(load_toml(path), defaults)
+    return _over_file(defaults, path, "file")
 
 
 def safety_config_from_text(text: str, source: str = "<safety config>",
@@ -225,6 +281,7 @@ def safety_config_from_dict(data: dict[str, Any], source: str = "<recorded confi
 def parse_safety_config(top: TomlTable, defaults: SafetyConfig | None) -> SafetyConfig:
     """Read every section of `top`; with `defaults`, keys (and whole sections) may be left out."""
     sections: dict[str, Any] = {}
+    sources: dict[str, str] = {}
     for section in _sections():
         table = top.table(section.name, required=defaults is None)
         base = getattr(defaults, section.name) if defaults is not None else None
@@ -234,6 +291,9 @@ def parse_safety_config(top: TomlTable, defaults: SafetyConfig | None) -> Safety
             check, text = f.metadata["rule"]
             kind = _kind(f.type)
             default = getattr(base, f.name) if base is not None else _NO_DEFAULT
+            key = f"{section.name}.{f.name}"
+            sources[key] = (top.source if defaults is None or table.has(f.name)
+                            else defaults.sources.get(key, DEFAULT_SOURCE))
             if default is _NO_DEFAULT:
                 values[f.name] = table.get(f.name, kind, check=check, rule=text)
             else:
@@ -242,7 +302,7 @@ def parse_safety_config(top: TomlTable, defaults: SafetyConfig | None) -> Safety
         sections[section.name] = cls(**values)
     top.finish()
     source = top.source if defaults is None or not defaults.source else f"{top.source} (over {defaults.source})"
-    config = SafetyConfig(**sections, source=source)
+    config = SafetyConfig(**sections, source=source, sources=sources)
     _check_relations(config, top)
     return config
 

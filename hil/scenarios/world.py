@@ -147,18 +147,19 @@ class World:
     """One emulated rig, robot and safety path, brought up once and reused by every scenario."""
 
     def __init__(self, description: RigDescription, out_dir: str | Path, *, config: SafetyConfig | None = None,
-                 series: str | None = None, unlock_after_s: float | None = None, stop_channel: str = "both",
+                 series: str | None = None, unlock_after_s: float | None = None, stop_channel: str | None = "both",
                  progress: Progress | None = None) -> None:
         if not description.emulated:
             raise BringUpError("the scenarios need the emulated rig (ground truth, fault injection)",
                                where=str(description.path))
-        if stop_channel not in STOP_CHANNELS:
+        if stop_channel is not None and stop_channel not in STOP_CHANNELS:
             raise BringUpError(f"the stop channel must be one of {', '.join(STOP_CHANNELS)}, got {stop_channel!r}",
                                where="scenario world")
         config = config or load_safety_config()
-        config = replace(config, stop=replace(config.stop, channel=stop_channel))
+        if stop_channel is not None:            # None: the configuration's own `[stop] channel`
+            config = replace(config, stop=replace(config.stop, channel=stop_channel))
         if config.stop.can and description.can is None:
-            raise BringUpError(f"the stop channel {stop_channel!r} needs the rig's [can] section",
+            raise BringUpError(f"the stop channel {config.stop.channel!r} needs the rig's [can] section",
                                where=str(description.path))
         self.description = description
         self.board = description.board

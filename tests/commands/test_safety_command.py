@@ -85,3 +85,38 @@ def test_a_malformed_log_is_exit_2(tmp_path, capsys):
     path.write_text("not json\n")
     assert main(["safety", "log", str(path)]) == 2
     assert capsys.readouterr().err.startswith(f"hil: {path}:1: not a JSON line")
+
+
+def test_config_says_where_each_value_came_from(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("HIL_STOP_CHANNEL", raising=False)
+    monkeypatch.delenv("HIL_SCENARIO_SAFETY", raising=False)
+    path = tmp_path / "cell.toml"
+    path.write_text('[distance]\nintrusion_m = 0.2\n[stop]\nchannel = "can"\n')
+    assert main(["safety", "config", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert f"  intrusion_m                0.2          file {path}" in lines
+    assert f'  channel                    "can"        file {path}' in lines
+    assert "  robot_uncertainty_m        0.05         default" in lines
+    monkeypatch.setenv("HIL_STOP_CHANNEL", "both")
+    assert main(["safety", "config", "--json", str(path)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["config"]["stop"]["channel"] == "both"
+    assert doc["sources"]["stop.channel"] == "environment HIL_STOP_CHANNEL"
+    assert doc["sources"]["distance.intrusion_m"] == f"file {path}"
+    assert main(["safety", "config", "--json", "--stop-channel", "rtde", str(path)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert (doc["config"]["stop"]["channel"], doc["sources"]["stop.channel"]) == ("rtde", "option --stop-channel")
+
+
+def test_the_environments_safety_file_is_named_as_the_source(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "directed.toml"
+    path.write_text('[tracking]\nv_h_mode = "directed"\n')
+    monkeypatch.setenv("HIL_SCENARIO_SAFETY", str(path))
+    monkeypatch.setenv("HIL_STOP_CHANNEL", "sideways")
+    assert main(["safety", "config"]) == 2
+    assert capsys.readouterr().err.strip() == ("hil: environment HIL_STOP_CHANNEL: stop.channel: must be rtde, can or "
+                                               "both, got 'sideways'")
+    monkeypatch.delenv("HIL_STOP_CHANNEL")
+    assert main(["safety", "config", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["sources"]["tracking.v_h_mode"] == f"environment HIL_SCENARIO_SAFETY ({path})"

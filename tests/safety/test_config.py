@@ -49,7 +49,7 @@ def test_every_default_is_documented_by_a_comment():
 def test_every_field_is_in_the_default_file():
     text = DEFAULT_CONFIG.read_text()
     for section in dataclasses.fields(SafetyConfig):
-        if section.name == "source":
+        if section.name in ("source", "sources"):      # where the values came from, not a section
             continue
         assert f"[{section.name}]" in text
         for f in dataclasses.fields(getattr(load_safety_config(), section.name)):

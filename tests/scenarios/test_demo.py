@@ -88,3 +88,36 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):
         assert (out / log).stat().st_size > 0
     assert "CAN safety channel up" in done.stderr
+
+
+def _rig_without_can(tmp_path: Path) -> Path:
+    text = (REPO / "rigs" / "emulated.toml").read_text()
+    rig = tmp_path / "no_can.toml"
+    rig.write_text(text[:text.index("[can]")])
+    return rig
+
+
+def test_the_safety_files_stop_channel_is_not_replaced_by_the_demos_default(tmp_path, capsys, monkeypatch):
+    # the rig has no CAN bus: the demo refuses the CAN channel before it starts anything, naming the channel it chose
+    monkeypatch.delenv("HIL_STOP_CHANNEL", raising=False)
+    monkeypatch.delenv("HIL_SCENARIO_SAFETY", raising=False)
+    cell = tmp_path / "cell.toml"
+    cell.write_text('[stop]\nchannel = "can"\n')
+    argv = ["demo", "--rig", str(_rig_without_can(tmp_path)), "--safety", str(cell), "--out", str(tmp_path / "o")]
+    assert main(argv) == 1
+    out, err = capsys.readouterr()
+    assert f"stop channel can (file {cell})" in out
+    assert "the stop channel 'can' needs the rig's [can] section" in err
+    monkeypatch.setenv("HIL_STOP_CHANNEL", "both")           # the environment over the file, the option over both
+    assert main(argv) == 1
+    assert "stop channel both (environment HIL_STOP_CHANNEL)" in capsys.readouterr().out
+    assert main([*argv, "--stop-channel", "can"]) == 1
+    assert "stop channel can (option --stop-channel)" in capsys.readouterr().out
+
+
+def test_without_a_setting_the_demo_stops_on_both_channels(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("HIL_STOP_CHANNEL", raising=False)
+    monkeypatch.delenv("HIL_SCENARIO_SAFETY", raising=False)
+    assert main(["demo", "--rig", str(_rig_without_can(tmp_path)), "--out", str(tmp_path / "o")]) == 1
+    out, err = capsys.readouterr()
+    assert "stop channel both (default of hil demo)" in out and "'both' needs the rig's [can] section" in err
