@@ -47,6 +47,8 @@ def register(tree) -> None:
                    "(default %(default)s)")
     p.add_argument("--rig", metavar="PATH", help="an emulated rig description (default: rigs/emulated.toml)")
     p.add_argument("--safety", metavar="FILE", help="a safety config over the shipped defaults")
+    p.add_argument("--verbose", action="store_true",
+                   help="pass ur_rtde's own warnings on as they come (by default they are counted: one line at the end)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,18 +75,27 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
     progress.line(f"stop channel {config.stop.channel} ({config.sources['stop.channel']})")
-    world = World(description, out, config=config, stop_channel=None, progress=progress.line)
+    world = World(description, out, config=config, stop_channel=None, progress=progress.line, verbose=args.verbose)
     try:
         world.start()
         outcome = play(world, chosen, picture_dir=out, progress=progress.status)
     finally:
         progress.done()
         world.close()
+        _say_ur_rtde_output(world.ur_rtde_output, args.verbose)
     if args.json:
         print(json.dumps(as_json(outcome), indent=2))
     else:
         print(summary(outcome))
     return 0 if outcome.passed else 1
+
+
+def _say_ur_rtde_output(counts: dict[str, int], verbose: bool) -> None:
+    from hil.robot.link.output import summary
+
+    line = summary(counts)
+    if line is not None:
+        print(f"hil: {line}" + ("" if verbose else " (--verbose shows each as it comes)"), file=sys.stderr)
 
 
 class _Progress:

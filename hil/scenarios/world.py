@@ -148,7 +148,7 @@ class World:
 
     def __init__(self, description: RigDescription, out_dir: str | Path, *, config: SafetyConfig | None = None,
                  series: str | None = None, unlock_after_s: float | None = None, stop_channel: str | None = "both",
-                 progress: Progress | None = None) -> None:
+                 progress: Progress | None = None, verbose: bool = False) -> None:
         if not description.emulated:
             raise BringUpError("the scenarios need the emulated rig (ground truth, fault injection)",
                                where=str(description.path))
@@ -176,6 +176,8 @@ class World:
         self.emulator: RobotEmulator | None = None
         self._ur: EmulatorProcess | None = None            # the local UR emulator (its CAN network, arm placement)
         self.link: RobotLink | None = None
+        self.verbose = verbose                       # ur_rtde's own prints passed on as they come, not only counted
+        self.ur_rtde_output: dict[str, int] = {}     # what ur_rtde printed, by line (`RobotLink.ur_rtde_output`)
         self.safety_io: SafetyChannel | None = None
         self.modules: ModuleEmulators | None = None
         self.rig: Rig | None = None
@@ -225,7 +227,8 @@ class World:
         self.emulator = self._ur = ur
         ur.set_q(home(self.arm).tolist())
         self.say(f"UR emulator ({self.arm.name}) on {ur.host}; arm at home")
-        self.link = RobotLink(ur.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
+        self.link = RobotLink(ur.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link,
+                              verbose_output=self.verbose)
         self.link.start()
         self.link.wait_for_state(timeout_s=READY_TIMEOUT_S)
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
@@ -428,6 +431,8 @@ class World:
             self.safety_io.close()
         if self.link is not None:
             self.link.close()
+            for text, n in self.link.ur_rtde_output().items():
+                self.ur_rtde_output[text] = self.ur_rtde_output.get(text, 0) + n
         if self.emulator is not None:
             self.emulator.stop()
         self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self._ur = self.safety_io = None

@@ -88,6 +88,9 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):
         assert (out / log).stat().st_size > 0
     assert "CAN safety channel up" in done.stderr
+    # ur_rtde's own warnings are counted in one line at the end, not printed one by one
+    ur_rtde = [line for line in done.stderr.splitlines() if "RTDEControlInterface:" in line]
+    assert all(line.startswith("hil: ur_rtde printed ") for line in ur_rtde) and len(ur_rtde) <= 1, ur_rtde[:3]
 
 
 def _rig_without_can(tmp_path: Path) -> Path:

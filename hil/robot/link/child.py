@@ -34,6 +34,7 @@ from typing import Any
 
 from hil.errors import HilError
 from hil.realtime import ThreadPolicy
+from hil.robot.link.output import OutputCapture
 from hil.robot.link.protocol import CLOSE, ChildConfig, Command, LinkEvent, RobotState, Snapshot
 from hil.robot.modes import RobotMode, RobotStatusBits, RuntimeState, SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
@@ -44,8 +45,12 @@ _STOPS = ("protective_stop", "stop")
 
 def run_child(config: ChildConfig, commands: Queue[Command], events: Queue[LinkEvent], snapshot: Snapshot) -> None:
     """The child process's entry point (the parent starts it with the spawn method); ends the process."""
-    faulthandler.enable()                   # a crash inside ur_rtde leaves the Python stack on stderr
-    LinkChild(config, commands, events, snapshot).run()
+    child = LinkChild(config, commands, events, snapshot)
+    # ur_rtde's prints (fd 1 and 2, from its own threads) are counted and reported, the rest passes on (`output`)
+    child.output = OutputCapture((1, 2), verbose=config.verbose_output).start()
+    # a crash inside ur_rtde leaves the Python stack on the real stderr, whatever became of the filter
+    faulthandler.enable(file=child.output.original_fds[1])
+    child.run()
 
 
 class LinkChild:
@@ -77,6 +82,7 @@ class LinkChild:
         self.state: RobotState | None = None
         self.link_down = False
         self.retired: list[Any] = []
+        self.output: OutputCapture | None = None
 
     def report(self, kind: str, **detail: Any) -> None:
         self.events.put(LinkEvent(time.monotonic(), kind, detail))
@@ -108,6 +114,8 @@ class LinkChild:
             self.report("error", where="child", message=repr(err), trace=traceback.format_exc())
         finally:
             self._disconnect()
+            if self.output is not None:         # its last lines read, and how often ur_rtde said what
+                self.report("ur_rtde_output", counts=self.output.stop())
             # ur_rtde's destructors wait half a second each, one after the other: flush the reports and leave
             self.events.close()
             self.events.join_thread()

@@ -56,13 +56,15 @@ class RobotLink:
     safety limit). `reconnect_after_s`: no new state for this long and the child reconnects. `hang_after_s`: a child
     silent for this long is replaced.
     `realtime`: the child's scheduling (`hil.realtime`: normal, nice:N, fifo:N; a FIFO priority also goes to
-    ur_rtde's own threads, its `rt_priority`).
+    ur_rtde's own threads, its `rt_priority`). ur_rtde's own prints in the child are counted (`ur_rtde_output()`)
+    and, with `verbose_output`, also passed on to this process's stdout and stderr as they come.
     """
 
     def __init__(self, host: str, *, series: str = "e", stale_after_s: float = 0.1,
                  remote_control_check: bool | None = None, max_speed_fraction: float = 1.0,
                  dashboard_port: int = DASHBOARD_PORT, reconnect_after_s: float = 1.0,
-                 hang_after_s: float = 8.0, state_hz: float | None = None, realtime: str = "normal") -> None:
+                 hang_after_s: float = 8.0, state_hz: float | None = None, realtime: str = "normal",
+                 verbose_output: bool = False) -> None:
         if not 0.0 < max_speed_fraction <= 1.0:
             raise ValueError(f"max_speed_fraction must be in (0, 1], got {max_speed_fraction}")
         self.host = host
@@ -71,7 +73,9 @@ class RobotLink:
         self.max_speed_fraction = max_speed_fraction
         self._config = ChildConfig(host=host, series=series, remote_control_check=remote_control_check,
                                    dashboard_port=dashboard_port, reconnect_after_s=reconnect_after_s,
-                                   state_hz=state_hz, realtime=str(ThreadPolicy.parse(realtime)))
+                                   state_hz=state_hz, realtime=str(ThreadPolicy.parse(realtime)),
+                                   verbose_output=verbose_output)
+        self._output: dict[int, dict[str, int]] = {}    # child pid -> what ur_rtde printed there, by line
         self.hang_after_s = hang_after_s
         self._generation: _Generation | None = None
         self._events: deque[LinkEvent] = deque(maxlen=10000)
@@ -194,6 +198,9 @@ class RobotLink:
             if event.kind == "command":
                 with self._lock:
                     self._unsent.pop(event.detail.get("id", -1), None)
+            elif event.kind == "ur_rtde_output":
+                self._output[generation.process.pid or 0] = event.detail["counts"]
+                continue                                 # counts, not news: kept apart from the event record
             self._events.append(event)
 
     # ---- state -----------------------------------------------------------------------------------------------
@@ -230,6 +237,17 @@ class RobotLink:
         if generation is not None:
             self._drain(generation)
         return list(self._events)
+
+    def ur_rtde_output(self) -> dict[str, int]:
+        """How often ur_rtde printed each of its lines, over every child so far (`hil.robot.link.output`)."""
+        generation = self._generation
+        if generation is not None:
+            self._drain(generation)
+        total: dict[str, int] = {}
+        for counts in list(self._output.values()):
+            for text, n in counts.items():
+                total[text] = total.get(text, 0) + n
+        return total
 
     # ---- commands --------------------------------------------------------------------------------------------
 

@@ -35,6 +35,7 @@ class ChildConfig:
     state_hz: float | None               # None: the controller's rate
     realtime: str                        # a `hil.realtime.ThreadPolicy`, as text
     watchdog_hz: float | None = None     # the watchdog a child arms whenever it connects the control interface
+    verbose_output: bool = False         # pass ur_rtde's own prints on as they come (they are counted either way)
 
 
 class Command(NamedTuple):
