@@ -103,9 +103,13 @@ class Decoded:
             out[r.kind] = out.get(r.kind, 0) + 1
         return out
 
-    def as_json(self) -> dict[str, Any]:
-        return {"file": self.path, "counts": self.counts(), "timing": self.timing, "faults": self.faults,
-                "notes": self.notes, "unreadable": self.unreadable, "records": [asdict(r) for r in self.records]}
+    def as_json(self, frames: bool = True) -> dict[str, Any]:
+        """The decoded log as plain data; `frames` False leaves out the records (the rest is the same)."""
+        doc = {"file": self.path, "counts": self.counts(), "timing": self.timing, "faults": self.faults,
+               "notes": self.notes, "unreadable": self.unreadable}
+        if frames:
+            doc["records"] = [asdict(r) for r in self.records]
+        return doc
 
 
 def read_messages(path: str | Path) -> tuple[list[can.Message], list[str]]:
@@ -415,7 +419,9 @@ def _sdo_text(cid: int, data: bytes) -> str:
     return f"SDO {what} 0x{index:04X}sub{sub} node {node}"
 
 
-def format_table(decoded: Decoded) -> str:
+def format_table(decoded: Decoded, frames: bool = True) -> str:
+    """The decoded log as text: a header with the counts by kind, the channel's timing, every frame (`frames`
+    False: only the span they cover), the faults and the notes."""
     lines = [f"{decoded.path}: {len(decoded.records)} frames " +
              " ".join(f"{k}={v}" for k, v in sorted(decoded.counts().items()))]
     c = decoded.timing
@@ -424,8 +430,11 @@ def format_table(decoded: Decoded) -> str:
                      f"0x{c['demand_cob_ids'][0]:03X}/0x{c['demand_cob_ids'][1]:03X}, status "
                      f"0x{c['status_cob_ids'][0]:03X}/0x{c['status_cob_ids'][1]:03X}, from {c['from']}")
     t0 = decoded.records[0].t if decoded.records else 0.0
-    for r in decoded.records:
-        lines.append(f"{r.t - t0:10.4f}  0x{r.can_id:03X}  {r.kind:<16} {r.text}")
+    if frames:
+        for r in decoded.records:
+            lines.append(f"{r.t - t0:10.4f}  0x{r.can_id:03X}  {r.kind:<16} {r.text}")
+    elif decoded.records:
+        lines.append(f"frames over {decoded.records[-1].t - t0:.3f} s (--summary: each frame left out)")
     lines.append(f"faults: {len(decoded.faults)}")
     for f in decoded.faults:
         lines.append(f"{f['t'] - t0:10.4f}  {f['fault']:<16} {f['detail']}")

@@ -86,7 +86,7 @@ def test_hil_can_log_exit_codes_and_json(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert doc["counts"]["demand"] == 6 and any(f["fault"] == "SEQUENCE" for f in doc["faults"])
     assert main(["can", "log", str(tmp_path / "missing.log")]) == 2
-    assert "missing.log: no such CAN log file" in capsys.readouterr().err
+    assert "missing.log: no such file" in capsys.readouterr().err
 
 
 def test_a_recorded_world_decodes_with_its_sdo_nmt_and_heartbeats(cell):
@@ -243,3 +243,16 @@ def test_a_recorded_healthy_run_decodes_with_no_fault_and_one_boot_up(cell):
     assert d.faults == [], d.faults
     assert [r.data for r in d.records if r.kind == "heartbeat"][:2] == ["00", "7f"]
     assert sum(1 for r in d.records if r.kind == "heartbeat" and r.data == "00") == 1
+
+
+def test_hil_can_log_summary_leaves_out_the_frames_and_keeps_the_rest(capsys):
+    assert main(["can", "log", str(HEALTHY)]) == 0
+    full = capsys.readouterr().out.splitlines()
+    assert main(["can", "log", "--summary", str(HEALTHY)]) == 0
+    short = capsys.readouterr().out.splitlines()
+    frames = int(full[0].split(": ")[1].split()[0])         # the header, the channel, a line per frame, the rest
+    assert short[:2] == full[:2] and short[3:] == full[2 + frames:] and len(short) == len(full) - frames + 1
+    assert short[2] == "frames over 0.983 s (--summary: each frame left out)"
+    assert main(["can", "log", "--summary", "--json", str(HEALTHY)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert "records" not in doc and doc["counts"]["heartbeat"] > 0 and doc["faults"] == []
