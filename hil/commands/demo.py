@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import textwrap
 import time
@@ -100,7 +101,7 @@ def _say_ur_rtde_output(counts: dict[str, int], verbose: bool) -> None:
 
 class _Progress:
     """Set-up steps as lines; while the scenario plays, one status line rewritten in place on a terminal (a line a
-    second elsewhere)."""
+    second elsewhere). A line is never cut: one wider than the terminal is printed whole, as a line of its own."""
 
     def __init__(self, stream) -> None:
         self.stream = stream
@@ -115,17 +116,20 @@ class _Progress:
         self.stream.flush()
 
     def status(self, text: str) -> None:
-        if text.startswith("  t=") and not self.tty:
+        playing, text = text.startswith("  t="), text.strip()
+        width = shutil.get_terminal_size().columns - 1
+        in_place = self.tty and playing and len(text) <= width
+        if playing and not in_place:             # a line of its own: one a second
             now = time.monotonic()
             if now - self._last < 1.0:
                 return
             self._last = now
-        if self.tty and text.startswith("  t="):
-            self.stream.write("\r" + text.strip()[:118].ljust(118))
+        if in_place:
+            self.stream.write("\r" + text.ljust(width))
             self._pending = True
         else:
             self._end_status()
-            self.stream.write(text.strip() + "\n")
+            self.stream.write(text + "\n")
         self.stream.flush()
 
     def _end_status(self) -> None:

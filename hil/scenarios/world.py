@@ -404,7 +404,7 @@ class World:
         nearest = min((float(p.centre[0] ** 2 + p.centre[1] ** 2) ** 0.5 for p in people), default=None)
         where = f"person {nearest:4.1f} m from the base" if nearest is not None else "nobody"
         return (f"  t={t:5.2f} s / {scenario.duration_s:.0f} s  {sup.mode.value:<7} slider {sup.speed_fraction:4.2f}"
-                f"  {where}  ({sup.reason[:70]})")
+                f"  {where}  ({sup.reason})")
 
     def _check_running(self) -> None:
         assert self.path is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
@@ -124,3 +125,25 @@ def test_without_a_setting_the_demo_stops_on_both_channels(tmp_path, capsys, mon
     assert main(["demo", "--rig", str(_rig_without_can(tmp_path)), "--out", str(tmp_path / "o")]) == 1
     out, err = capsys.readouterr()
     assert "stop channel both (default of hil demo)" in out and "'both' needs the rig's [can] section" in err
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_a_status_line_wider_than_the_terminal_is_printed_whole(monkeypatch):
+    from hil.commands.demo import _Progress
+
+    monkeypatch.setenv("COLUMNS", "80")
+    screen = _Terminal()
+    progress = _Progress(screen)
+    short = "  t= 1.00 s / 12 s  NORMAL  slider 1.00  nobody  (clear)"
+    long = ("  t= 2.00 s / 12 s  REDUCED slider 0.40  person  2.1 m from the base  (separation 1.62 m < S_p 2.45 m at "
+            "slider 1.00 + margin 0.10 m: slider 0.40, S_p 1.48 m)")
+    progress.status(short)
+    progress.status(long)
+    progress.done()
+    text = screen.getvalue()
+    assert "\r" + short.strip().ljust(79) in text
+    assert "\n" + long.strip() + "\n" in text        # whole, on a line of its own, never cut at the width
