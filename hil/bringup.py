@@ -204,8 +204,12 @@ class Rig:
     def now(self) -> float:
         return self.clock() - self._t0
 
-    def boot(self, *, retries: int = 1, on_slot: Callable[[SlotReport], None] | None = None) -> BootReport:
-        """All off, then every slot in order; returns (and keeps as `report`) what happened to each."""
+    def boot(self, *, retries: int = 1, on_slot: Callable[[SlotReport], None] | None = None,
+             on_retry: Callable[[SlotReport, int], None] | None = None) -> BootReport:
+        """All off, then every slot in order; returns (and keeps as `report`) what happened to each.
+
+        `on_slot(report)` gets each slot's outcome; `on_retry(report, attempt)` each failed attempt that is followed
+        by a power-cycle and attempt number `attempt` (a failed slot waits out its timeouts on every attempt)."""
         self._t0 = self.clock()
         self._events = []
         try:
@@ -224,7 +228,7 @@ class Rig:
             if dip is not None:
                 self._forced(r, dip)
             else:
-                self._boot_slot(r, retries)
+                self._boot_slot(r, retries, on_retry)
             report.boot_s = self.now()
             if on_slot is not None:
                 on_slot(r)
@@ -233,11 +237,14 @@ class Rig:
         report.boot_s = self.now()
         return report
 
-    def _boot_slot(self, r: SlotReport, retries: int) -> None:
+    def _boot_slot(self, r: SlotReport, retries: int,
+                   on_retry: Callable[[SlotReport, int], None] | None = None) -> None:
         """Bring one slot up, power-cycling it up to `retries` times; a slot that stays broken is switched off."""
         failures: list[str] = []
         for attempt in range(1 + max(0, retries)):
             if attempt:
+                if on_retry is not None:
+                    on_retry(r, attempt + 1)
                 self._cycle_off(r.slot)
             self._bring_up(r)
             if r.ok or r.state in ("wrong-port", "forced-by-DIP"):

@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
 
 from hil.emulation.rig import EmulatedRig
 from hil.errors import InputError
 from hil.lab.place import held_rig
+from hil.bringup import SlotReport
+from hil.commands.progress import Ticker
 from hil.rig import RigDescription
 from hil.rigs import open_rig
 
@@ -53,8 +57,31 @@ def _boot(args: argparse.Namespace, description: RigDescription) -> int:
         if args.fail_slot and isinstance(rig.emulator, EmulatedRig):
             for k in args.fail_slot:
                 rig.emulator.inject("dead", slot=k, power_ons=None)
-        progress = None if args.json else (lambda r: print(r.line(), flush=True))
-        report = rig.boot(retries=args.retries, on_slot=progress)
+        slots = [s.index for s in description.board.slots]
+        done: list[int] = []
+        started = [time.monotonic()]
+
+        def waiting() -> str:
+            left = [k for k in slots if k not in done]
+            if not left:
+                return "the ring is up; closing"
+            return f"slot {left[0]}: still booting, {time.monotonic() - started[0]:.1f} s since its turn came"
+
+        with Ticker(waiting) as ticker:       # a failed slot waits out its timeouts on every attempt: seconds
+
+            def slot_done(r: SlotReport) -> None:
+                done.append(r.slot)
+                started[0] = time.monotonic()
+                if not args.json:
+                    print(r.line(), flush=True)
+                ticker.said()
+
+            def retrying(r: SlotReport, attempt: int) -> None:
+                print(f"hil: slot {r.slot}: {r.state}: {r.reason}; power-cycling it, attempt {attempt} of "
+                      f"{1 + args.retries}", file=sys.stderr, flush=True)
+                ticker.said()
+
+            report = rig.boot(retries=args.retries, on_slot=slot_done, on_retry=retrying)
     if args.json:
         print(json.dumps(report.to_json(), indent=2))
     else:

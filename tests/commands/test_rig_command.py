@@ -1,5 +1,6 @@
 """`hil rig boot` on the emulated rig: the JSON the issue gives, progress lines, exit codes."""
 
+import io
 import json
 import subprocess
 import sys
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from fixtures.waits import wait_for
 from hil.cli import main
 from hil.rig import BENCH_RIG, DEFAULT_RIG
 
@@ -61,11 +63,29 @@ def test_progress_lines_name_each_slot_and_end_with_a_summary(capsys, quick_rig)
     assert lines[-1].startswith("5/6 slots ok in ")
 
 
+def test_a_slot_that_is_power_cycled_says_so_on_stderr(capsys, quick_rig):
+    assert main(["rig", "boot", "--rig", str(quick_rig), "--fail-slot", "0", "--retries", "1"]) == 1
+    out, err = capsys.readouterr()
+    retry = [line for line in err.splitlines() if "power-cycling" in line]
+    assert retry == ["hil: slot 0: no-banner: no banner within 1 s of enumeration and no answer to `version` "
+                     "(nothing received); power-cycling it, attempt 2 of 2"]
+    assert out.splitlines()[0].startswith("slot 0 (hub port 1): no-banner")
+
+
+def test_a_ticker_speaks_after_each_silence_saying_what_is_waited_for_then():
+    from hil.commands.progress import Ticker
+
+    stream, asked = io.StringIO(), []
+    with Ticker(lambda: f"waiting {len(asked.append(1) or asked)}", every_s=0.2, stream=stream) as ticker:
+        wait_for(lambda: stream.getvalue().count("\n") >= 2, 10.0, "two ticks")
+    assert stream.getvalue().startswith("hil: waiting 1\nhil: waiting 2\n")
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--fail-slot", "9"], "--fail-slot 9: the board has slots 0..5"),
     (["--retries", "-1"], "--retries: must be 0 or more"),
     (["--rig", str(BENCH_RIG), "--fail-slot", "1"], "--fail-slot needs an emulated rig"),
-    (["--rig", "/nonexistent/rig.toml"], "/nonexistent/rig.toml: cannot read"),
+    (["--rig", "/nonexistent/rig.toml"], "/nonexistent/rig.toml: no such file"),
 ])
 def test_bad_usage_is_one_line_and_exit_2(capsys, argv, message):
     assert main(["rig", "boot", *argv]) == 2
