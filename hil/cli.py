@@ -138,8 +138,8 @@ class CommandTree:
     def check_paths(self, args: argparse.Namespace) -> None:
         """Hold every path the command was given to its rule in `PATH_OPTIONS` (`InputError` at the first bad one)."""
         path = getattr(args, "command_path", None)
-        parser = self.parsers.get(path) if path else None
-        if parser is None:
+        parser = self.parsers.get(path) if isinstance(path, str) else None
+        if path is None or parser is None:
             return
         options = PATH_OPTIONS.get(path, {})
         for action in parser._actions:

@@ -14,11 +14,11 @@ import json
 import sys
 import time
 
+from hil.bringup import SlotReport
+from hil.commands.progress import Ticker
 from hil.emulation.rig import EmulatedRig
 from hil.errors import InputError
 from hil.lab.place import held_rig
-from hil.bringup import SlotReport
-from hil.commands.progress import Ticker
 from hil.rig import RigDescription
 from hil.rigs import open_rig
 

@@ -1,6 +1,7 @@
 """`hil rig boot` on the emulated rig: the JSON the issue gives, progress lines, exit codes."""
 
 import io
+import itertools
 import json
 import subprocess
 import sys
@@ -75,8 +76,8 @@ def test_a_slot_that_is_power_cycled_says_so_on_stderr(capsys, quick_rig):
 def test_a_ticker_speaks_after_each_silence_saying_what_is_waited_for_then():
     from hil.commands.progress import Ticker
 
-    stream, asked = io.StringIO(), []
-    with Ticker(lambda: f"waiting {len(asked.append(1) or asked)}", every_s=0.2, stream=stream) as ticker:
+    stream, asked = io.StringIO(), itertools.count(1)
+    with Ticker(lambda: f"waiting {next(asked)}", every_s=0.2, stream=stream):
         wait_for(lambda: stream.getvalue().count("\n") >= 2, 10.0, "two ticks")
     assert stream.getvalue().startswith("hil: waiting 1\nhil: waiting 2\n")
 
