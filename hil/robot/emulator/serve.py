@@ -97,8 +97,9 @@ def run(args: argparse.Namespace) -> int:
     controller = Controller(config)
     try:
         controller.start()
-    except OSError as err:
-        raise HilError(f"cannot listen: {err.strerror or err}", where=config.host) from None
+    except OSError as err:          # the address asked for cannot be had: bad usage, as for `hil lab serve`
+        raise InputError(f"cannot listen: {err.strerror or err} (--host and the --*-port options choose where)",
+                         path=config.host) from None
     done = threading.Event()
     out_lock = threading.Lock()
 
