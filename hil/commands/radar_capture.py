@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import Any
 
@@ -65,8 +66,8 @@ def register(tree) -> None:
 
 
 def run_record(args: argparse.Namespace) -> int:
-    if args.seconds <= 0:
-        raise InputError(f"--seconds {args.seconds}: give a positive duration")
+    if not 0 < args.seconds < math.inf:            # nan and inf too: a recording must end
+        raise InputError(f"--seconds {args.seconds}: give a positive, finite duration")
     port, baud, label = args.port, args.baud, "radar data"
     if args.slot is not None:
         rig = load_rig(args.rig)

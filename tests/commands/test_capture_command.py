@@ -67,6 +67,8 @@ def test_decode_of_a_capture_without_frames_in_a_forced_format_exits_1(tmp_path,
     (["capture", "record", "--port", "/dev/pts/no-such-pty", "--seconds", "1", "out.cap"],
      "/dev/pts/no-such-pty: no such file"),
     (["capture", "record", "--port", "loop://", "--seconds", "0", "out.cap"], "--seconds 0"),
+    (["capture", "record", "--port", "loop://", "--seconds", "nan", "out.cap"], "--seconds nan"),
+    (["capture", "record", "--port", "loop://", "--seconds", "inf", "out.cap"], "--seconds inf"),
     (["capture", "record", "--slot", "0", "out.cap"], "names no data port for slot 0"),
     (["capture", "record", "--slot", "9", "out.cap"], "--slot 9"),
 ])
