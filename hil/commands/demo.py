@@ -19,9 +19,11 @@ import json
 import shutil
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
+from hil.commands.progress import Ticker
 from hil.errors import InputError
 from hil.safety.config import STOP_CHANNEL_ENV
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
@@ -77,10 +79,13 @@ def run(args: argparse.Namespace) -> int:
     progress = _Progress(sys.stderr if args.json else sys.stdout)
     progress.line(f"stop channel {config.stop.channel} ({config.sources['stop.channel']})")
     world = World(description, out, config=config, stop_channel=None, progress=progress.line, verbose=args.verbose)
+    ticker = Ticker(progress.waiting, say=progress.line)      # a step that takes seconds says it is still going
+    progress.ticker = ticker
     try:
         world.start()
         outcome = play(world, chosen, picture_dir=out, progress=progress.status)
     finally:
+        ticker.close()
         progress.done()
         world.close()
         _say_ur_rtde_output(world.ur_rtde_output, args.verbose)
@@ -107,15 +112,36 @@ class _Progress:
         self.stream = stream
         self.tty = stream.isatty()
         self.started = time.monotonic()
+        self.ticker: Ticker | None = None
         self._pending = False
         self._last = 0.0
+        self._said = "starting"
+        self._said_at = self.started
+        self._lock = threading.Lock()      # the ticker's thread writes lines too
+
+    def waiting(self) -> str:
+        """What the ticker says: the last step and how long ago it was."""
+        return f"... still going, {time.monotonic() - self._said_at:.0f} s after: {self._said}"
 
     def line(self, text: str) -> None:
-        self._end_status()
-        self.stream.write(f"[{time.monotonic() - self.started:5.1f} s] {text}\n")
-        self.stream.flush()
+        with self._lock:
+            self._end_status()
+            self.stream.write(f"[{time.monotonic() - self.started:5.1f} s] {text}\n")
+            self.stream.flush()
+            if not text.startswith("... "):
+                self._said, self._said_at = text, time.monotonic()
+        self._heard()
+
+    def _heard(self) -> None:
+        if self.ticker is not None:
+            self.ticker.said()
 
     def status(self, text: str) -> None:
+        with self._lock:
+            self._status(text)
+        self._heard()
+
+    def _status(self, text: str) -> None:
         playing, text = text.startswith("  t="), text.strip()
         width = shutil.get_terminal_size().columns - 1
         in_place = self.tty and playing and len(text) <= width

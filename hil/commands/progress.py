@@ -1,8 +1,9 @@
 """A progress line on stderr whenever a command has said nothing for a while (`hil rig boot`'s failing slots).
 
-A wait over two seconds never passes in silence: `Ticker(what)` prints `hil: <what()>` every `every_s` that goes by
-without a `said()` (the command calls it whenever it printed a line of its own), from a daemon thread, until
-`close()`. `what` is asked at that moment, so the line says what is being waited for now.
+A wait over two seconds never passes in silence: `Ticker(what)` prints `hil: <what()>` on stderr (or hands
+`what()` to `say`) every `every_s` that goes by without a `said()` (the command calls it whenever it printed a line
+of its own), from a daemon thread, until `close()`. `what` is asked at that moment, so the line says what is being
+waited for now.
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ from typing import TextIO
 
 
 class Ticker:
-    def __init__(self, what: Callable[[], str], every_s: float = 2.0, stream: TextIO | None = None) -> None:
+    def __init__(self, what: Callable[[], str], every_s: float = 2.0, stream: TextIO | None = None,
+                 say: Callable[[str], None] | None = None) -> None:
         self.what = what
         self.every_s = every_s
         self.stream = stream if stream is not None else sys.stderr
+        self.say = say
         self._last = time.monotonic()
         self._lock = threading.Lock()
         self._closed = threading.Event()
@@ -47,4 +50,7 @@ class Ticker:
                 if due:
                     self._last = time.monotonic()
             if due and not self._closed.is_set():
-                print(f"hil: {self.what()}", file=self.stream, flush=True)
+                if self.say is not None:
+                    self.say(self.what())
+                else:
+                    print(f"hil: {self.what()}", file=self.stream, flush=True)

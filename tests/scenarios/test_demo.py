@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from fixtures.waits import machine_load
+from fixtures.waits import machine_load, wait_for
 from hil.cli import main
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS
 
@@ -147,3 +147,18 @@ def test_a_status_line_wider_than_the_terminal_is_printed_whole(monkeypatch):
     text = screen.getvalue()
     assert "\r" + short.strip().ljust(79) in text
     assert "\n" + long.strip() + "\n" in text        # whole, on a line of its own, never cut at the width
+
+
+def test_a_silent_step_gets_a_line_saying_what_came_last():
+    from hil.commands.demo import _Progress
+    from hil.commands.progress import Ticker
+
+    stream = io.StringIO()
+    progress = _Progress(stream)
+    with Ticker(progress.waiting, every_s=0.2, say=progress.line) as ticker:
+        progress.ticker = ticker
+        progress.line("robot link up")
+        wait_for(lambda: "still going" in stream.getvalue(), 10.0, "a tick")
+    lines = stream.getvalue().splitlines()
+    assert lines[0].endswith("] robot link up")
+    assert "] ... still going, 0 s after: robot link up" in lines[1]
