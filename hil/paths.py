@@ -14,7 +14,6 @@ from __future__ import annotations
 import errno
 import os
 import stat
-from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
@@ -30,18 +29,22 @@ class PathRule(Enum):
     PORT = "a serial port: a character device or a pyserial URL"
 
 
-@dataclass(frozen=True)
 class PathOption:
     """One path-taking option of a command: its rule, and what the rule leaves to others.
 
     `suffixes`: the endings the value may have (a writer chosen by the file's suffix). `passes`: prefixes that mark a
     value as not a path (a labgrid place). `each`: the command checks every value itself and reports each bad one
-    while it goes on with the rest (`hil cfg check FILE...`), so the up-front check leaves it alone."""
+    while it goes on with the rest (`hil cfg check FILE...`), so the up-front check leaves it alone. A plain class,
+    not a dataclass: `hil.cli` imports this module, and `hil --help` must not pay for `dataclasses`."""
 
-    rule: PathRule
-    suffixes: tuple[str, ...] = ()
-    passes: tuple[str, ...] = ()
-    each: bool = False
+    __slots__ = ("each", "passes", "rule", "suffixes")
+
+    def __init__(self, rule: PathRule, suffixes: tuple[str, ...] = (), passes: tuple[str, ...] = (),
+                 each: bool = False) -> None:
+        self.rule, self.suffixes, self.passes, self.each = rule, suffixes, passes, each
+
+    def __repr__(self) -> str:
+        return f"PathOption({self.rule}, suffixes={self.suffixes}, passes={self.passes}, each={self.each})"
 
 
 #: Longest path shown whole in a message; longer ones keep their start and end.
