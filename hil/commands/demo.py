@@ -139,6 +139,8 @@ class _Progress:
     def status(self, text: str) -> None:
         with self._lock:
             self._status(text)
+            if not text.startswith("  t="):
+                self._said, self._said_at = text.strip(), time.monotonic()
         self._heard()
 
     def _status(self, text: str) -> None:

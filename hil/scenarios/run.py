@@ -23,6 +23,8 @@ def play(world: World, scenario: Scenario, *, judge: Judge | None = None, pictur
     """Play `scenario`, wait for the decision log to hold its window, judge it, measure its stops, and draw it into
     `picture_dir` when given."""
     recording = world.play(scenario, progress)
+    if progress is not None:
+        progress(f"{scenario.name} played; judging it against the ground truth")
     logs.wait_for_decisions(recording.decision_log, recording.t_end)
     verdict = (judge or judge_for(world)).judge(recording)
     latencies = stop_latencies(recording.decision_log, recording.frame_log, recording.ur_log, recording.t0,
@@ -30,5 +32,7 @@ def play(world: World, scenario: Scenario, *, judge: Judge | None = None, pictur
     outcome = Outcome(recording, verdict, latencies, world.boot, realtime=world.realtime(),
                       stop_channel=world.config.stop.channel)
     if picture_dir is not None:
+        if progress is not None:
+            progress(f"judged; drawing {scenario.name}.png")
         outcome.picture = picture(outcome, Path(picture_dir) / f"{scenario.name}.png", world.board, world.arm)
     return outcome
