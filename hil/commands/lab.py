@@ -14,6 +14,7 @@ import argparse
 import json
 import signal
 import threading
+import time
 
 from hil.errors import InputError
 from hil.lab.layout import DEFAULT_BASE_PORT
@@ -71,8 +72,12 @@ def run_serve(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     if args.world:
+        from hil.commands.progress import Ticker
         from hil.lab.emulated_bench import EmulatedBench
-        bench = EmulatedBench(description, args.world, host=args.host, base_port=args.base_port).start()
+        started = time.monotonic()
+        with Ticker(lambda: f"starting the emulated bench (the world's emulators, the ring's boot): "
+                            f"{time.monotonic() - started:.0f} s"):
+            bench = EmulatedBench(description, args.world, host=args.host, base_port=args.base_port).start()
         try:
             assert bench.server is not None
             print(json.dumps({"rig": description.name, "serving": bench.server.urls(), "robot": bench.robot_host,
