@@ -56,21 +56,17 @@ def test_a_failed_slot_is_reported_and_the_exit_code_is_1(capsys, quick_rig):
 
 
 def test_progress_lines_name_each_slot_and_end_with_a_summary(capsys, quick_rig):
-    assert main(["rig", "boot", "--rig", str(quick_rig), "--fail-slot", "0", "--retries", "0"]) == 1
-    lines = capsys.readouterr().out.splitlines()
+    assert main(["rig", "boot", "--rig", str(quick_rig), "--fail-slot", "0", "--retries", "1"]) == 1
+    out, err = capsys.readouterr()
+    lines = out.splitlines()
     assert len(lines) == 7
     assert lines[0].startswith("slot 0 (hub port 1): no-banner: no banner within 1 s")
     assert all(line.startswith(f"slot {k} (hub port {k + 1}): ok") for k, line in enumerate(lines[1:6], start=1))
     assert lines[-1].startswith("5/6 slots ok in ")
-
-
-def test_a_slot_that_is_power_cycled_says_so_on_stderr(capsys, quick_rig):
-    assert main(["rig", "boot", "--rig", str(quick_rig), "--fail-slot", "0", "--retries", "1"]) == 1
-    out, err = capsys.readouterr()
+    # the power-cycle between the two attempts is said on stderr as it starts
     retry = [line for line in err.splitlines() if "power-cycling" in line]
     assert retry == ["hil: slot 0: no-banner: no banner within 1 s of enumeration and no answer to `version` "
                      "(nothing received); power-cycling it, attempt 2 of 2"]
-    assert out.splitlines()[0].startswith("slot 0 (hub port 1): no-banner")
 
 
 def test_a_ticker_speaks_after_each_silence_saying_what_is_waited_for_then():
