@@ -17,15 +17,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
+from hil.commands.progress import Ticker
 from hil.errors import InputError
+from hil.safety.config import STOP_CHANNEL_ENV
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS, scenario
 
 DEFAULT_OUT = Path("out") / "demo"
+#: The demo's own default for `[stop] channel`: it shows both channels (the shipped default is RTDE alone).
+DEFAULT_STOP_CHANNEL = "both"
 
 
 def register(tree) -> None:
@@ -35,9 +41,10 @@ def register(tree) -> None:
                              "the ground truth: no instant where the arm moves while a person is within S_p.")
     p.add_argument("--scenario", metavar="NAME", default=DEFAULT_SCENARIO,
                    help=f"what to play (default {DEFAULT_SCENARIO}; --list shows them all)")
-    p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default="both",
+    p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default=None,
                    help="what carries a stop: RTDE's protective stop, the CAN safety channel to the robot's "
-                        "Safeguard Stop input, or both at once (default %(default)s)")
+                        f"Safeguard Stop input, or both at once (default: {STOP_CHANNEL_ENV}, else the --safety "
+                        f"file's [stop] channel, else {DEFAULT_STOP_CHANNEL})")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--json", action="store_true", help="print one JSON document (progress goes to stderr)")
     p.add_argument("--out", metavar="DIR", default=str(DEFAULT_OUT), help="where the picture and logs go "
@@ -45,7 +52,9 @@ def register(tree) -> None:
     p.add_argument("--rig", metavar="PATH", help="an emulated rig description (default: rigs/emulated.toml)")
     p.add_argument("--safety", metavar="FILE", help="a safety config over the shipped defaults")
     p.add_argument("--mcap", metavar="FILE", help="also write the run as an MCAP of ROS 2 messages (ros2 bag play, "
-                   "RViz, Foxglove), from its logs once it has been judged")
+                   "RViz, Foxglove), from its logs once it has been judged; its directory made if missing")
+    p.add_argument("--verbose", action="store_true",
+                   help="pass ur_rtde's own warnings on as they come (by default they are counted: one line at the end)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     chosen = scenario(args.scenario)
     from hil.rig import load_rig
-    from hil.safety.config import load_safety_config
+    from hil.safety.config import resolve_safety_config
     from hil.scenarios.report import as_json, summary
     from hil.scenarios.run import play
     from hil.scenarios.world import World
@@ -66,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
     if not description.emulated:
         raise InputError("the demo plays scenarios on the emulated rig (ground truth, fault injection); "
                          f"{description.path} describes a bench", path=str(description.path))
-    config = load_safety_config(args.safety)
+    config = resolve_safety_config(args.safety, command="hil demo",
+                                   command_defaults={"stop.channel": DEFAULT_STOP_CHANNEL},
+                                   options={"stop.channel": ("--stop-channel", args.stop_channel)})
     mcap = Path(args.mcap) if args.mcap else None
     if mcap is not None:                      # made as --out is, before the run rather than refused after it
         try:
@@ -75,13 +86,18 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--mcap: cannot make the directory: {err.strerror}", path=str(mcap.parent)) from None
     out = Path(args.out)
     progress = _Progress(sys.stderr if args.json else sys.stdout)
-    world = World(description, out, config=config, stop_channel=args.stop_channel, progress=progress.line)
+    progress.line(f"stop channel {config.stop.channel} ({config.sources['stop.channel']})")
+    world = World(description, out, config=config, stop_channel=None, progress=progress.line, verbose=args.verbose)
+    ticker = Ticker(progress.waiting, say=progress.line)      # a step that takes seconds says it is still going
+    progress.ticker = ticker
     try:
         world.start()
         outcome = play(world, chosen, picture_dir=out, progress=progress.status)
     finally:
+        ticker.close()
         progress.done()
         world.close()
+        _say_ur_rtde_output(world.ur_rtde_output, args.verbose)
     if mcap is not None:
         from hil.scenarios.mcap import write_run
         progress.line(write_run(outcome.recording, world.board, world.arm, world.config, mcap).line())
@@ -92,34 +108,68 @@ def run(args: argparse.Namespace) -> int:
     return 0 if outcome.passed else 1
 
 
+def _say_ur_rtde_output(counts: dict[str, int], verbose: bool) -> None:
+    from hil.robot.link.output import summary
+
+    line = summary(counts)
+    if line is not None:
+        print(f"hil: {line}" + ("" if verbose else " (--verbose shows each as it comes)"), file=sys.stderr)
+
+
 class _Progress:
     """Set-up steps as lines; while the scenario plays, one status line rewritten in place on a terminal (a line a
-    second elsewhere)."""
+    second elsewhere). A line is never cut: one wider than the terminal is printed whole, as a line of its own."""
 
     def __init__(self, stream) -> None:
         self.stream = stream
         self.tty = stream.isatty()
         self.started = time.monotonic()
+        self.ticker: Ticker | None = None
         self._pending = False
         self._last = 0.0
+        self._said = "starting"
+        self._said_at = self.started
+        self._lock = threading.Lock()      # the ticker's thread writes lines too
+
+    def waiting(self) -> str:
+        """What the ticker says: the last step and how long ago it was."""
+        return f"... still going, {time.monotonic() - self._said_at:.0f} s after: {self._said}"
 
     def line(self, text: str) -> None:
-        self._end_status()
-        self.stream.write(f"[{time.monotonic() - self.started:5.1f} s] {text}\n")
-        self.stream.flush()
+        with self._lock:
+            self._end_status()
+            self.stream.write(f"[{time.monotonic() - self.started:5.1f} s] {text}\n")
+            self.stream.flush()
+            if not text.startswith("... "):
+                self._said, self._said_at = text, time.monotonic()
+        self._heard()
+
+    def _heard(self) -> None:
+        if self.ticker is not None:
+            self.ticker.said()
 
     def status(self, text: str) -> None:
-        if text.startswith("  t=") and not self.tty:
+        with self._lock:
+            self._status(text)
+            if not text.startswith("  t="):
+                self._said, self._said_at = text.strip(), time.monotonic()
+        self._heard()
+
+    def _status(self, text: str) -> None:
+        playing, text = text.startswith("  t="), text.strip()
+        width = shutil.get_terminal_size().columns - 1
+        in_place = self.tty and playing and len(text) <= width
+        if playing and not in_place:             # a line of its own: one a second
             now = time.monotonic()
             if now - self._last < 1.0:
                 return
             self._last = now
-        if self.tty and text.startswith("  t="):
-            self.stream.write("\r" + text.strip()[:118].ljust(118))
+        if in_place:
+            self.stream.write("\r" + text.ljust(width))
             self._pending = True
         else:
             self._end_status()
-            self.stream.write(text.strip() + "\n")
+            self.stream.write(text + "\n")
         self.stream.flush()
 
     def _end_status(self) -> None:

@@ -147,18 +147,19 @@ class World:
     """One emulated rig, robot and safety path, brought up once and reused by every scenario."""
 
     def __init__(self, description: RigDescription, out_dir: str | Path, *, config: SafetyConfig | None = None,
-                 series: str | None = None, unlock_after_s: float | None = None, stop_channel: str = "both",
-                 progress: Progress | None = None) -> None:
+                 series: str | None = None, unlock_after_s: float | None = None, stop_channel: str | None = "both",
+                 progress: Progress | None = None, verbose: bool = False) -> None:
         if not description.emulated:
             raise BringUpError("the scenarios need the emulated rig (ground truth, fault injection)",
                                where=str(description.path))
-        if stop_channel not in STOP_CHANNELS:
+        if stop_channel is not None and stop_channel not in STOP_CHANNELS:
             raise BringUpError(f"the stop channel must be one of {', '.join(STOP_CHANNELS)}, got {stop_channel!r}",
                                where="scenario world")
         config = config or load_safety_config()
-        config = replace(config, stop=replace(config.stop, channel=stop_channel))
+        if stop_channel is not None:            # None: the configuration's own `[stop] channel`
+            config = replace(config, stop=replace(config.stop, channel=stop_channel))
         if config.stop.can and description.can is None:
-            raise BringUpError(f"the stop channel {stop_channel!r} needs the rig's [can] section",
+            raise BringUpError(f"the stop channel {config.stop.channel!r} needs the rig's [can] section",
                                where=str(description.path))
         self.description = description
         self.board = description.board
@@ -175,6 +176,8 @@ class World:
         self.emulator: RobotEmulator | None = None
         self._ur: EmulatorProcess | None = None            # the local UR emulator (its CAN network, arm placement)
         self.link: RobotLink | None = None
+        self.verbose = verbose                       # ur_rtde's own prints passed on as they come, not only counted
+        self.ur_rtde_output: dict[str, int] = {}     # what ur_rtde printed, by line (`RobotLink.ur_rtde_output`)
         self.safety_io: SafetyChannel | None = None
         self.modules: ModuleEmulators | None = None
         self.rig: Rig | None = None
@@ -224,7 +227,8 @@ class World:
         self.emulator = self._ur = ur
         ur.set_q(home(self.arm).tolist())
         self.say(f"UR emulator ({self.arm.name}) on {ur.host}; arm at home")
-        self.link = RobotLink(ur.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link)
+        self.link = RobotLink(ur.host, series=self.series, state_hz=STATE_HZ, realtime=rt.link,
+                              verbose_output=self.verbose)
         self.link.start()
         self.link.wait_for_state(timeout_s=READY_TIMEOUT_S)
         self.say(f"robot link up (ur_rtde in process {self.link.child_pid})")
@@ -400,7 +404,7 @@ class World:
         nearest = min((float(p.centre[0] ** 2 + p.centre[1] ** 2) ** 0.5 for p in people), default=None)
         where = f"person {nearest:4.1f} m from the base" if nearest is not None else "nobody"
         return (f"  t={t:5.2f} s / {scenario.duration_s:.0f} s  {sup.mode.value:<7} slider {sup.speed_fraction:4.2f}"
-                f"  {where}  ({sup.reason[:70]})")
+                f"  {where}  ({sup.reason})")
 
     def _check_running(self) -> None:
         assert self.path is not None
@@ -427,6 +431,8 @@ class World:
             self.safety_io.close()
         if self.link is not None:
             self.link.close()
+            for text, n in self.link.ur_rtde_output().items():
+                self.ur_rtde_output[text] = self.ur_rtde_output.get(text, 0) + n
         if self.emulator is not None:
             self.emulator.stop()
         self.motion = self.path = self.rig = self.modules = self.link = self.emulator = self._ur = self.safety_io = None

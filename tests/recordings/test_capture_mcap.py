@@ -211,7 +211,7 @@ def test_an_unwritable_output_is_one_line(tmp_path, capsys):
     recording(tmp_path / "s.cap", [sdk3_frame(0, 2, rng)])
     assert hil(["capture", "export", "--mcap", str(tmp_path / "no" / "o.mcap"), str(tmp_path / "s.cap")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "o.mcap: cannot write" in err[0]
+    assert len(err) == 1 and "o.mcap: no such file" in err[0]
 
 
 def test_the_export_takes_one_of_jsonl_or_mcap(tmp_path, capsys):

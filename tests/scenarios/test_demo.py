@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
@@ -11,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fixtures.waits import machine_load
+from fixtures.waits import machine_load, wait_for
 from hil.cli import main
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS
 
@@ -97,6 +98,9 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
     assert "CAN safety channel up" in done.stderr
     assert f"ROS 2 recording {tmp_path / 'ros' / 'radar_loss.mcap'}: " in done.stderr     # its folder made
     _check_the_runs_recording(tmp_path / "ros" / "radar_loss.mcap", out / "decisions.jsonl")
+    # ur_rtde's own warnings are counted in one line at the end, not printed one by one
+    ur_rtde = [line for line in done.stderr.splitlines() if "RTDEControlInterface:" in line]
+    assert all(line.startswith("hil: ur_rtde printed ") for line in ur_rtde) and len(ur_rtde) <= 1, ur_rtde[:3]
 
 
 TOPIC_TYPES = {"/tf": "tf2_msgs/msg/TFMessage", "/joint_states": "sensor_msgs/msg/JointState",
@@ -161,3 +165,73 @@ def _in_view(offset: np.ndarray, boresight: np.ndarray) -> bool:
     """Whether a person `offset` from a module stands in its view: within 65° of boresight and the path's 6 m."""
     distance = float(np.linalg.norm(offset))
     return distance < 6.0 and float(offset @ boresight) > distance * np.cos(np.radians(65.0))
+
+
+def _rig_without_can(tmp_path: Path) -> Path:
+    text = (REPO / "rigs" / "emulated.toml").read_text()
+    rig = tmp_path / "no_can.toml"
+    rig.write_text(text[:text.index("[can]")])
+    return rig
+
+
+def test_the_safety_files_stop_channel_is_not_replaced_by_the_demos_default(tmp_path, capsys, monkeypatch):
+    # the rig has no CAN bus: the demo refuses the CAN channel before it starts anything, naming the channel it chose
+    monkeypatch.delenv("HIL_STOP_CHANNEL", raising=False)
+    monkeypatch.delenv("HIL_SCENARIO_SAFETY", raising=False)
+    cell = tmp_path / "cell.toml"
+    cell.write_text('[stop]\nchannel = "can"\n')
+    argv = ["demo", "--rig", str(_rig_without_can(tmp_path)), "--safety", str(cell), "--out", str(tmp_path / "o")]
+    assert main(argv) == 1
+    out, err = capsys.readouterr()
+    assert f"stop channel can (file {cell})" in out
+    assert "the stop channel 'can' needs the rig's [can] section" in err
+    monkeypatch.setenv("HIL_STOP_CHANNEL", "both")           # the environment over the file, the option over both
+    assert main(argv) == 1
+    assert "stop channel both (environment HIL_STOP_CHANNEL)" in capsys.readouterr().out
+    assert main([*argv, "--stop-channel", "can"]) == 1
+    assert "stop channel can (option --stop-channel)" in capsys.readouterr().out
+
+
+def test_without_a_setting_the_demo_stops_on_both_channels(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("HIL_STOP_CHANNEL", raising=False)
+    monkeypatch.delenv("HIL_SCENARIO_SAFETY", raising=False)
+    assert main(["demo", "--rig", str(_rig_without_can(tmp_path)), "--out", str(tmp_path / "o")]) == 1
+    out, err = capsys.readouterr()
+    assert "stop channel both (default of hil demo)" in out and "'both' needs the rig's [can] section" in err
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_a_status_line_wider_than_the_terminal_is_printed_whole(monkeypatch):
+    from hil.commands.demo import _Progress
+
+    monkeypatch.setenv("COLUMNS", "80")
+    screen = _Terminal()
+    progress = _Progress(screen)
+    short = "  t= 1.00 s / 12 s  NORMAL  slider 1.00  nobody  (clear)"
+    long = ("  t= 2.00 s / 12 s  REDUCED slider 0.40  person  2.1 m from the base  (separation 1.62 m < S_p 2.45 m at "
+            "slider 1.00 + margin 0.10 m: slider 0.40, S_p 1.48 m)")
+    progress.status(short)
+    progress.status(long)
+    progress.done()
+    text = screen.getvalue()
+    assert "\r" + short.strip().ljust(79) in text
+    assert "\n" + long.strip() + "\n" in text        # whole, on a line of its own, never cut at the width
+
+
+def test_a_silent_step_gets_a_line_saying_what_came_last():
+    from hil.commands.demo import _Progress
+    from hil.commands.progress import Ticker
+
+    stream = io.StringIO()
+    progress = _Progress(stream)
+    with Ticker(progress.waiting, every_s=0.2, say=progress.line) as ticker:
+        progress.ticker = ticker
+        progress.line("robot link up")
+        wait_for(lambda: "still going" in stream.getvalue(), 10.0, "a tick")
+    lines = stream.getvalue().splitlines()
+    assert lines[0].endswith("] robot link up")
+    assert "] ... still going, 0 s after: robot link up" in lines[1]
