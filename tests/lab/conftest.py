@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from fixtures.waits import machine_load
 from hil.lab.layout import Layout
 
 REPO = Path(__file__).resolve().parents[2]
@@ -46,8 +47,12 @@ class Lab:
         return f"labgrid://{self.coordinator}/{self.place}"
 
     def client(self, *args: str, check: bool = True, **env: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([str(BIN / "labgrid-client"), *args], env={**self.env, **env}, cwd=self.out,
-                              capture_output=True, text=True, timeout=30, check=check)
+        done = subprocess.run([str(BIN / "labgrid-client"), *args], env={**self.env, **env}, cwd=self.out,
+                              capture_output=True, text=True, timeout=30)
+        if check and done.returncode:           # what labgrid-client said, which CalledProcessError would not show
+            pytest.fail(f"labgrid-client {' '.join(args)} exited {done.returncode} "
+                        f"(load average {machine_load()}):\n{done.stdout}{done.stderr}")
+        return done
 
     def hil(self, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([str(BIN / "hil"), *args], env={**self.env, **env}, cwd=REPO,

@@ -29,14 +29,14 @@ def test_emulate_ur_says_where_it_listens_and_stops_with_its_stdin():
             proc.kill()
 
 
-def test_a_taken_address_is_one_clear_line_and_exit_1():
+def test_a_taken_address_is_one_clear_line_and_exit_2():
     host = free_loopback_host()
     first = hil("emulate", "ur", "--host", host, "--control")
     try:
         first.stdout.readline()
         second = hil("emulate", "ur", "--host", host)
         out, err = second.communicate(timeout=20)
-        assert second.returncode == 1
+        assert second.returncode == 2         # bad usage, as hil lab serve on a taken port
         assert err.count("\n") == 1 and host in err and "in use" in err
     finally:
         first.kill()
