@@ -51,7 +51,7 @@ class Lab:
                               capture_output=True, text=True, timeout=30)
         if check and done.returncode:           # what labgrid-client said, which CalledProcessError would not show
             pytest.fail(f"labgrid-client {' '.join(args)} exited {done.returncode} "
-                        f"(load average {machine_load()}):\n{done.stdout}{done.stderr}")
+                        f"({machine_load()}):\n{done.stdout}{done.stderr}")
         return done
 
     def hil(self, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
