@@ -38,8 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="address to listen on (default %(default)s; use 127.0.0.2, ... to run several)")
     parser.add_argument("--series", choices=sorted(SERIES), default=d.series,
                         help="e: e-Series, PolyScope 5.11, 500 Hz (UR10e); cb3: CB3, PolyScope 3.15, 125 Hz (UR10)")
-    parser.add_argument("--rtde-port", type=int, default=d.rtde_port, metavar="PORT")
-    parser.add_argument("--dashboard-port", type=int, default=d.dashboard_port, metavar="PORT")
+    parser.add_argument("--rtde-port", type=int, default=d.rtde_port, metavar="PORT",
+                        help="RTDE port, what ur_rtde's receive, control and io interfaces connect to "
+                             "(default %(default)s)")
+    parser.add_argument("--dashboard-port", type=int, default=d.dashboard_port, metavar="PORT",
+                        help="dashboard server port: play, stop, unlock protective stop, robotmode, ... "
+                             "(default %(default)s)")
     parser.add_argument("--script-port", type=int, default=d.script_port, metavar="PORT",
                         help="primary script port (default %(default)s)")
     parser.add_argument("--secondary-port", type=int, default=d.secondary_port, metavar="PORT",
