@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from hil.errors import InputError
 from hil.scenes.bodies import Body, Person, Reflector
 from hil.scenes.paths import BackAndForth, FigureEight, Intrusions, Route, Standing
+from hil.scenes.realism import Room, Surface, ceiling, floor
 from hil.scenes.scene import Scene
 
 if TYPE_CHECKING:
@@ -26,6 +27,17 @@ def room() -> list[Reflector]:
     ]
 
 
+#: The reference room's surfaces: floor, a 3 m ceiling, the wall 6.5 m ahead (its band of clutter residue) and
+#: side walls 3.5 m either side of the robot (the reference's room was about 6 m across).
+ROOM = Room((floor(), ceiling(), Surface((6.5, 0.0, 0.0), (-1.0, 0.0, 0.0), -8.0, band_per_frame=2.0),
+             Surface((0.0, 3.5, 0.0), (0.0, -1.0, 0.0), -10.0), Surface((0.0, -3.5, 0.0), (0.0, 1.0, 0.0), -10.0)))
+
+
+#: The scenario cell's surfaces: the same floor, ceiling and wall ahead; side walls 5 m out (beyond its door).
+CELL_ROOM = Room((*ROOM.surfaces[:3], Surface((0.0, 5.0, 0.0), (0.0, -1.0, 0.0), -10.0),
+                  Surface((0.0, -5.0, 0.0), (0.0, 1.0, 0.0), -10.0)))
+
+
 def _ahead(slot_azimuth_deg: float, range_m: float, across_m: float = 0.0) -> tuple[float, float]:
     """Floor point `range_m` along the boresight of the slot looking at `slot_azimuth_deg` (world azimuth, from +x,
     counter-clockwise), `across_m` to its left, measured from the ring (at x = 0.5) in the default pose."""
@@ -36,30 +48,31 @@ def _ahead(slot_azimuth_deg: float, range_m: float, across_m: float = 0.0) -> tu
 def _default(t0: float | None) -> Scene:
     """A person walking back and forth 1.6-3.8 m in front of slot 0 (the whole walk within its view)."""
     walker = Person(BackAndForth(_ahead(0, 1.65, -0.35), _ahead(0, 3.8, 0.5), speed_mps=1.2), id=0)
-    return Scene([walker], room(), name="default", t0=t0)
+    return Scene([walker], room(), name="default", t0=t0, room=ROOM)
 
 
 def _pass_by_1m(t0: float | None) -> Scene:
     """A person walking past slot 0 at 1 m, 3 m either side of its boresight, and back."""
     walker = Person(BackAndForth(_ahead(0, 1.0, -3.0), _ahead(0, 1.0, 3.0), speed_mps=1.3), id=0)
-    return Scene([walker], room(), name="pass_by_1m", t0=t0)
+    return Scene([walker], room(), name="pass_by_1m", t0=t0, room=ROOM)
 
 
 def _figure_eight(t0: float | None) -> Scene:
     """The reference's double figure-eight in front of slot 0, 1.4-3.8 m away, one lap every 10 s."""
     walker = Person(FigureEight(_ahead(0, 2.6), length_m=2.4, width_m=1.6, axis_rad=0.0, lap_s=10.0), id=0)
-    return Scene([walker], room(), name="figure_eight", t0=t0)
+    return Scene([walker], room(), name="figure_eight", t0=t0, room=ROOM)
 
 
 def _approach_leave(t0: float | None) -> Scene:
     """A person walking straight at slot 0 from 4.5 m to 0.8 m, pausing 1 s, and walking away again."""
     walker = Person(BackAndForth(_ahead(0, 4.5), _ahead(0, 0.8), speed_mps=1.0, dwell_s=1.0), id=0)
-    return Scene([walker], room(), name="approach_leave", t0=t0)
+    return Scene([walker], room(), name="approach_leave", t0=t0, room=ROOM)
 
 
 def _standing(t0: float | None) -> Scene:
     """A person standing still 2 m in front of slot 0, facing the robot (breathing, heartbeat)."""
-    return Scene([Person(Standing(_ahead(0, 2.0), facing_rad=math.pi), id=0)], room(), name="standing", t0=t0)
+    return Scene([Person(Standing(_ahead(0, 2.0), facing_rad=math.pi), id=0)], room(), name="standing", t0=t0,
+                 room=ROOM)
 
 
 def _two_people(t0: float | None) -> Scene:
@@ -67,19 +80,19 @@ def _two_people(t0: float | None) -> Scene:
     first = Person(BackAndForth(_ahead(0, 1.65, -0.35), _ahead(0, 3.8, 0.5), speed_mps=1.2), id=0)
     second = Person(BackAndForth(_ahead(180, 2.0, 0.6), _ahead(180, 3.5, -0.6), speed_mps=1.0),
                     body=Body(height_m=1.65), id=1, phase_s=1.3)
-    return Scene([first, second], room(), name="two_people", t0=t0)
+    return Scene([first, second], room(), name="two_people", t0=t0, room=ROOM)
 
 
 def _fast_approach(t0: float | None) -> Scene:
     """A person running at slot 0 at 2.5 m/s from 5 m to 0.6 m, then walking back at 1 m/s."""
     runner = Person(BackAndForth(_ahead(0, 5.0), _ahead(0, 0.6), speed_mps=2.5, return_speed_mps=1.0,
                                  dwell_s=0.5), id=0)
-    return Scene([runner], room(), name="fast_approach", t0=t0)
+    return Scene([runner], room(), name="fast_approach", t0=t0, room=ROOM)
 
 
 def _empty(t0: float | None) -> Scene:
     """Nobody: only the room's static clutter."""
-    return Scene([], room(), name="empty", t0=t0)
+    return Scene([], room(), name="empty", t0=t0, room=ROOM)
 
 
 def cell() -> list[Reflector]:
@@ -97,14 +110,14 @@ def _cell_approach_leave(t0: float | None) -> Scene:
     """A person walking from 5.5 m straight at slot 0 to 1.2 m at 1.3 m/s, standing 0.5 s, walking back out."""
     far, near = _ahead(0, CELL_ENTRY_M), _ahead(0, 1.2)
     walker = Person(Route(far, [(near, 1.3, 0.5), (far, 1.3, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_approach_leave", t0=t0)
+    return Scene([walker], cell(), name="cell_approach_leave", t0=t0, room=CELL_ROOM)
 
 
 def _cell_pass_by_1m(t0: float | None) -> Scene:
     """A person walking past slot 0 at 1 m, from 4.5 m on one side of its boresight to 4.5 m on the other, at
     1.3 m/s (the reference rig's straight walk parallel to the robot)."""
     walker = Person(Route(_ahead(0, 1.0, -4.5), [(_ahead(0, 1.0, 4.5), 1.3, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_pass_by_1m", t0=t0)
+    return Scene([walker], cell(), name="cell_pass_by_1m", t0=t0, room=CELL_ROOM)
 
 
 def _cell_figure_eight(t0: float | None) -> Scene:
@@ -113,13 +126,13 @@ def _cell_figure_eight(t0: float | None) -> Scene:
     centre = _ahead(0, 2.6)
     loops = FigureEight(centre, length_m=2.4, width_m=1.6, axis_rad=0.0, lap_s=10.0)
     walker = Person(Route(_ahead(0, 5.0), [(centre, 1.3, 0.0)], then=loops), id=0)
-    return Scene([walker], cell(), name="cell_figure_eight", t0=t0)
+    return Scene([walker], cell(), name="cell_figure_eight", t0=t0, room=CELL_ROOM)
 
 
 def _cell_standing(t0: float | None) -> Scene:
     """A person walking in from 5.5 m at 1.2 m/s and standing still 1.5 m in front of slot 0, facing the robot."""
     walker = Person(Route(_ahead(0, CELL_ENTRY_M), [(_ahead(0, 1.5), 1.2, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_standing", t0=t0)
+    return Scene([walker], cell(), name="cell_standing", t0=t0, room=CELL_ROOM)
 
 
 def _cell_two_people(t0: float | None) -> Scene:
@@ -130,28 +143,28 @@ def _cell_two_people(t0: float | None) -> Scene:
     far, near = _ahead(180, CELL_ENTRY_M, 0.5), _ahead(180, 2.5, 0.3)
     second = Person(Route(far, [(far, 0.0, 1.0), (near, 1.1, 2.5), (far, 1.1, 0.0)]), body=Body(height_m=1.65),
                     id=1, phase_s=1.3)
-    return Scene([first, second], cell(), name="cell_two_people", t0=t0)
+    return Scene([first, second], cell(), name="cell_two_people", t0=t0, room=CELL_ROOM)
 
 
 def _cell_fast_approach(t0: float | None) -> Scene:
     """A person running at slot 0 at 2.5 m/s from 6 m to 0.6 m, standing 0.5 s, walking back out at 1.5 m/s."""
     far, near = _ahead(0, 6.0), _ahead(0, 0.6)
     runner = Person(Route(far, [(near, 2.5, 0.5), (far, 1.5, 0.0)]), id=0)
-    return Scene([runner], cell(), name="cell_fast_approach", t0=t0)
+    return Scene([runner], cell(), name="cell_fast_approach", t0=t0, room=CELL_ROOM)
 
 
 def _cell_sector_walk(t0: float | None) -> Scene:
     """A person walking at slot 1 (60 degrees clockwise of slot 0) from 7.5 m, out of the safety path's 6 m range
     gate for the first second, to 1.5 m at 1.3 m/s, and standing there."""
     walker = Person(Route(_ahead(-60, 7.5), [(_ahead(-60, 1.5), 1.3, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_sector_walk", t0=t0)
+    return Scene([walker], cell(), name="cell_sector_walk", t0=t0, room=CELL_ROOM)
 
 
 def _cell_far_walker(t0: float | None) -> Scene:
     """A person walking back and forth across slot 3's view 7 m away, behind the robot: beyond the safety path's
     6 m range gate and every S_p, so nothing the path does is for them."""
     walker = Person(BackAndForth(_ahead(180, 7.0, -1.5), _ahead(180, 7.0, 1.5), speed_mps=1.2), id=0)
-    return Scene([walker], cell(), name="cell_far_walker", t0=t0)
+    return Scene([walker], cell(), name="cell_far_walker", t0=t0, room=CELL_ROOM)
 
 
 def _cell_intrusions(t0: float | None) -> Scene:
@@ -160,7 +173,7 @@ def _cell_intrusions(t0: float | None) -> Scene:
     between two frames, so they must appear outside the S_p owed at that instant even with the arm at full speed
     (about 3.5 m from the tool with the reaction already under way): one stepping in at 3.6 m appeared inside it."""
     person = Person(Intrusions(_ahead(0, 9.0), _ahead(0, 4.2), _ahead(0, 3.6)), id=0)
-    return Scene([person], cell(), name="cell_intrusions", t0=t0)
+    return Scene([person], cell(), name="cell_intrusions", t0=t0, room=CELL_ROOM)
 
 
 #: The working cell: a bench 1.9 m ahead of slot 0 (its worker stands about 1.7 m from the arm's path) and a door
@@ -174,28 +187,28 @@ def _cell_bench_worker(t0: float | None) -> Scene:
     swaying), and walking back out."""
     far, bench = _ahead(0, CELL_ENTRY_M), _ahead(0, BENCH_M)
     worker = Person(Route(far, [(bench, 1.3, 2.0), (far, 1.3, 0.0)]), id=0)
-    return Scene([worker], cell(), name="cell_bench_worker", t0=t0)
+    return Scene([worker], cell(), name="cell_bench_worker", t0=t0, room=CELL_ROOM)
 
 
 def _cell_pass_by_2m(t0: float | None) -> Scene:
     """A person walking past slot 0 at 2 m, from 3.5 m on one side of its boresight to 3.5 m on the other, at
     1.3 m/s: never closer to the arm than about 1.75 m."""
     walker = Person(Route(_ahead(0, 2.0, -3.5), [(_ahead(0, 2.0, 3.5), 1.3, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_pass_by_2m", t0=t0)
+    return Scene([walker], cell(), name="cell_pass_by_2m", t0=t0, room=CELL_ROOM)
 
 
 def _cell_door_to_bench(t0: float | None) -> Scene:
     """A worker coming in through the door 4 m to the arm's right (appearing there at time 0: the idle scene has
     nobody in the cell) and walking at 1.3 m/s to the bench, then working there."""
     worker = Person(Route(DOOR_XY, [(_ahead(0, BENCH_M), 1.3, 5.0)]), id=0)
-    return Scene([worker], cell(), name="cell_door_to_bench", t0=t0)
+    return Scene([worker], cell(), name="cell_door_to_bench", t0=t0, room=CELL_ROOM)
 
 
 def _cell_walk_away(t0: float | None) -> Scene:
     """A person walking at 1.3 m/s from 4.6 m toward slot 0 to 3.4 m, turning there (0.3 s) and walking straight
     away to 6.5 m: near enough to slow the arm, never so near that its slider's ramp could not keep S_p."""
     walker = Person(Route(_ahead(0, 4.6), [(_ahead(0, 3.4), 1.3, 0.3), (_ahead(0, 6.5), 1.3, 0.0)]), id=0)
-    return Scene([walker], cell(), name="cell_walk_away", t0=t0)
+    return Scene([walker], cell(), name="cell_walk_away", t0=t0, room=CELL_ROOM)
 
 
 #: Named scenes: name -> builder(t0). Each builder's docstring says what the scene holds.

@@ -45,10 +45,12 @@ from hil.scenes.bodies import (
     Reflector,
     surface_points,
 )
+from hil.scenes.realism import Realism, Room, Surface, body_fade
 from hil.scenes.sensing import (
     REFERENCE_SNR_DB,
     SPECULAR_EXPONENT,
     Echoes,
+    Residue,
     Sensing,
     detect,
 )
@@ -65,8 +67,12 @@ class Scene:
 
     def __init__(self, people: Sequence[Person] = (), reflectors: Sequence[Reflector] = (), *, name: str = "custom",
                  t0: float | None = None, false_alarms_per_frame: float = 1.0,
-                 samples_per_person: int = 700, arm: ArmReflector | None = None) -> None:
+                 samples_per_person: int = 700, arm: ArmReflector | None = None,
+                 realism: Realism | str | None = "real", room: Room | None = None, seed: int = 0) -> None:
         self.name = name
+        self.realism = Realism.resolve(realism)   # None: the clean world (`hil.scenes.realism`)
+        self.room = room or Room()
+        self.seed = seed                          # the body fades' pattern (the detections draw from the caller's rng)
         self.people = list(people)
         self.reflectors = list(reflectors)
         self.arm = arm                    # the robot's own links, when the ring rides on a moving arm
@@ -76,6 +82,11 @@ class Scene:
         self._reflector_xyz = np.array([r.position for r in self.reflectors], float).reshape(-1, 3)
         self._reflector_rcs = np.array([r.rcs_m2 for r in self.reflectors], float)
         self._share = [p.areas() / p.areas().sum() for p in self.people]
+        if self.realism is not None:
+            weights = np.asarray(self.realism.part_weights, float)
+            self._part_gain = [weights / weights.sum() / share for share in self._share]
+        else:
+            self._part_gain = [np.ones_like(share) for share in self._share]
 
     def time(self, monotonic: float | None = None) -> float:
         """Scene time [s] at a monotonic timestamp (default: now)."""
@@ -87,12 +98,16 @@ class Scene:
 
     # ------------------------------------------------------------------ echoes
     def surface(self, t: float, rng: np.random.Generator, *, only: Sequence[int] | None = None,
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                seen_from: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Random points on the bodies' surfaces at scene time t (every person's, or those indexed by `only`):
-        positions, velocities, outward normals (N, 3) and each point's share of the radar cross-section (N,)."""
+        positions, velocities, outward normals (N, 3) and each point's share of the radar cross-section (N,).
+
+        With realism on, a part's share follows `Realism.part_weights`, and fluctuates: each part by a Swerling-1
+        draw, the whole body by its aspect-dependent fade as seen from `seen_from` (a module's position)."""
         pos, vel, nrm, rcs = [], [], [], []
         chosen = range(len(self.people)) if only is None else only
-        for person, share in ((self.people[i], self._share[i]) for i in chosen):
+        for i in chosen:
+            person, share = self.people[i], self._share[i]
             n = self.samples_per_person
             part = np.searchsorted(np.cumsum(share), rng.random(n) * share.sum()).clip(0, len(share) - 1)
             u = rng.random(n)
@@ -109,11 +124,30 @@ class Scene:
             pos.append(points[0])
             nrm.append(normals[0])
             vel.append((points[1] - points[0]) / _FD_STEP_S)
-            rcs.append(np.full(n, person.body.rcs_m2 / n))
+            share_n = person.body.rcs_m2 / n * self._fluctuation(i, t, rng, seen_from)[part]
+            if self.realism is not None:
+                share_n = share_n * _trunk_profile(self.realism, part, u, on_cap)
+            rcs.append(share_n)
         if not pos:
             z = np.zeros((0, 3))
             return z, z, z, np.zeros(0)
         return np.concatenate(pos), np.concatenate(vel), np.concatenate(nrm), np.concatenate(rcs)
+
+    def _fluctuation(self, i: int, t: float, rng: np.random.Generator, seen_from: np.ndarray | None) -> np.ndarray:
+        """(P,) each part's power factor for person `i` at scene time t: its weight over its area share, its
+        Swerling-1 draw and the body's fade (all 1 in the ideal world)."""
+        gain = self._part_gain[i]
+        r = self.realism
+        if r is None:
+            return gain
+        if r.part_swerling:
+            gain = gain * rng.exponential(1.0, len(gain))
+        if seen_from is not None:
+            st = self.people[i].path.at(t)
+            to = np.asarray(seen_from, float)[:2] - st.xy
+            aspect = math.atan2(float(to[1]), float(to[0])) - st.heading_rad
+            gain = gain * body_fade(r, self.seed, self.people[i].id, aspect, t)
+        return gain
 
     def _in_view(self, origin: np.ndarray, boresight: np.ndarray, t: float, fov_deg: float) -> list[int]:
         """The people whose bounding sphere reaches into a field of view of `fov_deg` around `boresight` from
@@ -142,7 +176,10 @@ class Scene:
         vm = np.zeros(3) if module_velocity is None else np.asarray(module_velocity, float)
         fov_az = sensing.fov_azimuth_deg if sensing else 130.0
         fov_el = sensing.fov_elevation_deg if sensing else 130.0
-        pos, vel, nrm, rcs = self.surface(t, rng, only=self._in_view(origin, rot[:, 1], t, max(fov_az, fov_el)))
+        pos, vel, nrm, rcs = self.surface(t, rng, only=self._in_view(origin, rot[:, 1], t, max(fov_az, fov_el)),
+                                          seen_from=origin)
+        if self.realism is not None and len(pos):
+            pos, vel, nrm, rcs = _with_images(pos, vel, nrm, rcs, self.room, self.realism, origin, rng)
         if self.arm is not None:
             arm = self.arm.surface(self.t0 + t, rng)
             pos, vel, nrm, rcs = (np.concatenate((mine, its)) for mine, its in zip((pos, vel, nrm, rcs), arm, strict=True))
@@ -168,8 +205,26 @@ class Scene:
         radial = np.einsum("ij,ij->i", vel - vm, rel) / dist
         # Antenna pattern: power falls off toward the edges of the field of view (about -3 dB at ±60°).
         pattern = np.cos(np.radians(az)) * np.cos(np.radians(el))
-        snr_lin = 10 ** (REFERENCE_SNR_DB / 10) * gain * pattern / dist**4
+        loss_db = self.realism.link_loss_db if self.realism is not None else 0.0
+        snr_lin = 10 ** ((REFERENCE_SNR_DB - loss_db) / 10) * gain * pattern / dist**4
         return Echoes(dist[seen], radial[seen], sin_az[seen], sin_el[seen], snr_lin[seen])
+
+    def residue(self, module_pose: np.ndarray, sensing: Sensing, rng: np.random.Generator) -> Residue:
+        """What the room leaves in a module's detections beyond any echo (none in the ideal world): near-field
+        leakage, the residue of static surfaces after clutter removal (a band at each facing wall's range) and
+        scattered clutter; see `hil.scenes.realism`. Ranges and velocities on the cfg's bins."""
+        r = self.realism
+        if r is None:
+            return Residue.empty()
+        pose = np.asarray(module_pose, float)
+        origin, rot = pose[:3, 3], pose[:3, :3]
+        parts = [_scattered(rng.poisson(r.near_field_per_frame), (0.05, r.near_field_m), 40.0, sensing, rng),
+                 _scattered(rng.poisson(r.clutter_per_frame), (0.5, sensing.max_range_m), 15.0, sensing, rng)]
+        for surface in self.room.surfaces:
+            if surface.band_per_frame > 0:
+                parts.append(_band(surface, origin, rot, rng.poisson(surface.band_per_frame), sensing, rng))
+        return Residue(*(np.concatenate([getattr(part, name) for part in parts])
+                         for name in ("range_m", "velocity_mps", "wx", "wz", "snr_db")))
 
     def detections(self, module_pose: np.ndarray, config: Sensing | Subframe, t: float, rng: np.random.Generator,
                    *, module_velocity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +235,106 @@ class Scene:
         if sensing is None:
             return np.zeros((0, 4), np.float32), np.zeros((0, 2), np.int16)
         echoes = self.echoes(module_pose, t, rng, module_velocity=module_velocity, sensing=sensing)
-        return detect(echoes, sensing, rng, false_alarms_per_frame=self.false_alarms_per_frame)
+        return self.detect(echoes, module_pose, sensing, rng)
+
+    def detect(self, echoes: Echoes, module_pose: np.ndarray, sensing: Sensing, rng: np.random.Generator,
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """The firmware's detections of `echoes` in a module at `module_pose`, with this scene's false alarms and,
+        with realism on, the room's residue and the AOP's coarse elevation (`hil.scenes.sensing.detect`)."""
+        return detect(echoes, sensing, rng, false_alarms_per_frame=self.false_alarms_per_frame,
+                      residue=self.residue(module_pose, sensing, rng), elevation_centroid=self.realism is not None)
+
+
+def _trunk_profile(realism: Realism, part: np.ndarray, u: np.ndarray, on_cap: np.ndarray) -> np.ndarray:
+    """(N,) how bright each sample is along the trunk (part 0) relative to its mean: a Gaussian band about the chest
+    (`Realism.chest_at`, `chest_width` as fractions of the trunk from the hips up), the caps (the shoulders' and
+    the hips' rounded ends) dim; 1 on every other part."""
+    band = np.exp(-0.5 * ((u - realism.chest_at) / realism.chest_width) ** 2)
+    trunk = np.where(on_cap, 0.2, band)
+    mean = float(np.mean(trunk[part == 0])) if np.any(part == 0) else 1.0
+    return np.where(part == 0, trunk / max(mean, 1e-9), 1.0)
+
+
+def _with_images(pos: np.ndarray, vel: np.ndarray, nrm: np.ndarray, rcs: np.ndarray, room: Room, realism: Realism,
+                 origin: np.ndarray, rng: np.random.Generator,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The body samples and their images in the room's surfaces (method of images, for a module at `origin`).
+
+    Double bounce (module -> surface -> body -> surface -> module): the body mirrored through the surface, seen where
+    the mirror puts it (below the floor, above the ceiling, behind a wall), its power times the reflection twice.
+    Single bounce via a wall (out on the direct path, back via the wall, and the reverse): the module sees it in the
+    mirror's direction at half the two paths' length, with half the two paths' Doppler, its power times one
+    reflection. Each kind mirrors a random subset of the samples (their shares scaled up to keep the image's
+    power)."""
+    out = [(pos, vel, nrm, rcs)]
+    n = len(pos)
+    for surface in room.surfaces:
+        gain = 10 ** (surface.reflection_db / 10)
+        k = min(n, realism.mirror_samples)
+        if not k:
+            continue
+        pick = rng.choice(n, k, replace=False)
+        out.append((surface.mirror(pos[pick]), surface.mirror_vectors(vel[pick]), surface.mirror_vectors(nrm[pick]),
+                    rcs[pick] * gain * gain * n / k))
+        is_wall = abs(surface.normal[2]) < 0.5
+        k = min(n, realism.multipath_samples)
+        if not is_wall or not k:
+            continue
+        pick = rng.choice(n, k, replace=False)
+        p, v = pos[pick], vel[pick]
+        image = surface.mirror(p)
+        direct = np.linalg.norm(p - origin, axis=1)
+        via = np.linalg.norm(image - origin, axis=1)
+        along = (image - origin) / np.maximum(via, 1e-9)[:, None]
+        # A point on the mirror's ray at the mean path length; its velocity gives the two paths' mean Doppler.
+        apparent = origin + along * (0.5 * (direct + via))[:, None]
+        doppler = 0.5 * (np.einsum("ij,ij->i", v, (p - origin) / np.maximum(direct, 1e-9)[:, None])
+                         + np.einsum("ij,ij->i", surface.mirror_vectors(v), along))
+        # The normal faces the module: a single bounce is seen whatever the body's surface faces (the wall takes
+        # the echo the body throws toward it, and the module the one it throws toward the wall).
+        out.append((apparent, along * doppler[:, None], -along, rcs[pick] * gain * n / k / 2))
+    return tuple(np.concatenate(column) for column in zip(*out, strict=True))  # type: ignore[return-value]
+
+
+def _quantised(range_m: np.ndarray, velocity: np.ndarray, wx: np.ndarray, wz: np.ndarray, snr_db: np.ndarray,
+               s: Sensing) -> Residue:
+    """Residue points on the cfg's range and Doppler bins (clutter removal leaves a static residue one bin off
+    zero, on either side)."""
+    vbin = s.velocity_bin_mps
+    return Residue(np.maximum(np.rint(range_m / s.range_bin_m), 1) * s.range_bin_m,
+                   np.rint(velocity / vbin) * vbin, wx, wz, snr_db)
+
+
+def _scattered(n: int, range_m: tuple[float, float], elevation_deg: float, s: Sensing,
+               rng: np.random.Generator) -> Residue:
+    """`n` weak residue points at ranges in `range_m`, azimuths across ±60° and elevations within ±`elevation_deg`,
+    at rest or one Doppler bin off it, just over the CFAR threshold."""
+    az = np.radians(rng.uniform(-60, 60, n))
+    el = np.radians(rng.uniform(-elevation_deg, elevation_deg, n))
+    velocity = rng.integers(-1, 2, n) * s.velocity_bin_mps if s.clutter_removal else np.zeros(n)
+    return _quantised(rng.uniform(*range_m, n), velocity, np.cos(el) * np.sin(az), np.sin(el),
+                      s.threshold_db + rng.exponential(2.0, n), s)
+
+
+def _band(surface: Surface, origin: np.ndarray, rot: np.ndarray, n: int, s: Sensing,
+          rng: np.random.Generator) -> Residue:
+    """`n` residue points on the part of `surface` nearest a module at `origin` (rotation `rot`, module -> world):
+    within 1.5 m of the foot of the perpendicular, where the wall's return is strongest; none if it faces away."""
+    normal = np.asarray(surface.normal, float)
+    height = float((origin - np.asarray(surface.point, float)) @ normal)
+    if height <= 0 or n == 0:
+        return Residue.empty()
+    foot = origin - height * normal
+    helper = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    w = np.cross(normal, u)
+    spot = foot + rng.uniform(-1.5, 1.5, n)[:, None] * u + rng.uniform(-0.6, 0.6, n)[:, None] * w
+    local = (spot - origin) @ rot
+    dist = np.linalg.norm(local, axis=1)
+    velocity = rng.integers(-1, 2, n) * s.velocity_bin_mps if s.clutter_removal else np.zeros(n)
+    front = local[:, 1] > 0
+    return _quantised(dist[front], velocity[front], local[front, 0] / dist[front], local[front, 2] / dist[front],
+                      s.threshold_db + rng.exponential(2.5, int(front.sum())), s)
 
 

@@ -108,16 +108,50 @@ def clutter_removed(echoes: Echoes, s: Sensing, d_idx: np.ndarray) -> tuple[np.n
     return power, np.where(d_idx == 0, np.where(delta >= 0, 1, -1), d_idx)
 
 
+@dataclass
+class Residue:
+    """Detections that no echo model gives: what static surfaces and the antenna's leakage leave after the
+    firmware's processing (range [m], radial velocity [m/s], direction sines x and z, SNR [dB]); see
+    `hil.scenes.realism`."""
+
+    range_m: np.ndarray
+    velocity_mps: np.ndarray
+    wx: np.ndarray
+    wz: np.ndarray
+    snr_db: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Residue:
+        z = np.zeros(0)
+        return cls(z, z, z, z, z)
+
+
 def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
-           false_alarms_per_frame: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """The firmware's detection chain on a set of echoes: range-Doppler cells, CFAR, angle peaks, windows.
+           false_alarms_per_frame: float = 1.0, residue: Residue | None = None,
+           elevation_centroid: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The firmware's detection chain on a set of echoes: range-Doppler cells, CFAR, angle peaks, windows; with
+    the `residue` points added before the windows and the point limit.
+
+    `elevation_centroid`: a point's elevation is its cell's power centroid, as an array too short in elevation to
+    resolve a body's parts (the AOP's elevation aperture is two or three half-wavelengths: 40-60° beams) estimates
+    it; otherwise the strongest angle bin's, as a fine array would.
 
     Returns (N, 4) float32 points x, y, z, v in the module frame and (N, 2) int16 side info (snr, noise in 0.1 dB)."""
     cells = _cells(echoes, s, rng)
     keys, key_power, cell_inv, snr_db = _cfar(cells, s, rng)
     pick = _angle_peaks(key_power, cell_inv, snr_db >= s.threshold_db, s.multi_object_threshold)
-    found = _points(keys, pick, snr_db[cell_inv[pick]], s)
-    return _limited(_with_false_alarms(found, s, rng, false_alarms_per_frame), s, rng)
+    points = _points(keys, pick, snr_db[cell_inv[pick]], s)
+    if elevation_centroid and len(pick):
+        el = (keys % s.angle_bins - s.angle_bins // 2).astype(float)
+        weight = np.bincount(cell_inv, weights=key_power)
+        centre = np.bincount(cell_inv, weights=key_power * el) / np.maximum(weight, 1e-300)
+        points.wz = np.rint(centre[cell_inv[pick]]) * (2.0 / s.angle_bins)
+    found = _with_false_alarms(points, s, rng, false_alarms_per_frame)
+    if residue is not None and len(residue.range_m):
+        found = _Points(*(np.concatenate([mine, its]) for mine, its in zip(
+            (found.range_m, found.velocity_mps, found.wx, found.wz, found.snr_db),
+            (residue.range_m, residue.velocity_mps, residue.wx, residue.wz, residue.snr_db), strict=True)))
+    return _limited(found, s, rng)
 
 
 @dataclass

@@ -32,12 +32,12 @@ from hil.radar.emulator.framelog import FrameLog, SentFrame
 from hil.radar.emulator.uart import PortClosed, PtyUart
 from hil.radar.frames import Frame, encode_frame, temperature_array
 from hil.radar.grammar import Firmware
+from hil.scenes.realism import late_read_s
 from hil.scenes.scene import Scene
 from hil.scenes.sensing import (
     Echoes,
     Sensing,
     azimuth_heatmap,
-    detect,
     range_doppler_heatmap,
     range_profile,
 )
@@ -195,7 +195,9 @@ class DataPort:
         if self.faults.stalled(t_frame):
             return                                    # the frame is lost; the counter runs on
         frame = self.build(number, slot, t_frame)
-        ready = t_frame + slot.active_s + self._processing_s(frame)
+        # The host's late reads (`hil.scenes.realism`): the frame's bytes are held back; the next one follows them.
+        late = late_read_s(self.scene.realism, (slot.subframe.period_ms or 0.0) / 1e3, self.rng)
+        ready = t_frame + slot.active_s + self._processing_s(frame) + late
         sent = self.faults.mangle(encode_frame(frame), self.rng)
         wire_s = self.uart.wire_time_s(len(sent)) if self.uart.pacing else 0.0
         due = max(ready, self.uart.free_at) + wire_s    # the line may still carry the previous frame
@@ -227,7 +229,7 @@ class DataPort:
         echoes = self.scene.echoes(pose, t_scene, self.rng, module_velocity=velocity, sensing=s) \
             if needs_echoes else Echoes.empty()
         if gui.detected_objects in (1, 2):
-            points, side = detect(echoes, s, self.rng, false_alarms_per_frame=self.scene.false_alarms_per_frame)
+            points, side = self.scene.detect(echoes, pose, s, self.rng)
             # The firmware tests (det == 1) || (det == 2) && (n > 0): with 1 an empty points TLV goes out anyway.
             if gui.detected_objects == 1 or len(points):
                 frame.points = points
