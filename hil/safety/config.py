@@ -90,6 +90,7 @@ class RadarConfig:
     azimuth_resolution_deg: float = field(metadata=_rule(lambda v: 0 < v <= 180, "in (0, 180] degrees"))
     elevation_resolution_deg: float = field(metadata=_rule(lambda v: 0 < v <= 180, "in (0, 180] degrees"))
     coverage_range_m: float = field(metadata=_POSITIVE)
+    near_field_m: float = field(metadata=_between(0.0, 0.85))
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """People in a fused, base-frame point cloud: gates, the arm's own reflections, clustering, closest point, approach.
 
 In order: the SNR gate (weak detections are noise; skipped for points without side info), the velocity gate (a
-reflector faster than any person is a fan or a ghost), the range gate (beyond the zone the path guards); then points
+reflector faster than any person is a fan or a ghost), the range gate (beyond the zone the path guards, or inside a
+module's near field, where its own leakage shows); then points
 inside the arm's capsules inflated by a margin are the arm's own reflections; the rest are clustered (points within
 `cluster_radius_m` of each other chain into one object) and clusters smaller than `min_points` are clutter. The
 clusters left are joined where they overlap seen from above (the same radius on the floor plane: one body's feet
@@ -81,7 +82,7 @@ class PersonDetector:
             return Detection((), 0)
         weak = cloud.snr_db < self.radar.min_snr_db          # NaN (no side info) compares False: kept
         fast = ~weak & (np.abs(cloud.radial_mps) > self.radar.max_point_speed_mps)
-        far = ~weak & ~fast & (cloud.range_m > self.radar.max_range_m)
+        far = ~weak & ~fast & ((cloud.range_m > self.radar.max_range_m) | in_near_field(cloud, self.radar.near_field_m))
         keep = ~(weak | fast | far)
         idx = np.flatnonzero(keep)
         dist, link = pose.distances(cloud.xyz[idx])
@@ -182,6 +183,12 @@ class PersonMemory:
         return replace(person, separation_m=float(max(dist[row], 0.0)), closest_point=person.xyz[row].copy(),
                        nearest_link=pose.names[link[row]], approach_speed_mps=0.0, median_approach_mps=0.0,
                        unseen_s=unseen_s)
+
+
+def in_near_field(cloud: PointCloud, near_field_m: float) -> np.ndarray:
+    """Which points lie closer than `near_field_m` to the module that saw them: the antenna's leakage, not a person
+    (`[radar] near_field_m` says why that is safe)."""
+    return cloud.range_m < near_field_m
 
 
 def cluster_labels(xyz: np.ndarray, radius_m: float) -> np.ndarray:

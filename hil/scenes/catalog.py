@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from hil.errors import InputError
 from hil.scenes.bodies import Body, Person, Reflector
 from hil.scenes.paths import BackAndForth, FigureEight, Intrusions, Route, Standing
-from hil.scenes.realism import Room, Surface, ceiling, floor
+from hil.scenes.realism import Realism, Room, Surface, ceiling, floor
 from hil.scenes.scene import Scene
 
 if TYPE_CHECKING:
@@ -237,11 +237,16 @@ SCENES: dict[str, Callable[[float | None], Scene]] = {
 }
 
 
-def make_scene(name: str = "default", *, t0: float | None = None) -> Scene:
-    """The named scene with its clock started at `t0` (monotonic; default now). Unknown names raise `InputError`."""
+def make_scene(name: str = "default", *, t0: float | None = None, realism: Realism | str | None = "real",
+               seed: int = 0) -> Scene:
+    """The named scene with its clock started at `t0` (monotonic; default now), as messy as `realism` says
+    ("real", "ideal" or a `Realism`) with its fades drawn from `seed`. Unknown names raise `InputError`."""
     try:
         builder = SCENES[name]
     except KeyError:
         raise InputError(f"unknown scene {name!r}; known: {', '.join(SCENES)}") from None
-    return builder(t0)
+    scene = builder(t0)
+    scene.realism = realism
+    scene.seed = seed
+    return scene
 

@@ -44,7 +44,7 @@ import numpy as np
 #: The reference's body-part shares of the return, in `hil.scenes.bodies.PART_NAMES` order (torso, head, left and
 #: right arm, left and right thigh, left and right shank). Chosen so that the emulated cloud's height span matches
 #: the reference's median 0.51 m: the trunk is a large surface facing the radar, the shanks small and grazing.
-PART_WEIGHTS = (0.92, 0.01, 0.015, 0.015, 0.015, 0.015, 0.005, 0.005)
+PART_WEIGHTS = (0.95, 0.005, 0.01, 0.01, 0.01, 0.01, 0.0025, 0.0025)
 
 
 @dataclass(frozen=True)
@@ -94,10 +94,10 @@ class Realism:
     """The sensor's mess; see the module docstring for what each parameter reproduces."""
 
     # The whole body's slowly varying fade [dB, standard deviation] and its rate [Hz]: the glint pattern of a walking
-    # body as a function of its aspect and gait. With the part draws, 3 dB at about 1.5 Hz gives the reference's
+    # body as a function of its aspect and gait. With the part draws, 2.5 dB at about 1.5 Hz gives the reference's
     # count CV (0.71) and frame-to-frame change (48 % of the mean), and its frames under 10 points (21 %) within a
     # third.
-    body_fade_db: float = 3.0
+    body_fade_db: float = 2.5
     body_fade_hz: float = 1.5
     # Each body part's own Swerling-1 draw per frame (an exponential power factor): parts come and go.
     part_swerling: bool = True
@@ -109,18 +109,22 @@ class Realism:
     chest_width: float = 0.15
     # Subtracted from the radar equation's SNR (`hil.scenes.sensing.REFERENCE_SNR_DB`). With the trunk carrying
     # most of the return, the bare link budget already makes the count fall with range as the reference's does
-    # (3-3.5 m / 1.5-2 m: 0.57) while keeping frames under 10 points near its 21 %: -1 dB (1 dB over the bare budget). The reference's SNR
+    # (3-3.5 m / 1.5-2 m: 0.57) while keeping frames under 10 points near its 21 %: -2.5 dB (2.5 dB over the bare budget). The reference's SNR
     # (p95 21 dB) is a different demo's scale; its tail is not matched (see the README's calibration section).
-    link_loss_db: float = -1.0
+    link_loss_db: float = -2.5
     # Mirror images: how many of each body's surface samples are mirrored through each surface (fewer than the body
     # has: an image is weaker, and fewer echoes cost less).
-    mirror_samples: int = 120
-    # Single-bounce paths via each wall (not floor or ceiling): samples, and how much weaker than the double bounce's
-    # image they arrive. They carry close to the person's Doppler off a wall along the walk.
-    multipath_samples: int = 100
+    mirror_samples: int = 80
+    # Single-bounce paths via each surface (out direct, back via the surface): how many samples take one. Their
+    # Doppler is the mean of the direct path's and the image's, close to the person's off the floor and off a
+    # wall along the walk: the reference's stray points carry the person's Doppler 32 % of the time.
+    multipath_samples: int = 60
+    # A single bounce's loss beyond the surface's reflection: the body's echo toward the surface is a sidelobe of its
+    # glint, not its main lobe (set with the samples so the stray points' person-Doppler share is near the 32 %).
+    single_bounce_db: float = -16.0
     near_field_per_frame: float = 1.6       # leakage points per frame at 0.05-0.4 m (reference: 1.6 under 0.4 m)
     near_field_m: float = 0.4
-    clutter_per_frame: float = 3.5          # scattered residue of static clutter across the field of view
+    clutter_per_frame: float = 2.5          # scattered residue of static clutter across the field of view
     # The host's late reads: this share of frames is held back by a uniform draw of `late_read_periods` frame
     # periods, the next frame following right after it (the reference: 1.8 % of intervals over 1.5 periods, 0.9 %
     # under half a period).

@@ -70,7 +70,6 @@ class Scene:
                  samples_per_person: int = 700, arm: ArmReflector | None = None,
                  realism: Realism | str | None = "real", room: Room | None = None, seed: int = 0) -> None:
         self.name = name
-        self.realism = Realism.resolve(realism)   # None: the clean world (`hil.scenes.realism`)
         self.room = room or Room()
         self.seed = seed                          # the body fades' pattern (the detections draw from the caller's rng)
         self.people = list(people)
@@ -82,8 +81,18 @@ class Scene:
         self._reflector_xyz = np.array([r.position for r in self.reflectors], float).reshape(-1, 3)
         self._reflector_rcs = np.array([r.rcs_m2 for r in self.reflectors], float)
         self._share = [p.areas() / p.areas().sum() for p in self.people]
-        if self.realism is not None:
-            weights = np.asarray(self.realism.part_weights, float)
+        self.realism = Realism.resolve(realism)
+
+    @property
+    def realism(self) -> Realism | None:
+        """How messy the sensor is (`hil.scenes.realism`); None: the clean world."""
+        return self._realism
+
+    @realism.setter
+    def realism(self, value: Realism | str | None) -> None:
+        self._realism = Realism.resolve(value)
+        if self._realism is not None:
+            weights = np.asarray(self._realism.part_weights, float)
             self._part_gain = [weights / weights.sum() / share for share in self._share]
         else:
             self._part_gain = [np.ones_like(share) for share in self._share]
@@ -179,7 +188,8 @@ class Scene:
         pos, vel, nrm, rcs = self.surface(t, rng, only=self._in_view(origin, rot[:, 1], t, max(fov_az, fov_el)),
                                           seen_from=origin)
         if self.realism is not None and len(pos):
-            pos, vel, nrm, rcs = _with_images(pos, vel, nrm, rcs, self.room, self.realism, origin, rng)
+            reach = sensing.max_range_m if sensing is not None else math.inf
+            pos, vel, nrm, rcs = _with_images(pos, vel, nrm, rcs, self.room, self.realism, origin, reach, rng)
         if self.arm is not None:
             arm = self.arm.surface(self.t0 + t, rng)
             pos, vel, nrm, rcs = (np.concatenate((mine, its)) for mine, its in zip((pos, vel, nrm, rcs), arm, strict=True))
@@ -256,19 +266,23 @@ def _trunk_profile(realism: Realism, part: np.ndarray, u: np.ndarray, on_cap: np
 
 
 def _with_images(pos: np.ndarray, vel: np.ndarray, nrm: np.ndarray, rcs: np.ndarray, room: Room, realism: Realism,
-                 origin: np.ndarray, rng: np.random.Generator,
+                 origin: np.ndarray, reach_m: float, rng: np.random.Generator,
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The body samples and their images in the room's surfaces (method of images, for a module at `origin`).
 
     Double bounce (module -> surface -> body -> surface -> module): the body mirrored through the surface, seen where
     the mirror puts it (below the floor, above the ceiling, behind a wall), its power times the reflection twice.
-    Single bounce via a wall (out on the direct path, back via the wall, and the reverse): the module sees it in the
+    Single bounce (out on the direct path, back via the surface, and the reverse): the module sees it in the
     mirror's direction at half the two paths' length, with half the two paths' Doppler, its power times one
     reflection. Each kind mirrors a random subset of the samples (their shares scaled up to keep the image's
-    power)."""
+    power). A surface whose image of the samples' centre lies beyond `reach_m` (the cfg's maximum range) is skipped.
+    """
     out = [(pos, vel, nrm, rcs)]
     n = len(pos)
+    centre = pos.mean(axis=0, keepdims=True)
     for surface in room.surfaces:
+        if float(np.linalg.norm(surface.mirror(centre)[0] - origin)) > reach_m + 1.0:
+            continue
         gain = 10 ** (surface.reflection_db / 10)
         k = min(n, realism.mirror_samples)
         if not k:
@@ -276,9 +290,8 @@ def _with_images(pos: np.ndarray, vel: np.ndarray, nrm: np.ndarray, rcs: np.ndar
         pick = rng.choice(n, k, replace=False)
         out.append((surface.mirror(pos[pick]), surface.mirror_vectors(vel[pick]), surface.mirror_vectors(nrm[pick]),
                     rcs[pick] * gain * gain * n / k))
-        is_wall = abs(surface.normal[2]) < 0.5
         k = min(n, realism.multipath_samples)
-        if not is_wall or not k:
+        if not k:
             continue
         pick = rng.choice(n, k, replace=False)
         p, v = pos[pick], vel[pick]
@@ -292,17 +305,19 @@ def _with_images(pos: np.ndarray, vel: np.ndarray, nrm: np.ndarray, rcs: np.ndar
                          + np.einsum("ij,ij->i", surface.mirror_vectors(v), along))
         # The normal faces the module: a single bounce is seen whatever the body's surface faces (the wall takes
         # the echo the body throws toward it, and the module the one it throws toward the wall).
-        out.append((apparent, along * doppler[:, None], -along, rcs[pick] * gain * n / k / 2))
+        single = gain * 10 ** (realism.single_bounce_db / 10)
+        out.append((apparent, along * doppler[:, None], -along, rcs[pick] * single * n / k))
     return tuple(np.concatenate(column) for column in zip(*out, strict=True))  # type: ignore[return-value]
 
 
 def _quantised(range_m: np.ndarray, velocity: np.ndarray, wx: np.ndarray, wz: np.ndarray, snr_db: np.ndarray,
                s: Sensing) -> Residue:
     """Residue points on the cfg's range and Doppler bins (clutter removal leaves a static residue one bin off
-    zero, on either side)."""
+    zero, on either side); those beyond the range bins dropped."""
     vbin = s.velocity_bin_mps
-    return Residue(np.maximum(np.rint(range_m / s.range_bin_m), 1) * s.range_bin_m,
-                   np.rint(velocity / vbin) * vbin, wx, wz, snr_db)
+    bins = np.maximum(np.rint(range_m / s.range_bin_m), 1)
+    ok = (bins < s.range_bins) & (bins * s.range_bin_m <= s.max_range_m)      # what the range FFT holds
+    return Residue(bins[ok] * s.range_bin_m, np.rint(velocity[ok] / vbin) * vbin, wx[ok], wz[ok], snr_db[ok])
 
 
 def _scattered(n: int, range_m: tuple[float, float], elevation_deg: float, s: Sensing,

@@ -142,16 +142,35 @@ def detect(echoes: Echoes, s: Sensing, rng: np.random.Generator, *,
     pick = _angle_peaks(key_power, cell_inv, snr_db >= s.threshold_db, s.multi_object_threshold)
     points = _points(keys, pick, snr_db[cell_inv[pick]], s)
     if elevation_centroid and len(pick):
-        el = (keys % s.angle_bins - s.angle_bins // 2).astype(float)
-        weight = np.bincount(cell_inv, weights=key_power)
-        centre = np.bincount(cell_inv, weights=key_power * el) / np.maximum(weight, 1e-300)
-        points.wz = np.rint(centre[cell_inv[pick]]) * (2.0 / s.angle_bins)
+        points.wz = _elevation_centroid(keys, key_power, cell_inv, pick, s)
     found = _with_false_alarms(points, s, rng, false_alarms_per_frame)
     if residue is not None and len(residue.range_m):
         found = _Points(*(np.concatenate([mine, its]) for mine, its in zip(
             (found.range_m, found.velocity_mps, found.wx, found.wz, found.snr_db),
             (residue.range_m, residue.velocity_mps, residue.wx, residue.wz, residue.snr_db), strict=True)))
     return _limited(found, s, rng)
+
+
+#: How far from a cell's strongest elevation bin its other echoes pull the estimate (angle-FFT bins of 64: about
+#: ±7°, the main lobe's core); a reflector spanning more (the arm's links up close) keeps its strongest angle's.
+ELEVATION_LOBE_BINS = 6
+
+
+def _elevation_centroid(keys: np.ndarray, key_power: np.ndarray, cell_inv: np.ndarray, pick: np.ndarray,
+                        s: Sensing) -> np.ndarray:
+    """Each picked key's elevation sine as the power centroid of its cell's echoes within ELEVATION_LOBE_BINS of
+    it, on the angle grid."""
+    na = s.angle_bins
+    el = (keys % na - na // 2).astype(float)
+    peak = np.zeros(int(cell_inv.max()) + 1)
+    peak[cell_inv[pick]] = el[pick]
+    near = np.abs(el - peak[cell_inv]) <= ELEVATION_LOBE_BINS
+    picked_cell = np.zeros(len(peak), bool)
+    picked_cell[cell_inv[pick]] = True
+    w = np.where(near & picked_cell[cell_inv], key_power, 0.0)
+    weight = np.bincount(cell_inv, weights=w, minlength=len(peak))
+    centre = np.bincount(cell_inv, weights=w * el, minlength=len(peak)) / np.maximum(weight, 1e-300)
+    return np.rint(centre[cell_inv[pick]]) * (2.0 / na)
 
 
 @dataclass

@@ -122,7 +122,7 @@ def test_the_xwr68xx_image_sends_the_azimuth_heatmap_as_tlv_4(module):
 
 
 def test_no_points_gives_an_empty_points_tlv_and_no_side_info(module):
-    nobody = Scene([], [], false_alarms_per_frame=0.0)
+    nobody = Scene([], [], false_alarms_per_frame=0.0, realism="ideal")
     emulator = module(nobody)
     frames = run(emulator, cfg_text(), 3)
     assert all(f.tlv_types() == [1] and f.points.shape == (0, 4) and f.detected_objects == 0 for f in frames)
@@ -164,7 +164,7 @@ def test_frames_are_padded_to_32_bytes_with_garbage(module):
         pad = padding(frame)
         assert len(frame) % 32 == 0 and len(pad) < 32 and (not pad or any(pad))      # stack garbage, not zeros
     # nobody and no false alarm: an empty points TLV alone, 48 bytes, so 16 bytes of garbage in every frame
-    for frame in raw_frames(module(Scene([], [], false_alarms_per_frame=0.0)), 4):
+    for frame in raw_frames(module(Scene([], [], false_alarms_per_frame=0.0, realism="ideal")), 4):
         assert len(frame) == 64 and len(padding(frame)) == 16 and any(padding(frame))
 
 

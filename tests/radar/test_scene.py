@@ -37,8 +37,8 @@ def to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def quiet(*people: Person, reflectors=()) -> Scene:
-    """A scene without false detections, so every point comes from a body or a reflector."""
-    return Scene(people, reflectors, t0=0.0, false_alarms_per_frame=0.0)
+    """A clean scene without false detections, so every point comes from a body or a reflector."""
+    return Scene(people, reflectors, t0=0.0, false_alarms_per_frame=0.0, realism="ideal")
 
 
 def frames(scene: Scene, sensing: Sensing, times, slot: int = 0, seed: int = 1):
@@ -283,7 +283,7 @@ def test_the_default_scene_is_seen_by_slot_0_in_every_frame():
 
 
 def test_false_detections_appear_without_any_target():
-    scene = Scene([], [], t0=0.0, false_alarms_per_frame=2.0)
+    scene = Scene([], [], t0=0.0, false_alarms_per_frame=2.0, realism="ideal")
     counts = [len(p) for *_, p, _ in frames(scene, AOP, range(200))]
     assert np.mean(counts) == pytest.approx(2.0, abs=0.5)
     stricter = Sensing(**{**AOP.__dict__, "threshold_db": 25.0})
