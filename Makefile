@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean docs
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-realism test-repeat bench clean docs
 
 setup: $(STAMP) toolchain
 
@@ -56,7 +56,12 @@ lint: $(STAMP)
 # waits on emulated devices. The world's worker sets the suite's time. The 15 slowest tests are listed at the end.
 WORKERS ?= 3
 test: setup firmware
-	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15 \
+	    --ignore=tests/scenarios/test_realism_scenarios.py
+
+# The stop path against the realistic sensor's hardest scenes (a metal wall, a still person): ~1 min.
+test-realism: setup firmware
+	$(BIN)/python -m pytest -q tests/scenarios/test_realism_scenarios.py
 
 # The inner loop: everything not marked slow (no scenario world, no path run with six emulated radars).
 test-fast: setup firmware

@@ -13,7 +13,8 @@ true` plus the command's fields, or `"ok": false, "error": "...", "kind": "input
     {"cmd": "clear", "slot": k}                        -> {"ok": true}      (every slot without "slot"; also fault "clear")
     {"cmd": "frames", "slot": k, "last": n}            -> {"ok": true, "frames": [{frame_number, last_byte_s, ...}]}
     {"cmd": "pose", "matrix": [[4x4]]}                 -> {"ok": true}      (a new static flange pose)
-    {"cmd": "scene", "name": NAME, "t0": T}            -> {"ok": true}      (another named scene, its clock at t0)
+    {"cmd": "scene", "name": NAME, "t0": T}            -> {"ok": true}      (another named scene, its clock at t0;
+                                                          "realism": "real" | "ideal", default real)
     {"cmd": "quit"}                                    -> {"ok": true}, then exit 0 (so does the end of stdin)
 
 This is how `hil.radar.emulator.host.ModuleProcess` drives a child process.
@@ -64,6 +65,9 @@ def register(tree) -> None:
     p.add_argument("--control", action="store_true", help="also take JSON commands on stdin (one answer each)")
     p.add_argument("--no-pacing", action="store_true", help="send as fast as the pty goes, not at the baud rate")
     p.add_argument("--seed", type=int, default=0, help="random seed of the detections (default 0)")
+    p.add_argument("--realism", choices=("real", "ideal"), default="real",
+                   help="real: the sensor as messy as the reference recordings (dropouts, mirrors, clutter, late "
+                        "reads; the default); ideal: the clean world")
     p.add_argument("--rig", metavar="PATH", help="rig description giving the defaults (default: rigs/emulated.toml)")
     p.add_argument("--board", metavar="PATH", help="board description (default: the rig's)")
     p.add_argument("--boot-delay-s", type=float, metavar="S", help="power-on to banner (default: the rig's)")
@@ -130,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rig = load_rig(args.rig)
     board = load_board(args.board) if args.board else rig.board
-    scene = make_scene(args.scene or rig.emulation.scene, t0=args.t0)
+    scene = make_scene(args.scene or rig.emulation.scene, t0=args.t0, realism=args.realism, seed=args.seed)
     slots = _slots(args, len(board.slots))
     follower, arm = None, None
     pose: PoseSource | None = _pose(args.flange_pose)
@@ -302,7 +306,10 @@ def _execute(modules: LocalModules, request: dict[str, Any]) -> dict[str, Any]:
         t0 = _field(request, "t0", (int, float))
         if isinstance(t0, bool) or not np.isfinite(t0):
             raise InputError("command 'scene': 't0' must be a finite time.monotonic() value")
-        modules.set_scene(make_scene(name, t0=float(t0)))
+        realism = _field(request, "realism", str, "real")
+        if realism not in ("real", "ideal"):
+            raise InputError(f"command 'scene': 'realism' must be 'real' or 'ideal', not {realism!r}")
+        modules.set_scene(make_scene(name, t0=float(t0), realism=realism))
         return {"ok": True}
     if cmd == "quit":
         return {"ok": True, "quit": True}

@@ -215,6 +215,24 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),
+    Scenario(
+        "empty_cell", "nobody in the cell", "cell_empty", 6.0,
+        ("NORMAL",), final_mode="NORMAL", shows=(
+            "Nobody comes: the radars still report the room's clutter residue, the wall's band and their own "
+            "near-field leakage (realism on), and none of it may slow or stop the arm.")),
+    Scenario(
+        "reflective_wall", "a person beside a metal wall", "cell_reflective_wall", 9.0,
+        ("NORMAL", "STOP", "NORMAL"), shows=(
+            "A person walks at slot 0 along a metal wall 1.5 m to the arm's right, stands 1 s at 1.5 m and walks back "
+            "out: the wall shows them twice (the mirror image behind it, single-bounce ghosts with their Doppler) "
+            "and leaves clutter residue in the zone; the ghosts lie farther than the person, the arm is held for "
+            "the person and resumes once they have gone.")),
+    Scenario(
+        "still_worker", "a person standing quite still", "cell_still_worker", 9.0,
+        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+            "A person walks in and stands 2.5 m in front of slot 1, swaying less than most: the radars lose them "
+            "for up to about 0.9 s at a time (realism on), and the person memory keeps the arm stopped through "
+            "every gap.")),
     *(Scenario(f"can_{name}", f"CAN channel fault: {name.replace('_', ' ')}", "cell_far_walker", 2.0,
                ("NORMAL", "STOP"), faults=(
                    Fault(0.3, "can", name, safe_state="safeguard", deadline_s=0.3 if why is _NEXT_PAIR else 0.1,

@@ -211,6 +211,35 @@ def _cell_walk_away(t0: float | None) -> Scene:
     return Scene([walker], cell(), name="cell_walk_away", t0=t0, room=CELL_ROOM)
 
 
+def _cell_empty(t0: float | None) -> Scene:
+    """Nobody in the cell: only its surfaces and what a real sensor makes of them (mirrors need a body, so with
+    realism on this is the near-field leakage, the wall's band and scattered clutter)."""
+    return Scene([], cell(), name="cell_empty", t0=t0, room=CELL_ROOM)
+
+
+#: A sheet-metal wall (a machine guard, a cabinet's side) 1.5 m to the arm's right, along the x axis: a mirror of
+#: 0 dB that shows the person a second time behind it and puts its band of clutter residue within the guarded zone.
+METAL_WALL = Surface((0.0, -1.5, 0.0), (0.0, 1.0, 0.0), 0.0, band_per_frame=1.0)
+
+
+def _cell_reflective_wall(t0: float | None) -> Scene:
+    """The cell with a metal wall 1.5 m to the arm's right; a person walks from 5.5 m at slot 0 to 1.5 m, along
+    the wall's side, stands 1 s and walks back out."""
+    far, near = _ahead(0, CELL_ENTRY_M, -0.6), _ahead(0, 1.5, -0.6)
+    walker = Person(Route(far, [(near, 1.3, 1.0), (far, 1.3, 0.0)]), id=0)
+    return Scene([walker], cell(), name="cell_reflective_wall", t0=t0,
+                 room=Room((*CELL_ROOM.surfaces, METAL_WALL)))
+
+
+def _cell_still_worker(t0: float | None) -> Scene:
+    """A person walking in from 5.5 m at 1.2 m/s and standing quite still 2.5 m in front of slot 1 (60 degrees
+    clockwise of slot 0), facing the robot, swaying less than most: little shows to clutterRemoval, and a real radar loses
+    such a person for frames on end."""
+    walker = Person(Route(_ahead(-60, CELL_ENTRY_M), [(_ahead(-60, 2.5), 1.2, 0.0)]), body=Body(sway_m=0.008),
+                    id=0)
+    return Scene([walker], cell(), name="cell_still_worker", t0=t0, room=CELL_ROOM)
+
+
 #: Named scenes: name -> builder(t0). Each builder's docstring says what the scene holds.
 SCENES: dict[str, Callable[[float | None], Scene]] = {
     "default": _default,
@@ -234,6 +263,9 @@ SCENES: dict[str, Callable[[float | None], Scene]] = {
     "cell_pass_by_2m": _cell_pass_by_2m,
     "cell_door_to_bench": _cell_door_to_bench,
     "cell_walk_away": _cell_walk_away,
+    "cell_empty": _cell_empty,
+    "cell_reflective_wall": _cell_reflective_wall,
+    "cell_still_worker": _cell_still_worker,
 }
 
 

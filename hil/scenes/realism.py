@@ -22,8 +22,8 @@ way). What it shows and a clean model does not:
 - static surfaces are not removed perfectly (phase noise, vibration): a band of points at a wall's range
   (`Surface.band_per_frame`) and scattered low-SNR clutter across the room (`clutter_per_frame`); 7.4 points per
   frame when nobody is there;
-- the host reads frames late now and then and then gets two at once: 1.8 % of intervals over 1.5 periods
-  (`late_read_share`, `late_read_periods`).
+- the recording host read frames late now and then and then got two at once: 1.8 % of intervals over 1.5 periods
+  (`late_read_share`, `late_read_periods`; off by default, see there).
 
 ⚠ The reference ran TI's 3D People Tracking demo (Capon beamforming, range-angle CFAR), not the out-of-box demo the
 ring runs: dropouts, clutter, ghosts and the cloud's shape are physics and carry over; absolute point counts and SNR
@@ -126,9 +126,13 @@ class Realism:
     near_field_m: float = 0.4
     clutter_per_frame: float = 2.5          # scattered residue of static clutter across the field of view
     # The host's late reads: this share of frames is held back by a uniform draw of `late_read_periods` frame
-    # periods, the next frame following right after it (the reference: 1.8 % of intervals over 1.5 periods, 0.9 %
-    # under half a period).
-    late_read_share: float = 0.018
+    # periods, the next frame following right after it. 0.018 reproduces the reference's host (1.8 % of intervals
+    # over 1.5 periods, 0.9 % under half a period: `RECORDING_HOST_LATE_READS`), but that host was a recording GUI
+    # whose thread also wrote the CSV; the ring's path reads its ports from a real-time thread, and its own late
+    # reads are the machine's, real in the emulated world already. At the reference's share every module would
+    # cross the path's 1.5-period loss limit every 4 s, so the default is 0 (README "How the emulated radar was
+    # calibrated").
+    late_read_share: float = 0.0
     late_read_periods: tuple[float, float] = (0.55, 0.95)
 
     @staticmethod
@@ -141,6 +145,10 @@ class Realism:
         if value == "ideal":
             return None
         raise ValueError(f"realism {value!r}: give 'real' or 'ideal'")
+
+
+#: The reference recording host's late reads (`Realism.late_read_share`).
+RECORDING_HOST_LATE_READS = 0.018
 
 
 def body_fade(realism: Realism, seed: int, person_id: int, aspect_rad: float, t: float) -> float:

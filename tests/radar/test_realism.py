@@ -3,6 +3,8 @@ reference recordings' (`hil.scenes.realism`), each within a stated band, and the
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,7 @@ from hil.radar.firmware import run_lines
 from hil.scenes import offline
 from hil.scenes.catalog import make_scene
 from hil.scenes.poses import StaticPose
-from hil.scenes.realism import Realism, Surface, body_fade, late_read_s
+from hil.scenes.realism import RECORDING_HOST_LATE_READS, Realism, Surface, body_fade, late_read_s
 from hil.scenes.sensing import Sensing
 
 BOARD = load_board()
@@ -24,8 +26,11 @@ POSE = StaticPose().flange_pose(0.0) @ BOARD.ring.ring_to_flange() @ BOARD.slot(
 
 
 def walk_figures(seed: int, seconds: float = 40.0, realism: str = "real") -> dict:
-    """`hil capture stats`'s figures of slot 0 watching the default scene's walker for `seconds`."""
+    """`hil capture stats`'s figures of slot 0 watching the default scene's walker for `seconds`, read by a host as
+    late now and then as the reference's recording host."""
     scene = make_scene("default", t0=0.0, realism=realism, seed=seed)
+    if scene.realism is not None:
+        scene.realism = dataclasses.replace(scene.realism, late_read_share=RECORDING_HOST_LATE_READS)
     stats = CloudStats(Mounting(float(POSE[2, 3]), 0.0, given=True), period_ms=PERIOD_S * 1e3)
     for arrival, cloud in offline.frames(scene, SENSING, POSE, PERIOD_S, seconds, np.random.default_rng([seed, 0])):
         stats.add(cloud, arrival)
@@ -95,8 +100,8 @@ def test_a_surface_mirrors_points_and_directions():
 
 def test_late_reads_come_at_their_share_and_within_their_periods():
     rng = np.random.default_rng(5)
-    r = Realism()
+    r = Realism(late_read_share=RECORDING_HOST_LATE_READS)
     late = np.array([late_read_s(r, 0.1, rng) for _ in range(20000)])
     assert np.mean(late > 0) == pytest.approx(r.late_read_share, rel=0.2)
     assert late[late > 0].min() >= 0.1 * r.late_read_periods[0] and late.max() <= 0.1 * r.late_read_periods[1]
-    assert late_read_s(None, 0.1, rng) == 0.0
+    assert late_read_s(None, 0.1, rng) == 0.0 and late_read_s(Realism(), 0.1, rng) == 0.0   # off by default

@@ -39,6 +39,7 @@ def test_the_issue_s_scenarios_are_all_there():
     assert set(SCENARIOS) == {"approach_leave", "pass_by_1m", "figure_eight", "standing", "two_people",
                               "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss",
                               "starved_path", "bench_worker", "pass_by_2m", "door_to_bench", "walk_away",
+                              "empty_cell", "reflective_wall", "still_worker",
                               *(f"can_{name}" for name in CAN_FAULTS)}
     assert DEFAULT_SCENARIO in SCENARIOS
     with pytest.raises(InputError, match="unknown scenario 'nope'; known: approach_leave"):

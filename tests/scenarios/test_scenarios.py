@@ -18,6 +18,7 @@ from fixtures.waits import wait_for
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import SCENARIOS
+from hil.scenarios.ghosts import ghost_figures
 from hil.scenarios.latency import summary_ms
 from hil.scenarios.report import Outcome, as_json, summary
 from hil.scenarios.run import play
@@ -46,6 +47,7 @@ def played(world, judge, name: str, **options) -> Outcome:
     STOP_LATENCIES.extend(outcome.latencies)
     v = outcome.verdict
     print("\n" + summary(outcome))
+    print(f"ghosts and thin frames: {ghost_figures(outcome.recording).as_dict()}")
     assert v.states > 100, "the UR emulator logged no arm states in the window"
     assert v.mode_at_start == "NORMAL"
     assert not v.violations, "; ".join(v.problems())
@@ -219,6 +221,15 @@ def test_a_working_cell(world, judge, name):
     p = outcome.verdict.productivity
     print(f"{name}: productivity path {p.path:.3f}, two-field scanner {p.two_field_baseline:.3f}; "
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
+
+
+def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
+    """The realistic sensor's clutter residue, wall band and near-field leakage, with nobody there: no stop and no
+    slowdown for nobody, and the arm at full speed throughout."""
+    outcome = played(world, judge, "empty_cell")
+    figures = ghost_figures(outcome.recording)
+    assert figures.stops_for_nobody == 0 and figures.slowdowns_for_nobody == 0, figures
+    assert [m["mode"] for m in outcome.verdict.modes] == [], outcome.verdict.modes
 
 
 def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):

@@ -36,6 +36,7 @@ from hil.radar.grammar import Firmware
 from hil.scenes.bodies import ArmReflector
 from hil.scenes.catalog import SCENES, make_scene
 from hil.scenes.poses import PoseSource, StaticPose
+from hil.scenes.realism import Realism
 from hil.scenes.scene import Scene
 
 #: How long the child may take to come up (it imports numpy and builds its modules) and to answer a command.
@@ -166,6 +167,7 @@ class ModuleProcess:
             "--slots", ",".join(str(s) for s in self.slots), "--scene", self.scene.name,
             "--t0", repr(self.scene.t0), "--firmware", Firmware(firmware).value,
             "--boot-delay-s", repr(boot_delay_s), "--seed", str(seed), "--board", str(self.board.path),
+            "--realism", _realism_name(self.scene),
             "--flange-pose", json.dumps(np.asarray(matrix, float).tolist()),
         ]
         if isinstance(pose, FollowRobot):
@@ -262,7 +264,7 @@ class ModuleProcess:
     def set_scene(self, scene: Scene) -> None:
         """The child shows the named scene `scene` (its name and `t0` cross) from its modules' next frames on."""
         _check_named(scene)
-        self.request("scene", name=scene.name, t0=scene.t0)
+        self.request("scene", name=scene.name, t0=scene.t0, realism=_realism_name(scene))
         self.scene = scene
 
     def close(self) -> None:
@@ -294,6 +296,15 @@ class ModuleProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _realism_name(scene: Scene) -> str:
+    """How a child process is told the scene's realism: "ideal", or "real" for the defaults (others cannot cross)."""
+    if scene.realism is None:
+        return "ideal"
+    if scene.realism != Realism():
+        raise InputError("a child process runs realism 'real' (the defaults) or 'ideal' only, not a custom Realism")
+    return "real"
 
 
 def _check_named(scene: Scene) -> None:
