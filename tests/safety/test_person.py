@@ -66,6 +66,15 @@ def test_gates_remove_weak_fast_and_far_points():
     assert det.gated_range == 1 and det.persons[0].points == 8
 
 
+def test_points_in_a_module_s_near_field_are_its_leakage_not_a_person():
+    pts = blob((1.0, 1.0, 0.5), n=9)
+    near = CONFIG.radar.near_field_m
+    det = DETECTOR.detect(cloud(pts, rng=np.full(9, 0.8 * near)), POSE)
+    assert det.persons == () and det.gated_range == 9
+    det = DETECTOR.detect(cloud(pts, rng=np.array([0.8 * near] * 3 + [1.2 * near] * 6)), POSE)
+    assert det.gated_range == 3 and det.persons[0].points == 6
+
+
 def test_points_without_side_info_pass_the_snr_gate():
     det = DETECTOR.detect(cloud(blob((1.0, 1.0, 0.5)), snr=np.nan), POSE)
     assert det.gated_snr == 0 and len(det.persons) == 1
