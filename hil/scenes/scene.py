@@ -26,6 +26,11 @@ its centre. A scene may also hold the arm the ring rides on
 (`ArmReflector`): its links reflect like any surface, so the safety path meets its own arm. Everything is vectorised
 with numpy.
 
+Realism (`hil.scenes.realism`, on by default; `realism="ideal"` leaves it out): the body's return weighted to the
+trunk and fading with aspect and gait, each part's own fluctuation, images and single bounces off the `Room`'s
+surfaces, the AOP's coarse elevation, and the residue no echo gives (near-field leakage, a wall's band, scattered
+clutter) calibrated against real recordings.
+
 This module knows geometry and radar physics; it knows nothing of ports, frames on the wire or the CLI.
 """
 
