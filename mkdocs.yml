@@ -49,7 +49,7 @@ nav:
       - Radar drivers and captures: guides/radar-drivers.md
       - Recordings for ROS 2 and Foxglove: guides/recordings.md
       - Radar emulator: guides/radar-emulator.md
-      # "Emulator calibration" goes here, after the emulator.
+      - Emulator calibration: guides/emulator-calibration.md
       - Ring bring-up: guides/bring-up.md
       - Robot emulator and link: guides/robot-link.md
       - Safety path: guides/safety-path.md

@@ -109,8 +109,9 @@ class Realism:
     chest_width: float = 0.15
     # Subtracted from the radar equation's SNR (`hil.scenes.sensing.REFERENCE_SNR_DB`). With the trunk carrying
     # most of the return, the bare link budget already makes the count fall with range as the reference's does
-    # (3-3.5 m / 1.5-2 m: 0.57) while keeping frames under 10 points near its 21 %: -2.5 dB (2.5 dB over the bare budget). The reference's SNR
-    # (p95 21 dB) is a different demo's scale; its tail is not matched (see the README's calibration section).
+    # (3-3.5 m / 1.5-2 m: 0.57) while keeping frames under 10 points near its 21 %: -2.5 dB (2.5 dB over the bare
+    # budget). The reference's SNR (p95 21 dB) is a different demo's scale; its tail is not matched
+    # (docs/guides/emulator-calibration.md#what-it-still-does-not-model).
     link_loss_db: float = -2.5
     # Mirror images: how many of each body's surface samples are mirrored through each surface (fewer than the body
     # has: an image is weaker, and fewer echoes cost less).
@@ -130,8 +131,8 @@ class Realism:
     # over 1.5 periods, 0.9 % under half a period: `RECORDING_HOST_LATE_READS`), but that host was a recording GUI
     # whose thread also wrote the CSV; the ring's path reads its ports from a real-time thread, and its own late
     # reads are the machine's, real in the emulated world already. At the reference's share every module would
-    # cross the path's 1.5-period loss limit every 4 s, so the default is 0 (README "How the emulated radar was
-    # calibrated").
+    # cross the path's 1.5-period loss limit every 4 s, so the default is 0
+    # (docs/guides/emulator-calibration.md#what-it-still-does-not-model).
     late_read_share: float = 0.0
     late_read_periods: tuple[float, float] = (0.55, 0.95)
 
