@@ -328,7 +328,9 @@ def _quantised(range_m: np.ndarray, velocity: np.ndarray, wx: np.ndarray, wz: np
 def _scattered(n: int, range_m: tuple[float, float], elevation_deg: float, s: Sensing,
                rng: np.random.Generator) -> Residue:
     """`n` weak residue points at ranges in `range_m`, azimuths across ±60° and elevations within ±`elevation_deg`,
-    at rest or one Doppler bin off it, just over the CFAR threshold."""
+    at rest or one Doppler bin off it, just over the CFAR threshold; none when the range holds no such distance."""
+    if not range_m[1] > range_m[0]:
+        return Residue.empty()
     az = np.radians(rng.uniform(-60, 60, n))
     el = np.radians(rng.uniform(-elevation_deg, elevation_deg, n))
     velocity = rng.integers(-1, 2, n) * s.velocity_bin_mps if s.clutter_removal else np.zeros(n)

@@ -120,7 +120,7 @@ def test_unknown_scene_names_the_known_ones():
 def test_every_named_scene_builds_with_its_clock(name):
     scene = make_scene(name, t0=123.0)
     assert scene.name == name and scene.time(124.5) == pytest.approx(1.5)
-    assert (len(scene.people) == 0) == (name == "empty")
+    assert (len(scene.people) == 0) == (name in ("empty", "cell_empty"))
 
 
 # ------------------------------------------------------------------------------------------------ what a radar sees
@@ -269,7 +269,7 @@ def test_a_person_standing_still_stays_visible_through_clutter_removal(range_m):
 
 
 def test_the_default_scene_is_seen_by_slot_0_in_every_frame():
-    scene = make_scene("default", t0=0.0)
+    scene = make_scene("default", t0=0.0, realism="ideal")      # a real walker drops out: test_realism.py
     rng = np.random.default_rng(5)
     pose = module_pose(0)
     ring_ssm = run_lines((PROFILES_DIR / "ring_ssm.cfg").read_text().splitlines()).running.subframes[0]
