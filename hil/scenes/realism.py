@@ -42,8 +42,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 #: The reference's body-part shares of the return, in `hil.scenes.bodies.PART_NAMES` order (torso, head, left and
-#: right arm, left and right thigh, left and right shank). Chosen so that the emulated cloud's height span matches
-#: the reference's median 0.51 m: the trunk is a large surface facing the radar, the shanks small and grazing.
+#: right arm, left and right thigh, left and right shank). Chosen to bring the emulated cloud's height span toward
+#: the reference's median 0.51 m (it reaches 0.71 m with the ring cfg: more trunk would cost the counts): the trunk
+#: is a large surface facing the radar, the shanks small and grazing.
 PART_WEIGHTS = (0.95, 0.005, 0.01, 0.01, 0.01, 0.01, 0.0025, 0.0025)
 
 
@@ -94,9 +95,9 @@ class Realism:
     """The sensor's mess; see the module docstring for what each parameter reproduces."""
 
     # The whole body's slowly varying fade [dB, standard deviation] and its rate [Hz]: the glint pattern of a walking
-    # body as a function of its aspect and gait. With the part draws, 2.5 dB at about 1.5 Hz gives the reference's
-    # count CV (0.71) and frame-to-frame change (48 % of the mean), and its frames under 10 points (21 %) within a
-    # third.
+    # body as a function of its aspect and gait. With the part draws and the link budget, 2.5 dB at about 1.5 Hz
+    # gives frames under 10 points near the reference's 21 % (22-26 %), a count CV of 0.56-0.60 (reference 0.71) and
+    # a frame-to-frame change of 35-37 % of the mean (48 %): a stronger fade drops the walker more often still.
     body_fade_db: float = 2.5
     body_fade_hz: float = 1.5
     # Each body part's own Swerling-1 draw per frame (an exponential power factor): parts come and go.
