@@ -67,7 +67,7 @@ def _arm_points(qd, frames: int = 30) -> tuple[int, float]:
     capsules (m)."""
     q = np.array(home(UR10E))
     pose = CAPSULES.pose(q, qd)
-    scene = Scene([], [], t0=0.0, false_alarms_per_frame=0.0, arm=ArmReflector(lambda t: pose))
+    scene = Scene([], [], t0=0.0, false_alarms_per_frame=0.0, arm=ArmReflector(lambda t: pose), realism="ideal")
     rng = np.random.default_rng(7)
     count, farthest = 0, 0.0
     to_flange = BOARD.ring.ring_to_flange()

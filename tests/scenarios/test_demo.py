@@ -152,8 +152,10 @@ def _check_the_runs_recording(path: Path, decision_log: Path) -> None:
                 continue
             in_base = points[:, :3] @ m[:3, :3].T + m[:3, 3]
             gap = np.min([p.distance_to(in_base) for p in people], axis=0)
-            gaps.append(float(np.median(gap)))
-    # a typical cloud lies on the body (a few cm: the radar's cells); a wrong transform puts it a metre off
+            gaps.append(float(np.percentile(gap, 25)))
+    # a typical cloud lies on the body (a few cm: the radar's cells); a wrong transform puts it a metre off. The
+    # realistic sensor's clouds also carry clutter, leakage and mirror images (often as many points as the body's),
+    # so each cloud's lower quartile is what lies on the body
     assert len(gaps) > 20 and float(np.median(gaps)) < 0.15, f"median gap {np.median(gaps):.2f} m, {len(gaps)} clouds"
 
 
