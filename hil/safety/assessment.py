@@ -30,7 +30,7 @@ from hil.safety.tracking import Estimate, Tracker
 #: An arm whose fastest point moves slower than this, with the slider at 0 and its ramp run out (the arm settling
 #: under its speedJ acceleration), is at rest: it owes nothing to a person close by as long as it stays so (the
 #: ground-truth judge's threshold of a moving arm).
-STILL_MPS = 0.05
+STILL_MPS = 0.01
 
 
 class RobotStateLike(Protocol):

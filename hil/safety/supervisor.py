@@ -21,7 +21,7 @@ Modes:
   S_p, or on a fault below. After a stop the resume needs the zone clear (every fault gone, the minimum speed allowed
   with hysteresis) for `clear_hold_s` if a fault made or held the stop (`raise_hold_s` if only a person did), and
   after a protective stop `unlock_delay_s` after the robot reported it (the UR refuses `unlock protective stop` for
-  5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run out, under 0.05 m/s) owes nothing
+  5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run out, under 0.01 m/s) owes nothing
   to a person close by. A person who drops out of every frame still counts where last seen for `vanish_hold_s`
   (`PersonMemory`).
   From `start` until every radar and the robot have reported, the arm is held with the slider at 0 (nothing to

@@ -22,10 +22,13 @@ arrival when it comes within T_r (the arm keeps its speed exactly that long), el
 arrived the reaction part is spent (T_r = 0) and the stop is under way: the stopping time counts down from the
 arrival (T_s at the arrival's speed minus the time since; UR's monitored braking ends then whatever the speed),
 and B follows the arm's current speed. That is what makes an instant during braking judgeable: the person may close
-in while the arm brakes, by no more than the stopping still ahead allows.
+in while the arm brakes, by no more than the stopping still ahead allows. That credit lasts only while the arm brakes:
+from the first state at which it moves again (its speed rising `RESUME_RISE_MPS` above the slowest since the
+arrival, above `MOVING_MPS`: a Safeguard Stop reset, a restarted program) T_r and T_s are owed in full, as before
+any stop.
 
-A violation is a logged state where the arm's fastest point moves faster than 0.05 m/s and the true separation is
-below that instant's S_p. Fault deadlines are judged on the same logs: from the injection to the safe state's
+A violation is a logged state where the arm's fastest point moves faster than 0.01 m/s (`MOVING_MPS`) and the true
+separation is below that instant's S_p. Fault deadlines are judged on the same logs: from the injection to the safe state's
 command arriving (a stop, or for a covered radar loss a slider at most the degraded cap), and to standstill.
 
 The verdict also carries the window's productivity, the path's and the two-field scanner baseline's, both from
@@ -36,6 +39,7 @@ rule against the legs its scanner measures.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypedDict
 
@@ -59,8 +63,12 @@ from hil.scenarios.geometry import segment_pair_distances
 from hil.scenarios.world import Recording
 from hil.scenes.scene import Scene
 
-#: An arm slower than this everywhere is at rest for the verdict.
-MOVING_MPS = 0.05
+#: An arm slower than this everywhere is at rest for the verdict: ISO/TS 15066 lets an arm that has stopped owe
+#: nothing, and 0.01 m/s is as close to standstill as the logged positions (8 ms apart) resolve without noise.
+MOVING_MPS = 0.01
+#: After a stop arrives, the arm is moving again (braking is over, whatever of T_s was left) once its speed has
+#: risen this much above the slowest it reached since the arrival, and is above `MOVING_MPS`.
+RESUME_RISE_MPS = 0.01
 
 
 @dataclass(frozen=True)
@@ -302,10 +310,12 @@ class Judge:
                                nearest)
             link = np.where(closer, m, link)
         s_p = np.full(n, np.nan)
+        resumes = {a: resumed_after(states.t, speed, a) for a in arrivals}
         for k in np.flatnonzero(np.isfinite(sep)):
             z_d = z_d_m if z_d_m is not None else self._z_d_m(modules[k], nearest[k])
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
-                                                speed_at=lambda t: _speed_at(states.t, speed, t))
+                                                speed_at=lambda t: _speed_at(states.t, speed, t),
+                                                resumed_at=resumes.get)
         names = self.capsules.names
         bad = np.flatnonzero((speed > MOVING_MPS) & np.isfinite(sep) & (sep < np.nan_to_num(s_p, nan=-np.inf)))
         violations = [Violation(float(tau[k]), float(sep[k]), float(s_p[k]), float(speed[k]), names[link[k]])
@@ -321,12 +331,15 @@ class Judge:
                                       self.config.distance.angle_cells)
 
     def protective_distance_m(self, approach_mps: float, separation_m: float, speed_mps: float, z_d_m: float,
-                              t_r_s: float, t: float, arrivals: list[float], *, speed_at) -> float:
-        """S_p owed at monotonic time `t` with the arm at `speed_mps`, given the stops' arrival times."""
+                              t_r_s: float, t: float, arrivals: list[float], *, speed_at,
+                              resumed_at: Callable[[float], float | None] | None = None) -> float:
+        """S_p owed at monotonic time `t` with the arm at `speed_mps`, given the stops' arrival times and, for each,
+        when the arm moved again after it (`resumed_at(arrival)`, None: it did not)."""
         cfg = self.config
         category = cfg.distance.stop_category
         v_h = human_speed_mps(approach_mps, separation_m, cfg)
-        braking = _episode_start(arrivals, t, lambda a: stopping_time_s(speed_at(a), category=category))
+        braking = _episode_start(arrivals, t, lambda a: stopping_time_s(speed_at(a), category=category),
+                                 resumed_at or (lambda a: None))
         if braking is not None:
             t_r = 0.0
             t_s = max(0.0, stopping_time_s(speed_at(braking), category=category) - (t - braking))
@@ -387,17 +400,34 @@ def _speed_at(t: np.ndarray, speed: np.ndarray, when: float) -> float:
     return float(speed[min(max(k, 0), len(speed) - 1)])
 
 
-def _episode_start(arrivals: list[float], t: float, duration) -> float | None:
-    """The arrival that began the braking under way at `t` (arrivals during an episode belong to it), or None."""
+def resumed_after(t: np.ndarray, speed: np.ndarray, arrival: float) -> float | None:
+    """When the arm moved again after a stop that arrived at `arrival`: the first state after it whose speed is above
+    `MOVING_MPS` and `RESUME_RISE_MPS` above the slowest since the arrival (None: it never did in the log)."""
+    k0 = int(np.searchsorted(t, arrival, side="right"))
+    after = speed[k0:]
+    if len(after) < 2:
+        return None
+    slowest = np.minimum.accumulate(after)[:-1]
+    rising = np.flatnonzero((after[1:] > MOVING_MPS) & (after[1:] > slowest + RESUME_RISE_MPS))
+    return float(t[k0 + 1 + rising[0]]) if len(rising) else None
+
+
+def _episode_start(arrivals: list[float], t: float, duration: Callable[[float], float],
+                   resumed_at: Callable[[float], float | None]) -> float | None:
+    """The arrival that began the braking under way at `t` (arrivals during an episode belong to it), or None: an
+    episode ends when its stopping time has run out or the arm moves again, whichever comes first."""
+
+    def over(a: float, at: float) -> bool:
+        resumed = resumed_at(a)
+        return at > a + duration(a) or (resumed is not None and at >= resumed)
+
     start = None
     for a in sorted(arrivals):
         if a > t:
             break
-        if start is None or a > start + duration(start):
+        if start is None or over(start, a):
             start = a
-    if start is not None and t <= start + duration(start):
-        return start
-    return None
+    return None if start is None or over(start, t) else start
 
 
 def mode_changes(records: list[dict[str, Any]], t0: float) -> tuple[list[dict[str, Any]], str]:

@@ -121,6 +121,64 @@ def test_braking_is_judged_with_the_stopping_time_still_ahead(tmp_path):
     assert tl.s_p_m[braking][-1] < tl.s_p_m[tl.t < 0.29][-1] - 0.3
 
 
+def speed_profile_log(path, omegas, *, stops=()) -> None:
+    """The UR emulator's log of an arm turning its base at `omegas[k]` rad/s in controller period k (the fastest
+    capsule point moves at 0.5 m/s per rad/s at home), with protective stops arriving at `stops` (scene seconds)."""
+    q = np.array(home(UR10E))
+    records = []
+    for k, omega in enumerate(omegas):
+        q[0] += omega * PERIOD_S
+        records.append({"t": T0 + k * PERIOD_S, "event": "state", "timestamp": k * PERIOD_S, "q": q.tolist(),
+                        "qd": [omega] + [0] * 5, "safety_mode": 1, "speed_fraction": 1.0})
+    records += [{"t": T0 + t, "event": "command", "source": "rtde", "name": "triggerProtectiveStop", "args": {}}
+                for t in stops]
+    write_lines(path, sorted(records, key=lambda r: r["t"]))
+
+
+def test_an_arm_creeping_at_4_cm_s_next_to_a_person_is_moving(tmp_path):
+    """ISO/TS 15066 lets only an arm at rest owe nothing: one creeping at 0.04 m/s (a controller settling, or one
+    that accelerates slowly out of a stop) while the person walks up to 1.2 m owes S_p like any moving arm."""
+    speed_profile_log(tmp_path / "ur.jsonl", [0.08] * 500)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    v = JUDGE.judge(recording(tmp_path))
+    assert v.timeline is not None and 0.035 < float(np.median(v.timeline.arm_speed_mps)) < 0.045
+    assert len(v.violations) > 100 and max(x.arm_speed_mps for x in v.violations) < 0.05
+
+
+def test_an_arm_that_moves_again_after_a_stop_owes_t_r_and_t_s_in_full(tmp_path):
+    """A stop arrives at 2.28 s; the arm brakes for 80 ms, then re-accelerates (a stop that reset itself) to full
+    speed until a second stop 0.3 s later brakes it for good, all within the first stop's 0.52 s stopping time.
+    While it re-accelerates nothing of the first stop's braking is left: T_r and T_s are owed in full, and the
+    person walking in (2.3 m away) is inside that S_p."""
+    first, second = 2.28, 2.58
+
+    def omega(t: float) -> float:
+        if t < first:
+            return BASE_RAD_S
+        if t < first + 0.08:
+            return BASE_RAD_S * (1 - 0.8 * (t - first) / 0.08)
+        if t < first + 0.18:
+            return BASE_RAD_S * (0.2 + 0.8 * (t - first - 0.08) / 0.1)
+        if t < second:
+            return BASE_RAD_S
+        return max(0.0, BASE_RAD_S * (1 - (t - second) / 0.2))
+
+    speed_profile_log(tmp_path / "ur.jsonl", [omega(k * PERIOD_S) for k in range(500)], stops=(first, second))
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    v = JUDGE.judge(recording(tmp_path))
+    assert v.violations, "the re-accelerating arm was judged as if it were still braking"
+    assert all(first + 0.08 < x.t < second + 0.2 for x in v.violations)
+    # from the moment it moves again it owes what it would owe had the first stop never come
+    unstopped = tmp_path / "unstopped"
+    unstopped.mkdir()
+    speed_profile_log(unstopped / "ur.jsonl", [omega(k * PERIOD_S) for k in range(500)], stops=(second,))
+    decision_log(unstopped / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    free = JUDGE.judge(recording(unstopped)).timeline
+    assert v.timeline is not None and free is not None
+    again = v.timeline.t > first + 0.1
+    assert np.allclose(v.timeline.s_p_m[again], free.s_p_m[again])
+
+
 def test_s_p_follows_the_formula_and_the_stop_that_is_coming_or_under_way():
     model = DistanceModel(CONFIG)
     kw = dict(approach_mps=1.3, separation_m=2.0, speed_mps=0.4, z_d_m=0.5, t_r_s=0.1)
