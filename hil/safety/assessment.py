@@ -21,6 +21,7 @@ from hil.board import Board
 from hil.coverage import ring_plane_points, seen_by
 from hil.safety.config import SafetyConfig
 from hil.safety.distance import DistanceModel, RadarFigures, position_uncertainty_m, reaction_time
+from hil.safety.interlock import RestartInterlock
 from hil.safety.person import Detection, Person, PersonDetector, PersonMemory
 from hil.safety.separation import ArmPose
 from hil.safety.speed import SliderRamp, SpeedChooser
@@ -134,6 +135,7 @@ class Assessor:
         self.distance = DistanceModel(config)
         self.speeds = SpeedChooser(self.distance, config.reaction.command_ms / 1000.0,
                                    keep_slider_stop=config.speed.keep_slider_stop and config.stop.rtde)
+        self.interlock = RestartInterlock(config.restart)
         self.tracker = Tracker(config.tracking)
         self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self._ring = _RingGeometry.of(board, config.radar.coverage_range_m)
@@ -169,6 +171,8 @@ class Assessor:
             if judged.allowed < allowed:
                 allowed, limiting = judged.allowed, judged.limiting
             allowed_up = min(allowed_up, judged.allowed_up)
+        if self.interlock.held or self.interlock.cleared:
+            inputs["interlock"] = self.interlock.summary()
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
                       v_r_mps=round(motion.v_now, 5), arm_speed_mps=round(motion.arm_mps, 5),
                       fraction_now=round(motion.f_now, 5), ceiling=self.ceiling)
@@ -233,6 +237,7 @@ class Assessor:
         measured = self._cloud_key() != self._tracked_key
         self._tracked_key = self._cloud_key()
         present = self.memory.update(now, detection.persons, pose)
+        present += self.interlock.update(now, self.memory.expired, self.memory.new, pose)
         estimates = self.tracker.update(now, present, pose, measured=measured)
         return [self._judge(p, est, motion, t_r_s, lookahead_s) for p, est in zip(present, estimates, strict=True)]
 
@@ -258,7 +263,9 @@ class Assessor:
                    "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
                    "track": None if est is None else est.summary(), "tracked": tracked}
         where = f"{p.separation_m:.2f} m from the {p.nearest_link}"
-        who = f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s else f"person at {where}"
+        who = (f"person held by the restart interlock (unseen for {p.unseen_s:.1f} s), where last seen {where}"
+               if p.held else f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s
+               else f"person at {where}")
         stop = None if choice.slider_stop_ok else (
             f"{who}: the slider's ramp cannot keep S_p {sp.total_m:.2f} m + {closing_m:.2f} m before the next frame "
             f"(arm at {v_now:.2f} m/s)")

@@ -112,6 +112,14 @@ class PersonConfig:
 
 
 @dataclass(frozen=True)
+class RestartConfig:
+    interlock: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
+    latch_range_m: float = field(metadata=_between(0.0, 20.0))
+    claim_radius_m: float = field(metadata=_between(0.05, 3.0))
+    reset: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     max_speed_mps: float = field(metadata=_between(0.01, 10.0))
     state_max_age_s: float = field(metadata=_between(0.001, 10.0))
@@ -196,6 +204,7 @@ class SafetyConfig:
     reaction: ReactionConfig
     radar: RadarConfig
     person: PersonConfig
+    restart: RestartConfig
     robot: RobotConfig
     arm: ArmConfig
     tool: ToolConfig

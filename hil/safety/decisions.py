@@ -3,7 +3,7 @@
 Format (one JSON object per line, UTF-8):
 - line 1, the header: `{"kind": "header", "version": 1, "board": path, "arm": "UR10e", "data_baud": 921600,
   "radars": {"0": {"frame_period_s": ..., ...}, ...}, "config": {section: {key: value}}}`;
-- then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick"|"overrun", "mode": "NORMAL"|
+- then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick"|"overrun"|"reset", "mode": "NORMAL"|
   "REDUCED"|"STOP", "speed_fraction": f, "commands": [{"kind": ..., "value": ...}], "reason": str, "inputs": {...}}`
   with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the latest robot
   state and (when it was another) the one the frame was stitched with; for a tick, when it was due; arrays (points,
@@ -44,7 +44,7 @@ from hil.safety.supervisor import Supervisor
 from hil.textfile import read_text
 
 LOG_VERSION = 1
-EVENTS = ("start", "frame", "robot", "rejections", "tick", "overrun")
+EVENTS = ("start", "frame", "robot", "rejections", "tick", "overrun", "reset")
 
 
 def log_header(supervisor: Supervisor) -> dict[str, Any]:
@@ -332,6 +332,8 @@ def _replay_one(supervisor: Supervisor, record: DecisionRecord) -> Decision:
         return supervisor.on_rejections(int(inputs["slot"]), int(inputs["rejected_total"]), now)
     if record.event == "overrun":
         return supervisor.on_overrun(str(inputs["what"]), float(inputs["latency_s"]), now)
+    if record.event == "reset":
+        return supervisor.on_reset(now, str(inputs["source"]))
     due = inputs.get("due")
     return supervisor.on_tick(now, None if due is None else float(due))
 

@@ -53,6 +53,7 @@ from hil.safety.supervisor import Supervisor
 GC_PENDING_OBJECTS = 5000
 _STOP = object()
 _STALL = object()
+_RESET = object()
 _HANGUP = select.POLLHUP | select.POLLERR | select.POLLNVAL
 
 
@@ -163,6 +164,12 @@ class SafetyPath:
     def stall(self, seconds: float) -> None:
         """Make the thread stop deciding for `seconds` (bytes and frames wait meanwhile), as a starved host does."""
         self._events.put((_STALL, float(seconds)))
+        self._wake()
+
+    def request_reset(self, source: str = "reset") -> None:
+        """An operator's reset action (the rig's reset input, a command), decided on the path's thread: the restart
+        interlock clears the persons it holds (`Supervisor.on_reset`)."""
+        self._events.put((_RESET, source))
         self._wake()
 
     def _wake(self) -> None:
@@ -288,6 +295,10 @@ class SafetyPath:
                 return False
             if item[0] is _STALL:
                 time.sleep(item[1])
+                continue
+            if item[0] is _RESET:
+                self._take_robot_state(time.monotonic())
+                self._dispatch(self.supervisor.on_reset(time.monotonic(), item[1]), None)
                 continue
             slot, frame = item
             self._take_robot_state(time.monotonic())

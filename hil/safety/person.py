@@ -39,6 +39,7 @@ class Person:
     xyz: np.ndarray               # (points, 3) the cluster, base frame
     unseen_s: float = 0.0         # > 0: not seen for this long, kept where it was last seen (`PersonMemory`)
     median_approach_mps: float = 0.0   # the median approach among its points (0 when most recede): the body's
+    held: bool = False            # held by the restart interlock (`hil.safety.interlock`): lost, not cleared
 
     def summary(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -48,6 +49,8 @@ class Person:
         }
         if self.unseen_s:
             out["unseen_s"] = round(self.unseen_s, 4)
+        if self.held:
+            out["held"] = True
         return out
 
 
@@ -135,6 +138,16 @@ class PersonDetector:
         return Detection(tuple(persons), **counts)
 
 
+@dataclass(frozen=True)
+class Sighting:
+    """A person as last seen: when, and whether nobody else was seen beside them then (`alone`: a cluster split off
+    another person's body is not a person of its own when it drops out)."""
+
+    t: float
+    person: Person
+    alone: bool
+
+
 class PersonMemory:
     """Keeps a person who vanishes where they were last seen, for `hold_s`.
 
@@ -142,46 +155,75 @@ class PersonMemory:
     frame), and one turning away or hidden behind another gives nothing for a while. Without a memory, the zone looks
     clear the moment they drop out of every frame. So each person found is remembered with its points. A remembered
     person still counts, re-judged against the arm as it is now, until it is seen again (a person found within
-    `cluster_radius_m` plus `speed_mps` times the time unseen of where it was) or `hold_s` has passed since it
-    was last seen. Someone seen walking out was last seen outside the zone, so remembering them costs nothing.
-    A remembered person's approach speed is 0 (one the radars cannot see is standing still), so the distance
-    formula's walking-speed floor applies to them."""
+    `cluster_radius_m` plus `speed_mps` times the time unseen of where it was; each person found accounts for one
+    remembered person, the nearest first, so a walker seen all along never stands for someone else; a cluster last
+    seen beside another is one body's and found again with it) or `hold_s` has
+    passed since it was last seen. Someone seen walking out was last seen outside the zone, so remembering them
+    costs nothing. A remembered person's approach speed is 0 (one the radars cannot see is standing still), so the
+    distance formula's walking-speed floor applies to them.
+
+    Time is not evidence that a person has gone: the persons forgotten at an update are `expired` (as last seen),
+    for the restart interlock (`hil.safety.interlock`) to hold, and the persons found that account for nobody
+    remembered are `new`."""
 
     def __init__(self, hold_s: float, cluster_radius_m: float, speed_mps: float) -> None:
         self.hold_s = hold_s
         self.cluster_radius_m = cluster_radius_m
         self.speed_mps = speed_mps
-        self._kept: list[tuple[float, Person]] = []          # (last seen, as seen then)
+        self._kept: list[Sighting] = []
         self._updated_at: float | None = None
+        self.expired: tuple[Sighting, ...] = ()      # forgotten at the last update, as last seen
+        self.new: tuple[Person, ...] = ()            # found at the last update, accounting for nobody remembered
 
     def update(self, now: float, seen: tuple[Person, ...], pose: ArmPose) -> tuple[Person, ...]:
         """The persons `seen` now, followed by the remembered ones not seen again, re-judged against `pose`."""
-        kept, remembered = [], []
-        for t, person in self._kept:
-            age = max(now - t, 0.0)       # a tick may carry a `now` a little older than the frame that saw them
-            if age >= self.hold_s:
-                continue
-            reach = self.cluster_radius_m + self.speed_mps * age
-            if any(np.linalg.norm(p.centroid - person.centroid) <= reach for p in seen):
-                continue
-            kept.append((t, person))
-            remembered.append(self._rejudged(person, max(age, 1e-6), pose))     # unseen_s > 0 marks it remembered
-        self._kept = kept + [(now, p) for p in seen]
+        expired, live = [], []
+        for k in self._kept:
+            (expired if max(now - k.t, 0.0) >= self.hold_s else live).append(k)
+        # a tick may carry a `now` a little older than the frame that saw them: ages are never negative
+        pairs = sorted(
+            (d, i, j) for i, k in enumerate(live) for j, p in enumerate(seen)
+            if (d := float(np.linalg.norm(p.centroid - k.person.centroid)))
+            <= self.cluster_radius_m + self.speed_mps * max(now - k.t, 0.0))
+        found_again: set[int] = set()
+        accounted: set[int] = set()
+        for _, i, j in pairs:
+            if i not in found_again and j not in accounted:
+                found_again.add(i)
+                accounted.add(j)
+        # a cluster split off another person's body (not alone when last seen) is that body found again
+        found_again.update(i for _, i, _ in pairs if not live[i].alone)
+        remembered = [(k, self._rejudged(k.person, max(now - k.t, 1e-6), pose))      # unseen_s > 0: remembered
+                      for i, k in enumerate(live) if i not in found_again]
+        self._kept = [k for k, _ in remembered] + [Sighting(now, p, self._alone(p, seen)) for p in seen]
         self._updated_at = now
-        return seen + tuple(sorted(remembered, key=lambda p: p.separation_m))
+        self.expired = tuple(expired)
+        self.new = tuple(p for j, p in enumerate(seen) if j not in accounted)
+        return seen + tuple(sorted((r for _, r in remembered), key=lambda p: p.separation_m))
 
     def next_expiry(self) -> float | None:
         """When the first person remembered but not seen at the last update is forgotten."""
-        times = [t + self.hold_s for t, _ in self._kept if t != self._updated_at]
+        times = [k.t + self.hold_s for k in self._kept if k.t != self._updated_at]
         return min(times) if times else None
+
+    def _alone(self, person: Person, seen: tuple[Person, ...]) -> bool:
+        """No other person found within two cluster radii of this one on the floor (one body split in two)."""
+        return not any(p is not person and float(np.linalg.norm((p.centroid - person.centroid)[:2]))
+                       <= 2 * self.cluster_radius_m for p in seen)
 
     @staticmethod
     def _rejudged(person: Person, unseen_s: float, pose: ArmPose) -> Person:
-        dist, link = pose.distances(person.xyz)
-        row = int(np.argmin(dist))
-        return replace(person, separation_m=float(max(dist[row], 0.0)), closest_point=person.xyz[row].copy(),
-                       nearest_link=pose.names[link[row]], approach_speed_mps=0.0, median_approach_mps=0.0,
-                       unseen_s=unseen_s)
+        return rejudged(person, unseen_s, pose)
+
+
+def rejudged(person: Person, unseen_s: float, pose: ArmPose, *, held: bool = False) -> Person:
+    """A person unseen for `unseen_s` where last seen (`person`, with its points), judged against the arm as `pose`
+    has it: standing still (approach 0)."""
+    dist, link = pose.distances(person.xyz)
+    row = int(np.argmin(dist))
+    return replace(person, separation_m=float(max(dist[row], 0.0)), closest_point=person.xyz[row].copy(),
+                   nearest_link=pose.names[link[row]], approach_speed_mps=0.0, median_approach_mps=0.0,
+                   unseen_s=unseen_s, held=held)
 
 
 def cluster_labels(xyz: np.ndarray, radius_m: float) -> np.ndarray:

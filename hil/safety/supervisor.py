@@ -2,7 +2,7 @@
 
 Events: `start`, a radar frame arrived (`on_frame`), a robot state arrived (`on_robot_state`), decoder rejections
 were counted (`on_rejections`), time passed (`on_tick`, at the deadline `next_deadline()` names), the path missed
-its own deadline (`on_overrun`). The supervisor
+its own deadline (`on_overrun`), an operator gave the reset (`on_reset`). The supervisor
 never does I/O, never reads a clock and never blocks: the caller passes `now` (monotonic seconds) and hands the
 commands on. Each radar's last frame is kept, in the base frame, until it ages out: it is placed with the arm as it
 was when its chirps ran (the newest robot state received before the frame's first byte), and every frame re-judges
@@ -23,7 +23,8 @@ Modes:
   after a protective stop `unlock_delay_s` after the robot reported it (the UR refuses `unlock protective stop` for
   5 s); the slider is set before the unlock. An arm at rest (slider 0, ramp run out, under 0.01 m/s) owes nothing
   to a person close by. A person who drops out of every frame still counts where last seen for `vanish_hold_s`
-  (`PersonMemory`).
+  (`PersonMemory`); one lost within `[restart] latch_range_m` of the arm counts there until evidence clears them:
+  seen again, or a reset (`hil.safety.interlock`; never time alone).
   From `start` until every radar and the robot have reported, the arm is held with the slider at 0 (nothing to
   unlock); faults then behave as above.
 
@@ -247,6 +248,14 @@ class Supervisor:
         self._note_overrun(f"{what} handed over {1000 * latency_s:.0f} ms after its last byte")
         return self._decide(now, "overrun", {"what": what, "latency_s": latency_s,
                                              "robot": _state_inputs(self.robot)})
+
+    def on_reset(self, now: float, source: str = "reset") -> Decision:
+        """A reset action (an operator who overlooks the zone confirms it empty; `[restart] reset`): the restart
+        interlock clears every person it holds; the resume then follows the usual rules."""
+        self._require_started()
+        cleared = self.assessor.interlock.reset(now)
+        return self._decide(now, "reset", {"source": source, "cleared": [c.summary() for c in cleared],
+                                           "robot": _state_inputs(self.robot)})
 
     def next_deadline(self, now: float) -> float | None:
         """The next time after `now` at which `on_tick` may change something: a radar or the robot going stale, a

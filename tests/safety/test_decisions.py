@@ -24,10 +24,14 @@ from tests.safety.ring import RingDriver, make_supervisor
 
 
 def person_comes_and_goes(t0: float):
+    """Walks up to 1 m behind the robot and back out of the ring's range, seen all the way (the restart interlock
+    holds a person who vanishes close by)."""
     def person(t):
         dt = t - t0
         if 1.5 < dt < 2.5:
-            return np.array([-1.8, -0.17, 0.7]), np.array([0.8, 0.0, 0.0])
+            return np.array([-1.8 + 0.8 * (dt - 1.5), -0.17, 0.7]), np.array([0.8, 0.0, 0.0])
+        if 2.5 <= dt < 5.0:
+            return np.array([-1.0 - 2.4 * (dt - 2.5), -0.17, 0.7]), np.array([-2.4, 0.0, 0.0])
         return None
     return person
 

@@ -44,6 +44,12 @@ def standing(x: float):
     return lambda t: (np.array([x, -0.17, FLANGE_HEIGHT]), np.zeros(3))
 
 
+def walks_out(driver: RingDriver, x: float = -1.5) -> None:
+    """The person at `x` walks straight out of the ring's range at 3 m/s, seen all the way (a person who vanishes
+    close by is held by the restart interlock)."""
+    driver.person = walking(x, -3.0, driver.t)
+
+
 REDUCED_X = -3.85      # a person walking in and standing here leaves the arm at a reduced speed
 
 
@@ -217,7 +223,7 @@ def test_resume_waits_for_the_clear_hold_and_the_robots_unlock_delay():
     stop_t = next(d.t for d in driver.decisions if d.stops)
     seen = next(d for d in driver.decisions if d.event == "robot")        # the robot reported the stop
     assert seen.inputs["robot"]["safety_mode"] == SafetyMode.PROTECTIVE_STOP
-    driver.person = lambda t: None                                         # the person leaves at once
+    walks_out(driver)
     decisions = driver.run(7.0)
     unlocks = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
     assert len(unlocks) == 1
@@ -251,7 +257,8 @@ def test_no_resume_while_the_person_stays():
 
 
 def test_the_resume_hold_restarts_when_the_person_comes_back():
-    driver = stopped_driver(config=safety_config_from_text("[person]\nvanish_hold_s = 0\n"))
+    # the memory off and the restart interlock off: only the resume hold between a person's frames
+    driver = stopped_driver(config=safety_config_from_text("[person]\nvanish_hold_s = 0\n[restart]\ninterlock = false\n"))
     driver.run(M.unlock_delay_s + 0.5)                                     # past the unlock delay, still there
     driver.person = lambda t: None
     driver.run(M.raise_hold_s / 2)
@@ -264,17 +271,72 @@ def test_the_resume_hold_restarts_when_the_person_comes_back():
     assert unlock_t - back >= M.raise_hold_s
 
 
-def test_a_person_who_vanishes_inside_the_zone_holds_the_stop_for_the_vanish_hold():
+def test_a_person_who_vanishes_inside_the_zone_holds_the_stop_until_a_reset():
     driver = stopped_driver()
     driver.run(M.unlock_delay_s + 0.5)                                     # past the unlock delay, still there
     driver.person = lambda t: None                                         # stands still: the radars lose them
     gone = driver.t
-    decisions = driver.run(P.vanish_hold_s + M.raise_hold_s + 0.5)
-    unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
-    assert P.vanish_hold_s + M.raise_hold_s <= unlock_t - gone < P.vanish_hold_s + M.raise_hold_s + 0.1
+    decisions = driver.run(P.vanish_hold_s + 10.0)                         # longer than any memory
+    assert modes(decisions) == ["STOP"] and not commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)
     # once every radar's last frame has come without them (a frame period), they are remembered, not seen
     kept = [d for d in decisions if gone + FRAME_PERIOD_S < d.t < gone + P.vanish_hold_s and d.event == "frame"]
     assert kept and all(d.inputs["persons"][0]["unseen_s"] > 0 and "person unseen for" in d.reason for d in kept)
+    held = [d for d in decisions if d.t > gone + P.vanish_hold_s + 0.1]
+    assert held and all(d.inputs["persons"][0].get("held") and "restart interlock" in d.reason for d in held)
+    assert held[-1].inputs["interlock"]["held"] and held[-1].inputs["persons"][0]["unseen_s"] > 10.0
+    reset_t = driver.t
+    reset = driver.supervisor.on_reset(reset_t)
+    assert reset.inputs["cleared"][0]["evidence"] == "reset"
+    decisions = driver.run(M.raise_hold_s + 0.5)
+    unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
+    assert M.raise_hold_s <= unlock_t - reset_t < M.raise_hold_s + 0.1
+
+
+def test_without_the_interlock_the_memory_alone_lets_the_arm_resume_next_to_a_still_person():
+    """`[restart] interlock = false` is the time-based memory: the person standing still unseen is forgotten after
+    the vanish hold, and the arm resumes next to them."""
+    driver = stopped_driver(config=safety_config_from_text("[restart]\ninterlock = false\n"))
+    driver.run(M.unlock_delay_s + 0.5)
+    driver.person = lambda t: None
+    gone = driver.t
+    decisions = driver.run(P.vanish_hold_s + M.raise_hold_s + 0.5)
+    unlock_t = commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP)[0][0]
+    assert P.vanish_hold_s + M.raise_hold_s <= unlock_t - gone < P.vanish_hold_s + M.raise_hold_s + 0.1
+
+
+def test_a_held_person_seen_moving_again_where_they_stood_is_cleared_by_their_track():
+    driver = stopped_driver()
+    driver.person = lambda t: None
+    driver.run(P.vanish_hold_s + 3.0)                                      # held by the interlock
+    assert driver.supervisor.assessor.interlock.held
+    walks_out(driver, -1.6)                                                # steps off where they stood, seen
+    decisions = driver.run(4.0)
+    cleared = next(d for d in decisions if d.inputs.get("interlock", {}).get("cleared"))
+    assert cleared.inputs["interlock"]["cleared"][-1]["evidence"] == "seen again"
+    assert not driver.supervisor.assessor.interlock.held
+    assert commanded(decisions, CommandKind.UNLOCK_PROTECTIVE_STOP) and decisions[-1].mode is not Mode.STOP
+
+
+def test_a_walker_seen_all_along_never_clears_a_person_held_elsewhere():
+    """Two people: one stands still close by and is lost; the other walks in behind the robot and away again.
+    The walker accounts for their own track, not for the still person: the arm stays stopped."""
+    driver = stopped_driver()
+    driver.person = lambda t: None
+    driver.run(P.vanish_hold_s + 0.5)
+    assert len(driver.supervisor.assessor.interlock.held) == 1
+    t0 = driver.t
+    driver.person = lambda t: (np.array([1.5 + 1.2 * (t - t0), 1.2, FLANGE_HEIGHT]), np.array([1.2, 0.0, 0.0]))
+    decisions = driver.run(4.0)
+    assert modes(decisions) == ["STOP"] and len(driver.supervisor.assessor.interlock.held) == 1
+    assert max(len(d.inputs.get("persons", [])) for d in decisions) >= 2
+
+
+def test_a_reset_clears_nobody_when_resets_are_not_accepted():
+    driver = stopped_driver(config=safety_config_from_text("[restart]\nreset = false\n"))
+    driver.person = lambda t: None
+    driver.run(P.vanish_hold_s + 0.5)
+    d = driver.supervisor.on_reset(driver.t)
+    assert d.inputs["cleared"] == [] and driver.supervisor.assessor.interlock.held and d.mode is Mode.STOP
 
 
 def test_a_person_seen_walking_out_needs_only_the_resume_hold():
@@ -289,7 +351,7 @@ def test_a_person_seen_walking_out_needs_only_the_resume_hold():
 
 def test_an_unlock_the_robot_refused_is_sent_again():
     driver = stopped_driver()
-    driver.person = lambda t: None
+    walks_out(driver)
     original_apply = driver._apply
     refused = []
 
@@ -554,7 +616,7 @@ def test_on_can_alone_a_stop_needs_no_unlock_and_every_resume_asks_for_the_modul
     stopped = driver.run(1.5)
     assert not commanded(stopped, CommandKind.PROTECTIVE_STOP)
     assert "STOP" in demands(stopped)
-    driver.person = lambda t: None
+    walks_out(driver, -3.0)
     decisions = driver.run(M.clear_hold_s + P.vanish_hold_s + 1.0)
     resumed = next(d for d in decisions if d.mode is not Mode.STOP)
     kinds = [c.kind for c in resumed.commands]
@@ -626,7 +688,7 @@ def resumed_on_both_channels() -> tuple[RingDriver, Decision]:
     decision. The robot has not reported since."""
     driver = stopped_driver(config=channel_config("both"))
     sup = driver.supervisor
-    driver.person = lambda t: None
+    walks_out(driver)
     end = driver.t + M.unlock_delay_s + M.clear_hold_s + 1.0
     step: list[Decision] = []
     while sup.mode is Mode.STOP and driver.t < end:
@@ -660,7 +722,7 @@ def test_on_both_channels_a_stop_is_resumed_once_when_the_unlock_outruns_the_run
     """The same race through the driver's robot: the unlock taken 6 ms after it was sent, the module's outputs
     following a demand 12 ms after (the SRDO pair and the output response), a robot state every 4 ms."""
     driver = stopped_driver(config=channel_config("both"), unlock_lag_s=0.006, outputs_lag_s=0.012)
-    driver.person = lambda t: None
+    walks_out(driver)
     decisions = driver.run(M.unlock_delay_s + M.clear_hold_s + 2.0)
     assert modes(decisions) == ["STOP", "NORMAL"]
     assert not commanded(decisions, CommandKind.PROTECTIVE_STOP)
