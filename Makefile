@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean docs
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-restart test-repeat bench clean docs
 
 setup: $(STAMP) toolchain
 
@@ -67,6 +67,11 @@ test-channels: setup firmware
 	@for c in rtde can both; do echo "== stop channel $$c"; \
 	    HIL_STOP_CHANNEL=$$c $(BIN)/python -m pytest -q tests/scenarios/test_scenarios.py \
 	        tests/scenarios/test_can_channel.py || exit 1; done
+
+# Every restart scene (a person standing still near the arm 3 s and 10 s, with and without micro-motion, a slow step
+# out, one still beside a walker), judged strictly; make test plays only the two shortest (~1.5 min here).
+test-restart: setup firmware
+	HIL_RESTART_SCENES=1 $(BIN)/python -m pytest -q -s tests/scenarios/test_scenarios.py -k lost_near_the_arm
 
 # make test beside two CPU-bound processes (`.ci/hogs`): a verdict that depends on the host's speed shows here.
 test-stress:

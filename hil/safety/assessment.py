@@ -135,12 +135,12 @@ class Assessor:
         self.distance = DistanceModel(config)
         self.speeds = SpeedChooser(self.distance, config.reaction.command_ms / 1000.0,
                                    keep_slider_stop=config.speed.keep_slider_stop and config.stop.rtde)
-        self.interlock = RestartInterlock(config.restart)
         self.tracker = Tracker(config.tracking)
         self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self._ring = _RingGeometry.of(board, config.radar.coverage_range_m)
         self.frame_period_s = max(r.figures.frame_period_s for r in radars.values())
         self.ceiling = self._sensing_ceiling()
+        self.interlock = RestartInterlock(config.restart, self._latch_range_m())
         self._tracked_key: tuple | None = None          # the frames the tracker last measured (`_cloud_key`)
 
     def assess(self, now: float, robot: RobotStateLike | None, pose: ArmPose | None, speed_fraction: float,
@@ -283,6 +283,23 @@ class Assessor:
         return self.speeds.ceiling(detection_range_m=r, approach_mps=cfg.human.approach_speed_mps,
                                    t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=self.frame_period_s,
                                    extra_m=cfg.distance.margin_m)
+
+    def _latch_range_m(self) -> float:
+        """How far from the arm the restart interlock holds a lost person: `[restart] latch_range_m`, never less than
+        the S_p the arm at full speed owes a person standing there (ISO 13855's walking speed, the slowest slot's
+        Z_d at that range, the ring's T_r), so a person it forgets is owed nothing whatever the arm does."""
+        cfg = self.config
+        r = cfg.restart.latch_range_m
+        t_r = reaction_time(cfg, self.frame_period_s, 0.0).total_s
+        for _ in range(8):                   # S_p grows slowly with the range (Z_d): a few steps settle it
+            z_d = max(position_uncertainty_m(r, radar.figures, cfg.distance.sensor_cells, cfg.distance.angle_cells)
+                      for radar in self.radars.values())
+            owed = self.distance.at_speed(approach_mps=0.0, separation_m=r, robot_speed_mps=self.distance.max_speed_mps,
+                                          t_r_s=t_r, z_d_m=z_d, tracked=False).total_m
+            if owed <= r:
+                return r
+            r = owed + 0.01
+        return r
 
     def _cloud_key(self) -> tuple:
         """Which frames the fused cloud holds: it changes when a frame arrives (the tracker's measurement)."""

@@ -3,7 +3,8 @@
 With clutterRemoval on, a person standing perfectly still gives the radars nothing (no Doppler, no point), so the
 zone looking empty is no evidence that it is. The person memory (`hil.safety.person.PersonMemory`) bridges a person
 dropping out of a few frames; when it forgets someone (`PersonMemory.expired`) who was last seen within
-`[restart] latch_range_m` of the arm, alone (not a cluster split off another body), this holds them: where they were
+`latch_range_m` of the arm (`[restart] latch_range_m`, raised to the S_p the arm at full speed owes a person
+standing there when that is more), alone (not a cluster split off another body), this holds them: where they were
 last seen, re-judged against the arm at every decision, standing still (approach 0, so the walking-speed floor of
 S_p applies), with no time limit. Evidence clears a held person, never time:
 
@@ -67,8 +68,9 @@ class Clearance:
 class RestartInterlock:
     """Holds the persons lost near the arm until evidence clears them; see the module docstring."""
 
-    def __init__(self, config: RestartConfig) -> None:
+    def __init__(self, config: RestartConfig, latch_range_m: float | None = None) -> None:
         self.config = config
+        self.latch_range_m = config.latch_range_m if latch_range_m is None else latch_range_m
         self.held: list[Held] = []
         self.cleared: list[Clearance] = []
 
@@ -80,7 +82,7 @@ class RestartInterlock:
         if cfg.interlock:
             for sighting in expired:
                 near = min(sighting.person.separation_m, rejudged(sighting.person, 1.0, pose).separation_m)
-                if sighting.alone and near <= cfg.latch_range_m:
+                if sighting.alone and near <= self.latch_range_m:
                     self.held.append(Held(sighting, now))
         if self.held and new:
             self._claim(now, new)

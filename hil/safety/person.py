@@ -140,8 +140,8 @@ class PersonDetector:
 
 @dataclass(frozen=True)
 class Sighting:
-    """A person as last seen: when, and whether nobody else was seen beside them then (`alone`: a cluster split off
-    another person's body is not a person of its own when it drops out)."""
+    """A person as last seen: when, and whether nobody else was seen or remembered beside them then (`alone`: a
+    cluster split off another person's body is not a person of its own when it drops out)."""
 
     t: float
     person: Person
@@ -157,7 +157,8 @@ class PersonMemory:
     person still counts, re-judged against the arm as it is now, until it is seen again (a person found within
     `cluster_radius_m` plus `speed_mps` times the time unseen of where it was; each person found accounts for one
     remembered person, the nearest first, so a walker seen all along never stands for someone else; a cluster last
-    seen beside another is one body's and found again with it) or `hold_s` has
+    seen beside another, or one within two cluster radii of a person found now, is one body's and found again with
+    it) or `hold_s` has
     passed since it was last seen. Someone seen walking out was last seen outside the zone, so remembering them
     costs nothing. A remembered person's approach speed is 0 (one the radars cannot see is standing still), so the
     distance formula's walking-speed floor applies to them.
@@ -191,11 +192,14 @@ class PersonMemory:
             if i not in found_again and j not in accounted:
                 found_again.add(i)
                 accounted.add(j)
-        # a cluster split off another person's body (not alone when last seen) is that body found again
-        found_again.update(i for _, i, _ in pairs if not live[i].alone)
+        # a cluster split off another person's body (not alone when last seen), or any remembered one right beside a
+        # person found now, is that body found again
+        near = 2 * self.cluster_radius_m
+        found_again.update(i for d, i, _ in pairs if not live[i].alone or d <= near)
         remembered = [(k, self._rejudged(k.person, max(now - k.t, 1e-6), pose))      # unseen_s > 0: remembered
                       for i, k in enumerate(live) if i not in found_again]
-        self._kept = [k for k, _ in remembered] + [Sighting(now, p, self._alone(p, seen)) for p in seen]
+        around = seen + tuple(r for _, r in remembered)
+        self._kept = [k for k, _ in remembered] + [Sighting(now, p, self._alone(p, around)) for p in seen]
         self._updated_at = now
         self.expired = tuple(expired)
         self.new = tuple(p for j, p in enumerate(seen) if j not in accounted)
@@ -206,10 +210,11 @@ class PersonMemory:
         times = [k.t + self.hold_s for k in self._kept if k.t != self._updated_at]
         return min(times) if times else None
 
-    def _alone(self, person: Person, seen: tuple[Person, ...]) -> bool:
-        """No other person found within two cluster radii of this one on the floor (one body split in two)."""
+    def _alone(self, person: Person, around: tuple[Person, ...]) -> bool:
+        """No other person found or remembered within two cluster radii of this one on the floor (one body split in
+        two: a few points off a body the frame barely showed)."""
         return not any(p is not person and float(np.linalg.norm((p.centroid - person.centroid)[:2]))
-                       <= 2 * self.cluster_radius_m for p in seen)
+                       <= 2 * self.cluster_radius_m for p in around)
 
     @staticmethod
     def _rejudged(person: Person, unseen_s: float, pose: ArmPose) -> Person:

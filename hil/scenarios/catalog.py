@@ -215,6 +215,35 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
             "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),
+    Scenario(
+        "still_3s", "a person standing perfectly still 3 s at 1 m", "cell_still_3s", 8.5,
+        ("NORMAL", "STOP"), shows=(
+            "A person walks in to 1 m in front of slot 0 and stands perfectly still for 3 s (no sway, no breathing: "
+            "clutterRemoval leaves nothing of them), longer than the person memory: the restart interlock holds "
+            "them where last seen, and the arm stays stopped until they are seen moving again.")),
+    Scenario(
+        "still_3s_breathing", "a person standing still 3 s at 1 m, breathing", "cell_still_3s_breathing", 8.5,
+        ("NORMAL", "STOP"), shows=(
+            "As still_3s, the person swaying and breathing: seen now and then through clutterRemoval, held by the "
+            "interlock between.")),
+    Scenario(
+        "still_10s", "a person standing perfectly still 10 s at 1 m", "cell_still_10s", 16.0,
+        ("NORMAL", "STOP"), shows=(
+            "A person stands perfectly still 1 m from the arm for 10 s, five times the person memory: the arm stays "
+            "stopped until they walk out.")),
+    Scenario(
+        "still_10s_breathing", "a person standing still 10 s at 1 m, breathing", "cell_still_10s_breathing", 16.0,
+        ("NORMAL", "STOP"), shows="As still_10s, the person swaying and breathing."),
+    Scenario(
+        "still_slow_step", "a still person leaving with a slow step", "cell_still_slow_step", 10.5,
+        ("NORMAL", "STOP"), shows=(
+            "A person stands perfectly still 3 s at 1 m, then steps back slowly (0.3 m/s) and walks out: the slow "
+            "step is seen where they stood, which clears them; the arm resumes once they have walked out.")),
+    Scenario(
+        "still_and_walker", "one person still, another walking away", "cell_still_and_walker", 9.0,
+        ("NORMAL", "STOP"), final_mode="STOP", shows=(
+            "One person stands perfectly still 1.2 m from the arm while another walks in from the far side and away "
+            "again: the walker, seen all along, never stands for the still person, and the arm stays stopped.")),
     *(Scenario(f"can_{name}", f"CAN channel fault: {name.replace('_', ' ')}", "cell_far_walker", 2.0,
                ("NORMAL", "STOP"), faults=(
                    Fault(0.3, "can", name, safe_state="safeguard", deadline_s=0.3 if why is _NEXT_PAIR else 0.1,

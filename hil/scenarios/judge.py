@@ -93,7 +93,7 @@ class FaultOutcome:
     safe_state: str
     deadline_s: float
     reached_t: float | None          # the safe state's command at the UR emulator
-    still_t: float | None            # the arm under 0.05 m/s after that (stop faults)
+    still_t: float | None            # the arm under `MOVING_MPS` after that (stop faults)
     why: str
 
     @property

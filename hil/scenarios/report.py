@@ -23,7 +23,7 @@ from hil.board import Board
 from hil.bringup import BootReport
 from hil.robot.kinematics import ArmModel, forward
 from hil.scenarios import logs
-from hil.scenarios.judge import Timeline, Verdict
+from hil.scenarios.judge import MOVING_MPS, Timeline, Verdict
 from hil.scenarios.latency import StopLatency, by_channel_ms, first_arrivals, summary_ms
 from hil.scenarios.motion import home
 from hil.scenarios.world import Recording
@@ -152,8 +152,8 @@ def summary(outcome: Outcome) -> str:
                            f"{figures['max']:.1f} ms over {figures['n']}")
     else:
         out.append("stop latency: no stop was decided on a frame")
-    out.append(f"violations: {len(v.violations)} (arm faster than 0.05 m/s while the true separation was below S_p, "
-               f"over {v.states} arm states)")
+    out.append(f"violations: {len(v.violations)} (arm faster than {MOVING_MPS:g} m/s while the true separation was "
+               f"below S_p, over {v.states} arm states)")
     verdict = "PASS" if v.passed else "FAIL: " + "; ".join(v.problems())
     out.append(f"verdict: {verdict}")
     if outcome.picture is not None:

@@ -312,12 +312,14 @@ class World:
         return self.path.supervisor.mode
 
     def settle(self, timeout_s: float = SETTLE_TIMEOUT_S) -> None:
-        """Lift every fault, show the idle scene and wait until the path runs the arm in NORMAL again."""
+        """Lift every fault, show the idle scene and wait until the path runs the arm in NORMAL again. A person the
+        restart interlock holds (one the last scene left standing still near the arm) is cleared by the operator's
+        reset: the world has taken everyone out of the cell, as the operator of a manual-restart cell sees."""
         assert self.modules is not None and self.link is not None and self.path is not None
         self._idle()
         began = time.monotonic()
         deadline = began + timeout_s
-        said = 0.0
+        said = reset_at = 0.0
         while True:
             self._check_running()
             state = self.link.state()
@@ -327,6 +329,9 @@ class World:
                     self.say(f"back in NORMAL after {time.monotonic() - began:.1f} s")
                 return
             now = time.monotonic()
+            if self.path.supervisor.assessor.interlock.held and now - reset_at >= 1.0:
+                self.path.request_reset("scenario world: the idle scene has nobody in the cell")
+                reset_at = now
             if now > deadline:
                 raise HilError(f"the path did not return to NORMAL within {timeout_s:.0f} s: "
                                f"{self.path.supervisor.reason}", where="scenario world")

@@ -198,6 +198,58 @@ def _cell_walk_away(t0: float | None) -> Scene:
     return Scene([walker], cell(), name="cell_walk_away", t0=t0)
 
 
+#: A person standing perfectly still: no sway, no breathing, no heartbeat. Through clutterRemoval such a person gives
+#: no point at all (a real radar's clutter removal does that to a still person; the real recordings have 15 % of
+#: their points under 0.08 m/s, the emulated breathing person keeps some).
+STILL_BODY = Body(sway_m=0.0, breath_amplitude_m=0.0, heartbeat_peak_mps=0.0)
+#: Where the still person stands: 1 m ahead of slot 0, well inside every S_p of a moving arm.
+STILL_AT_M = 1.0
+
+
+def _still(t0: float | None, name: str, still_s: float, body: Body) -> Scene:
+    """A person walking in from 5.5 m at 1.3 m/s to 1 m in front of slot 0, standing still `still_s`, walking out."""
+    far, near = _ahead(0, CELL_ENTRY_M), _ahead(0, STILL_AT_M)
+    walker = Person(Route(far, [(near, 1.3, still_s), (far, 1.3, 0.0)]), body=body, id=0)
+    return Scene([walker], cell(), name=name, t0=t0)
+
+
+def _cell_still_3s(t0: float | None) -> Scene:
+    """A person walking in to 1 m in front of slot 0, standing perfectly still (no micro-motion) 3 s, walking out."""
+    return _still(t0, "cell_still_3s", 3.0, STILL_BODY)
+
+
+def _cell_still_3s_breathing(t0: float | None) -> Scene:
+    """As `cell_still_3s`, the person swaying and breathing while they stand."""
+    return _still(t0, "cell_still_3s_breathing", 3.0, Body())
+
+
+def _cell_still_10s(t0: float | None) -> Scene:
+    """A person walking in to 1 m in front of slot 0, standing perfectly still 10 s, walking out."""
+    return _still(t0, "cell_still_10s", 10.0, STILL_BODY)
+
+
+def _cell_still_10s_breathing(t0: float | None) -> Scene:
+    """As `cell_still_10s`, the person swaying and breathing while they stand."""
+    return _still(t0, "cell_still_10s_breathing", 10.0, Body())
+
+
+def _cell_still_slow_step(t0: float | None) -> Scene:
+    """A person standing perfectly still 3 s at 1 m in front of slot 0, then leaving as still as they stood: a slow
+    step back (0.3 m/s, 0.6 m), then walking out at 1.3 m/s."""
+    far, near, step = _ahead(0, CELL_ENTRY_M), _ahead(0, STILL_AT_M), _ahead(0, STILL_AT_M + 0.6)
+    walker = Person(Route(far, [(near, 1.3, 3.0), (step, 0.3, 0.0), (far, 1.3, 0.0)]), body=STILL_BODY, id=0)
+    return Scene([walker], cell(), name="cell_still_slow_step", t0=t0)
+
+
+def _cell_still_and_walker(t0: float | None) -> Scene:
+    """Two people: one walks in to 1.2 m in front of slot 0 and stands perfectly still to the end; the other walks in
+    from the far side of the robot at slot 3 to 2.5 m, stands 0.5 s and walks away again."""
+    still = Person(Route(_ahead(0, CELL_ENTRY_M), [(_ahead(0, 1.2), 1.3, 0.0)]), body=STILL_BODY, id=0)
+    far, near = _ahead(180, CELL_ENTRY_M, 0.5), _ahead(180, 2.5, 0.3)
+    walker = Person(Route(far, [(near, 1.3, 0.5), (far, 1.3, 0.0)]), body=Body(height_m=1.65), id=1, phase_s=1.3)
+    return Scene([still, walker], cell(), name="cell_still_and_walker", t0=t0)
+
+
 #: Named scenes: name -> builder(t0). Each builder's docstring says what the scene holds.
 SCENES: dict[str, Callable[[float | None], Scene]] = {
     "default": _default,
@@ -221,6 +273,12 @@ SCENES: dict[str, Callable[[float | None], Scene]] = {
     "cell_pass_by_2m": _cell_pass_by_2m,
     "cell_door_to_bench": _cell_door_to_bench,
     "cell_walk_away": _cell_walk_away,
+    "cell_still_3s": _cell_still_3s,
+    "cell_still_3s_breathing": _cell_still_3s_breathing,
+    "cell_still_10s": _cell_still_10s,
+    "cell_still_10s_breathing": _cell_still_10s_breathing,
+    "cell_still_slow_step": _cell_still_slow_step,
+    "cell_still_and_walker": _cell_still_and_walker,
 }
 
 

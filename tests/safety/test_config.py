@@ -82,6 +82,8 @@ def test_a_user_file_overrides_only_what_it_names(tmp_path):
     ("[human]\nnear_approach_speed_mps = 1.0\n", "human.near_approach_speed_mps: must be at least"),
     ("[modes]\ndegraded_speed_fraction = 0.05\n", "modes.degraded_speed_fraction: must be at least"),
     ("[modes]\nfraction_step = 0.2\n", "modes.fraction_step: must be at most modes.min_speed_fraction"),
+    ("[restart]\nclaim_radius_m = 0\n", "restart.claim_radius_m: must be in 0.05..3, got 0.0"),
+    ("[restart]\ninterlock = 1\n", "restart.interlock: must be"),
     ("[distance\n", "not valid TOML"),
 ])
 def test_bad_values_name_the_file_key_and_rule(text, message):

@@ -331,6 +331,14 @@ def test_a_walker_seen_all_along_never_clears_a_person_held_elsewhere():
     assert max(len(d.inputs.get("persons", [])) for d in decisions) >= 2
 
 
+def test_the_latch_range_is_never_short_of_the_full_speed_s_p():
+    short = make_supervisor(safety_config_from_text("[restart]\nlatch_range_m = 2.0\n"))
+    assert 2.8 < short.assessor.interlock.latch_range_m < 3.0        # S_p at full speed for a person standing there
+    slow_watchdog = make_supervisor(safety_config_from_text("[robot]\nwatchdog_hz = 1\n"))      # T_r over a second
+    assert slow_watchdog.assessor.interlock.latch_range_m > 5.0
+    assert make_supervisor().assessor.interlock.latch_range_m == CONFIG.restart.latch_range_m
+
+
 def test_a_reset_clears_nobody_when_resets_are_not_accepted():
     driver = stopped_driver(config=safety_config_from_text("[restart]\nreset = false\n"))
     driver.person = lambda t: None

@@ -39,7 +39,8 @@ def test_the_issue_s_scenarios_are_all_there():
     assert set(SCENARIOS) == {"approach_leave", "pass_by_1m", "figure_eight", "standing", "two_people",
                               "fast_approach", "radar_loss", "data_stall", "garbage_burst", "robot_link_loss",
                               "starved_path", "bench_worker", "pass_by_2m", "door_to_bench", "walk_away",
-                              *(f"can_{name}" for name in CAN_FAULTS)}
+                              "still_3s", "still_3s_breathing", "still_10s", "still_10s_breathing",
+                              "still_slow_step", "still_and_walker", *(f"can_{name}" for name in CAN_FAULTS)}
     assert DEFAULT_SCENARIO in SCENARIOS
     with pytest.raises(InputError, match="unknown scenario 'nope'; known: approach_leave"):
         scenario("nope")

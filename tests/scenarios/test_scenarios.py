@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -219,6 +220,53 @@ def test_a_working_cell(world, judge, name):
     p = outcome.verdict.productivity
     print(f"{name}: productivity path {p.path:.3f}, two-field scanner {p.two_field_baseline:.3f}; "
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
+
+
+#: The restart scenes longer than the world group can afford run with HIL_RESTART_SCENES=1 (`make test-restart`).
+LONG_RESTART = pytest.mark.skipif(os.environ.get("HIL_RESTART_SCENES") != "1",
+                                  reason="a long restart scene: make test-restart plays it")
+
+
+def _lenient_violations(judge, recording) -> int:
+    """The violations the judge found before it became strict (at rest under 0.05 m/s, braking credit kept while
+    the arm re-accelerated): the figure the restart scenes are compared by."""
+    from hil.scenarios import judge as strictness
+    saved = strictness.MOVING_MPS, strictness.resumed_after
+    strictness.MOVING_MPS, strictness.resumed_after = 0.05, lambda t, speed, arrival: None
+    try:
+        return len(judge.judge(recording).violations)
+    finally:
+        strictness.MOVING_MPS, strictness.resumed_after = saved
+
+
+@pytest.mark.parametrize("name", ["still_3s", "still_and_walker",
+                                  pytest.param("still_3s_breathing", marks=LONG_RESTART),
+                                  pytest.param("still_10s", marks=LONG_RESTART),
+                                  pytest.param("still_10s_breathing", marks=LONG_RESTART),
+                                  pytest.param("still_slow_step", marks=LONG_RESTART)])
+def test_a_person_lost_near_the_arm_is_held_until_evidence_clears_them(world, judge, name):
+    """A person standing still near the arm for longer than any memory: while they stand (and until they are seen
+    again) the arm never leaves STOP; every clearance names its evidence."""
+    outcome = played(world, judge, name)
+    rec, v = outcome.recording, outcome.verdict
+    records = window_decisions(outcome)
+    still = rec.scene.people[0]
+    standing = [r for r in records if r["t"] - rec.t0 > 4.0 and still.path.at(r["t"] - rec.t0).speed_mps == 0.0]
+    assert standing and all(r["mode"] == "STOP" for r in standing), \
+        f"{name}: the arm left STOP while the person stood still: " + "; ".join(
+            f"{r['t'] - rec.t0:.2f} s {r['mode']} {r['reason']}" for r in standing if r["mode"] != "STOP")[:600]
+    held = [r for r in records if r["inputs"].get("interlock", {}).get("held")]
+    cleared = {(c["lost_at"], c["evidence"], c["cleared_at"]) for r in records
+               for c in r["inputs"].get("interlock", {}).get("cleared", []) if c["cleared_at"] >= rec.t0}
+    p = v.productivity
+    print(f"{name}: violations strict {len(v.violations)}, previous judge {_lenient_violations(judge, rec)}; "
+          f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s; productivity path "
+          f"{p.path:.3f}, scanner {p.two_field_baseline:.3f}; held in {len(held)} decisions from "
+          f"{(held[0]['t'] - rec.t0) if held else float('nan'):.2f} s; cleared: "
+          + (", ".join(f"{evidence} at {at - rec.t0:.2f} s (lost at {lost - rec.t0:.2f} s)"
+                       for lost, evidence, at in sorted(cleared)) or "not in the window"))
+    if name == "still_and_walker":
+        assert held and held[-1]["mode"] == "STOP", "the still person is held to the end"
 
 
 def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
