@@ -178,7 +178,8 @@ class PersonMemory:
 
     def update(self, now: float, seen: tuple[Person, ...], pose: ArmPose) -> tuple[Person, ...]:
         """The persons `seen` now, followed by the remembered ones not seen again, re-judged against `pose`."""
-        expired, live = [], []
+        expired: list[Sighting] = []
+        live: list[Sighting] = []
         for k in self._kept:
             (expired if max(now - k.t, 0.0) >= self.hold_s else live).append(k)
         # a tick may carry a `now` a little older than the frame that saw them: ages are never negative

@@ -162,6 +162,44 @@ def test_a_person_seen_again_nearby_replaces_the_memory_and_another_does_not():
     assert len(both) == 2 and both[0] is other[0] and both[1].unseen_s == pytest.approx(0.1)
 
 
+def test_a_walker_seen_all_along_accounts_for_their_own_memory_not_for_someone_else_s():
+    """One person found accounts for one remembered person, the nearest: a walker 1.3 m from where a still person was
+    last seen, within the memory's reach of both, is the walker found again, and the still person stays remembered
+    (a person found was once taken for everyone remembered within reach)."""
+    mem = memory()
+    still = DETECTOR.detect(cloud(blob((1.0, 1.0, 0.5))), POSE).persons
+    walker = DETECTOR.detect(cloud(blob((1.0, -0.5, 0.5))), POSE).persons
+    mem.update(0.0, still + walker, POSE)
+    on = DETECTOR.detect(cloud(blob((1.0, -0.3, 0.5))), POSE).persons       # 1.3 m from the still one, reach 2.3 m
+    kept = mem.update(1.0, on, POSE)
+    assert len(kept) == 2 and kept[0] is on[0] and kept[1].unseen_s == pytest.approx(1.0)
+    assert np.allclose(kept[1].centroid, still[0].centroid) and mem.new == ()
+
+
+def test_the_persons_forgotten_and_the_ones_nobody_remembered_are_reported():
+    mem = memory()
+    first = DETECTOR.detect(cloud(blob((1.0, 1.0, 0.5))), POSE).persons
+    mem.update(0.0, first, POSE)
+    assert mem.new == first and mem.expired == ()
+    mem.update(1.0, (), POSE)
+    newcomer = DETECTOR.detect(cloud(blob((-2.0, -2.0, 0.5))), POSE).persons
+    assert mem.update(2.0, newcomer, POSE) == newcomer
+    assert len(mem.expired) == 1 and mem.expired[0].person is first[0] and mem.expired[0].alone and mem.new == newcomer
+
+
+def test_a_few_points_split_off_a_body_are_that_body_when_they_drop_out():
+    """A frame shows a walker as a body and, 0.4 m off, a few points of their own that pass as a person; the next
+    frame shows the body alone. Both remembered clusters are that body found again; the split one was not alone."""
+    mem = memory()
+    body = DETECTOR.detect(cloud(blob((1.0, 1.0, 0.5))), POSE).persons
+    split = DETECTOR.detect(cloud(blob((1.0, 1.4, 0.5))), POSE).persons
+    mem.update(0.0, body + split, POSE)
+    on = DETECTOR.detect(cloud(blob((1.1, 1.05, 0.5))), POSE).persons
+    assert mem.update(0.1, on, POSE) == on
+    mem.update(3.0, (), POSE)
+    assert [s.alone for s in mem.expired] == [True]       # the body, last seen alone at 0.1 s
+
+
 def test_min_points_decides_what_is_clutter():
     strict = PersonDetector(replace(CONFIG.person, min_points=10), CONFIG.radar)
     det = strict.detect(cloud(blob((1.0, 1.0, 0.5))), POSE)
