@@ -157,8 +157,8 @@ class PersonMemory:
     person still counts, re-judged against the arm as it is now, until it is seen again (a person found within
     `cluster_radius_m` plus `speed_mps` times the time unseen of where it was; each person found accounts for one
     remembered person, the nearest first, so a walker seen all along never stands for someone else; a cluster last
-    seen beside another, or one within two cluster radii of a person found now, is one body's and found again with
-    it) or `hold_s` has
+    seen beside another, or one within two cluster radii of a person found now on the floor, is one body's and found
+    again with it) or `hold_s` has
     passed since it was last seen. Someone seen walking out was last seen outside the zone, so remembering them
     costs nothing. A remembered person's approach speed is 0 (one the radars cannot see is standing still), so the
     distance formula's walking-speed floor applies to them.
@@ -193,10 +193,13 @@ class PersonMemory:
             if i not in found_again and j not in accounted:
                 found_again.add(i)
                 accounted.add(j)
-        # a cluster split off another person's body (not alone when last seen), or any remembered one right beside a
-        # person found now, is that body found again
+        # a cluster split off another person's body (not alone when last seen), or any remembered one beside a person
+        # found now on the floor (a head or a few points of a leg, whose centroid lies far above or below the
+        # body's), is that body found again
         near = 2 * self.cluster_radius_m
-        found_again.update(i for d, i, _ in pairs if not live[i].alone or d <= near)
+        found_again.update(i for _, i, _ in pairs if not live[i].alone)
+        found_again.update(i for i, k in enumerate(live)
+                           if any(_floor_distance(p, k.person) <= near for p in seen))
         remembered = [(k, self._rejudged(k.person, max(now - k.t, 1e-6), pose))      # unseen_s > 0: remembered
                       for i, k in enumerate(live) if i not in found_again]
         around = seen + tuple(r for _, r in remembered)
@@ -214,12 +217,15 @@ class PersonMemory:
     def _alone(self, person: Person, around: tuple[Person, ...]) -> bool:
         """No other person found or remembered within two cluster radii of this one on the floor (one body split in
         two: a few points off a body the frame barely showed)."""
-        return not any(p is not person and float(np.linalg.norm((p.centroid - person.centroid)[:2]))
-                       <= 2 * self.cluster_radius_m for p in around)
+        return not any(p is not person and _floor_distance(p, person) <= 2 * self.cluster_radius_m for p in around)
 
     @staticmethod
     def _rejudged(person: Person, unseen_s: float, pose: ArmPose) -> Person:
         return rejudged(person, unseen_s, pose)
+
+
+def _floor_distance(a: Person, b: Person) -> float:
+    return float(np.hypot(*(a.centroid - b.centroid)[:2]))
 
 
 def rejudged(person: Person, unseen_s: float, pose: ArmPose, *, held: bool = False) -> Person:
