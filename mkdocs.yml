@@ -86,7 +86,7 @@ nav:
   - Design and safety argument:
       - "Speed and separation monitoring": design/ssm.md
       - What a safety assessment must accept: design/safety-argument.md
-      # "Restart interlock" goes here, after the safety argument.
+      - Restart interlock: design/restart-interlock.md
   - Measurements:
       - measurements/index.md
       - Frame decoding: measurements/decode.md
@@ -99,6 +99,7 @@ nav:
       - Stop latency: measurements/stop-latency.md
       - CAN channel: measurements/can.md
       - SSM productivity: measurements/ssm-productivity.md
+      - Restart interlock: measurements/restart-interlock.md
       - Command start-up: measurements/cli.md
       - The suite's time: measurements/suite-time.md
       - Suite stability: measurements/suite-stability.md

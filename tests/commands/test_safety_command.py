@@ -17,7 +17,13 @@ def log_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("safety") / "run.jsonl"
     sup = make_supervisor()
     driver = RingDriver(sup)
-    driver.person = lambda t: ((np.array([-1.8, -0.17, 0.7]), np.zeros(3)) if 1001.5 < t < 1002.0 else None)
+    def person(t):                      # stands 0.5 s at 1.8 m, then walks out of range, seen all the way
+        if 1001.5 < t < 1002.0:
+            return np.array([-1.8, -0.17, 0.7]), np.zeros(3)
+        if 1002.0 <= t < 1004.0:
+            return np.array([-1.8 - 2.4 * (t - 1002.0), -0.17, 0.7]), np.array([-2.4, 0.0, 0.0])
+        return None
+    driver.person = person
     driver.run(8.0)
     with DecisionLog(path, log_header(sup)) as log:
         for d in driver.decisions:
