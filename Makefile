@@ -69,7 +69,7 @@ test-channels: setup firmware
 	        tests/scenarios/test_can_channel.py || exit 1; done
 
 # Every restart scene (a person standing still near the arm 3 s and 10 s, with and without micro-motion, a slow step
-# out, one still beside a walker), judged strictly; make test plays only the two shortest (~1.5 min here).
+# out, one still beside a walker), judged strictly; make test plays only still_3s (the rest ~1.5 min here).
 test-restart: setup firmware
 	HIL_RESTART_SCENES=1 $(BIN)/python -m pytest -q -s tests/scenarios/test_scenarios.py -k lost_near_the_arm
 

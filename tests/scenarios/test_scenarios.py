@@ -222,7 +222,8 @@ def test_a_working_cell(world, judge, name):
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
 
 
-#: The restart scenes longer than the world group can afford run with HIL_RESTART_SCENES=1 (`make test-restart`).
+#: The restart scenes beyond the shortest cost the world group more than it can afford (each ~10-20 s with its
+#: settling): they run with HIL_RESTART_SCENES=1 (`make test-restart`).
 LONG_RESTART = pytest.mark.skipif(os.environ.get("HIL_RESTART_SCENES") != "1",
                                   reason="a long restart scene: make test-restart plays it")
 
@@ -239,7 +240,8 @@ def _lenient_violations(judge, recording) -> int:
         strictness.MOVING_MPS, strictness.resumed_after = saved
 
 
-@pytest.mark.parametrize("name", ["still_3s", "still_and_walker",
+@pytest.mark.parametrize("name", ["still_3s",
+                                  pytest.param("still_and_walker", marks=LONG_RESTART),
                                   pytest.param("still_3s_breathing", marks=LONG_RESTART),
                                   pytest.param("still_10s", marks=LONG_RESTART),
                                   pytest.param("still_10s_breathing", marks=LONG_RESTART),
