@@ -229,8 +229,8 @@ LONG_RESTART = pytest.mark.skipif(os.environ.get("HIL_RESTART_SCENES") != "1",
 
 
 def _lenient_violations(judge, recording) -> int:
-    """The violations the judge found before it became strict (at rest under 0.05 m/s, braking credit kept while
-    the arm re-accelerated): the figure the restart scenes are compared by."""
+    """The violations a lenient judge finds (at rest under 0.05 m/s, the braking credit kept while the arm
+    re-accelerates): the figure the restart scenes are compared by."""
     from hil.scenarios import judge as strictness
     saved = strictness.MOVING_MPS, strictness.resumed_after
     strictness.MOVING_MPS, strictness.resumed_after = 0.05, lambda t, speed, arrival: None
@@ -261,7 +261,7 @@ def test_a_person_lost_near_the_arm_is_held_until_evidence_clears_them(world, ju
     cleared = {(c["lost_at"], c["evidence"], c["cleared_at"]) for r in records
                for c in r["inputs"].get("interlock", {}).get("cleared", []) if c["cleared_at"] >= rec.t0}
     p = v.productivity
-    print(f"{name}: violations strict {len(v.violations)}, previous judge {_lenient_violations(judge, rec)}; "
+    print(f"{name}: violations strict {len(v.violations)}, lenient judge {_lenient_violations(judge, rec)}; "
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s; productivity path "
           f"{p.path:.3f}, scanner {p.two_field_baseline:.3f}; held in {len(held)} decisions from "
           f"{(held[0]['t'] - rec.t0) if held else float('nan'):.2f} s; cleared: "
