@@ -21,6 +21,7 @@ from hil.board import Board
 from hil.coverage import ring_plane_points, seen_by
 from hil.safety.config import SafetyConfig
 from hil.safety.distance import DistanceModel, RadarFigures, position_uncertainty_m, reaction_time
+from hil.safety.interlock import RestartInterlock
 from hil.safety.person import Detection, Person, PersonDetector, PersonMemory
 from hil.safety.separation import ArmPose
 from hil.safety.speed import SliderRamp, SpeedChooser
@@ -30,7 +31,7 @@ from hil.safety.tracking import Estimate, Tracker
 #: An arm whose fastest point moves slower than this, with the slider at 0 and its ramp run out (the arm settling
 #: under its speedJ acceleration), is at rest: it owes nothing to a person close by as long as it stays so (the
 #: ground-truth judge's threshold of a moving arm).
-STILL_MPS = 0.05
+STILL_MPS = 0.01
 
 
 class RobotStateLike(Protocol):
@@ -139,6 +140,7 @@ class Assessor:
         self._ring = _RingGeometry.of(board, config.radar.coverage_range_m)
         self.frame_period_s = max(r.figures.frame_period_s for r in radars.values())
         self.ceiling = self._sensing_ceiling()
+        self.interlock = RestartInterlock(config.restart, self._latch_range_m())
         self._tracked_key: tuple | None = None          # the frames the tracker last measured (`_cloud_key`)
 
     def assess(self, now: float, robot: RobotStateLike | None, pose: ArmPose | None, speed_fraction: float,
@@ -169,6 +171,8 @@ class Assessor:
             if judged.allowed < allowed:
                 allowed, limiting = judged.allowed, judged.limiting
             allowed_up = min(allowed_up, judged.allowed_up)
+        if self.interlock.held or self.interlock.cleared:
+            inputs["interlock"] = self.interlock.summary()
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
                       v_r_mps=round(motion.v_now, 5), arm_speed_mps=round(motion.arm_mps, 5),
                       fraction_now=round(motion.f_now, 5), ceiling=self.ceiling)
@@ -233,6 +237,7 @@ class Assessor:
         measured = self._cloud_key() != self._tracked_key
         self._tracked_key = self._cloud_key()
         present = self.memory.update(now, detection.persons, pose)
+        present += self.interlock.update(now, self.memory.expired, self.memory.new, pose)
         estimates = self.tracker.update(now, present, pose, measured=measured)
         return [self._judge(p, est, motion, t_r_s, lookahead_s) for p, est in zip(present, estimates, strict=True)]
 
@@ -258,7 +263,9 @@ class Assessor:
                    "allowed_up": f_up, "slider_stop_ok": choice.slider_stop_ok,
                    "track": None if est is None else est.summary(), "tracked": tracked}
         where = f"{p.separation_m:.2f} m from the {p.nearest_link}"
-        who = f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s else f"person at {where}"
+        who = (f"person held by the restart interlock (unseen for {p.unseen_s:.1f} s), where last seen {where}"
+               if p.held else f"person unseen for {p.unseen_s:.1f} s, where last seen {where}" if p.unseen_s
+               else f"person at {where}")
         stop = None if choice.slider_stop_ok else (
             f"{who}: the slider's ramp cannot keep S_p {sp.total_m:.2f} m + {closing_m:.2f} m before the next frame "
             f"(arm at {v_now:.2f} m/s)")
@@ -276,6 +283,23 @@ class Assessor:
         return self.speeds.ceiling(detection_range_m=r, approach_mps=cfg.human.approach_speed_mps,
                                    t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=self.frame_period_s,
                                    extra_m=cfg.distance.margin_m)
+
+    def _latch_range_m(self) -> float:
+        """How far from the arm the restart interlock holds a lost person: `[restart] latch_range_m`, never less than
+        the S_p the arm at full speed owes a person standing there (ISO 13855's walking speed, the slowest slot's
+        Z_d at that range, the ring's T_r), so a person it forgets is owed nothing whatever the arm does."""
+        cfg = self.config
+        r = cfg.restart.latch_range_m
+        t_r = reaction_time(cfg, self.frame_period_s, 0.0).total_s
+        for _ in range(8):                   # S_p grows slowly with the range (Z_d): a few steps settle it
+            z_d = max(position_uncertainty_m(r, radar.figures, cfg.distance.sensor_cells, cfg.distance.angle_cells)
+                      for radar in self.radars.values())
+            owed = self.distance.at_speed(approach_mps=0.0, separation_m=r, robot_speed_mps=self.distance.max_speed_mps,
+                                          t_r_s=t_r, z_d_m=z_d, tracked=False).total_m
+            if owed <= r:
+                return r
+            r = owed + 0.01
+        return r
 
     def _cloud_key(self) -> tuple:
         """Which frames the fused cloud holds: it changes when a frame arrives (the tracker's measurement)."""
