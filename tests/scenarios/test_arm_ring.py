@@ -96,8 +96,9 @@ def test_the_radars_see_their_own_arm_move_and_not_an_arm_that_moves_with_them()
 def test_a_module_process_rides_on_the_ur_emulators_arm_and_switches_scenes(ur_emulator):
     q = np.array(home(UR10E))
     ur_emulator.set_q(q.tolist())
-    # a walker 2 s into the approach: about 3 m in front of slot 0
-    scene = make_scene("cell_approach_leave", t0=time.monotonic() - 2.0)
+    # a walker 2 s into the approach: about 3 m in front of slot 0; the clean sensor, whose room echoes nothing, so
+    # the point counts show where slot 0 looks and nothing else
+    scene = make_scene("cell_approach_leave", t0=time.monotonic() - 2.0, realism="ideal")
     with ModuleProcess([0], scene=scene, pose=FollowRobot(ur_emulator.host, "e"), boot_delay_s=0.05) as host:
         host.set_power(0, True)
         ports = wait_for(lambda: host.ports(0), 10.0, "slot 0's ports")
@@ -116,7 +117,7 @@ def test_a_module_process_rides_on_the_ur_emulators_arm_and_switches_scenes(ur_e
             deadline = time.monotonic() + 5.0
             while (away := points()) >= facing / 4 and time.monotonic() < deadline:
                 pass
-            host.set_scene(make_scene("cell_far_walker"))   # someone 7 m out along -x
+            host.set_scene(make_scene("cell_far_walker", realism="ideal"))   # someone 7 m out along -x
             behind = points()
         with pytest.raises(InputError, match="unknown scene 'nowhere'"):
             host.request("scene", name="nowhere", t0=0.0)
