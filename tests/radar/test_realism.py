@@ -62,6 +62,8 @@ BANDS = [
 ]
 
 
+#: One worker takes every band (xdist would otherwise walk each seed's 40 s again on every worker it sends one to).
+@pytest.mark.xdist_group("realism_bands")
 @pytest.mark.parametrize(("what", "reference", "figure", "band"), BANDS, ids=[b[0] for b in BANDS])
 def test_the_emulated_walk_lies_within_the_reference_band(real, what, reference, figure, band):
     value = figure(real)
