@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -49,6 +50,8 @@ from hil.realtime import ThreadPolicy
 SDO_TIMEOUT_S = 0.5
 #: How often a sender whose bus failed tries to open it again.
 REOPEN_S = 0.5
+#: State changes and withheld demands the channel remembers (the latest): it runs for hours.
+CHANGE_HISTORY = 1000
 NMT_STATES = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
 
 
@@ -109,8 +112,10 @@ class SafetyChannel:
         self.module = ModuleView()
         self.error: DeviceError | None = None
         self.sent_pairs = 0
-        self.changes: list[tuple[float, State]] = []       # when each new state's first pair was written
-        self.withheld: list[float] = []     # when the sender began to withhold a demand its vouch no longer covered
+        # the latest CHANGE_HISTORY of each: when each new state's first pair was written, and when the sender began
+        # to withhold a demand its vouch no longer covered
+        self.changes: deque[tuple[float, State]] = deque(maxlen=CHANGE_HISTORY)
+        self.withheld: deque[float] = deque(maxlen=CHANGE_HISTORY)
         self._state = State.STOP
         self._valid_until: float | None = None
         self._withholding = False

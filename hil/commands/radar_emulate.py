@@ -37,6 +37,7 @@ import numpy as np
 
 from hil.board import load_board
 from hil.errors import HilError, InputError
+from hil.logfiles import add_log_arguments, limits_from_args
 from hil.radar.emulator.host import LocalModules
 from hil.radar.grammar import Firmware
 from hil.realtime import ThreadPolicy
@@ -71,6 +72,7 @@ def register(tree) -> None:
     p.add_argument("--flange-pose", metavar="JSON", help="4x4 flange pose in the world (default: the documented "
                    "static pose with slot 0 looking along +x)")
     p.add_argument("--frame-log", metavar="PATH", help="append a JSON line per frame sent (slot, last_byte_s, ...)")
+    add_log_arguments(p)
     p.add_argument("--unpowered", action="store_true", help="leave the modules off (with --control: power them)")
     p.add_argument("--pose-rtde", metavar="HOST[:PORT]", help="ride on the arm of the UR controller there (its RTDE "
                    "stream gives the joint state; instead of --flange-pose)")
@@ -140,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
         slots, board=board, scene=scene, firmware=args.firmware or rig.radar_firmware,
         boot_delay_s=rig.emulation.boot_delay_s if args.boot_delay_s is None else args.boot_delay_s,
         wire_pacing=rig.emulation.wire_pacing and not args.no_pacing, pose=pose,
-        seed=args.seed, frame_log_path=args.frame_log, replay_path=args.replay, arm=arm)
+        seed=args.seed, frame_log_path=args.frame_log, replay_path=args.replay, arm=arm,
+        log_limits=limits_from_args(args))
 
     def stop(signum: int, frame: object) -> None:
         raise _Stop

@@ -32,6 +32,7 @@ import queue
 import select
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -51,6 +52,9 @@ from hil.safety.supervisor import Supervisor
 #: With `collect_garbage`: the young generations are collected once this many objects are pending (a collection
 #: then takes about a millisecond).
 GC_PENDING_OBJECTS = 5000
+#: How many of the latest entries the path keeps of its collections, survived errors and mode changes: the path
+#: runs for hours, and what it remembers must not grow with that (the decision log holds the whole history).
+HISTORY = 1000
 _STOP = object()
 _STALL = object()
 _HANGUP = select.POLLHUP | select.POLLERR | select.POLLNVAL
@@ -105,7 +109,7 @@ class SafetyPath:
         self.realtime = realtime
         self.realtime_applied: str | None = None          # what the thread got, once it runs
         self.collect_garbage = collect_garbage
-        self.gc_pauses_s: list[float] = []                # the collections the path ran, how long each took
+        self.gc_pauses_s: deque[float] = deque(maxlen=HISTORY)   # the collections the path ran, how long each took
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -116,9 +120,9 @@ class SafetyPath:
         self._latency = np.zeros(max_latencies)
         self._latency_count = 0
         self.decisions = 0
-        self.errors: list[BaseException] = []            # link errors and lost ports the thread survived
+        self.errors: deque[BaseException] = deque(maxlen=HISTORY)   # link errors and lost ports it survived
         self.error: BaseException | None = None           # what ended the thread, if anything did
-        self.mode_changes: list[tuple[float, str, str]] = []      # (t, mode, reason)
+        self.mode_changes: deque[tuple[float, str, str]] = deque(maxlen=HISTORY)      # (t, mode, reason)
         self._last_state_at: float | None = None
         self._thread = threading.Thread(target=self._run, name="safety path", daemon=True)
 

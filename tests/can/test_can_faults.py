@@ -12,6 +12,7 @@ import pytest
 
 from fixtures.waits import wait_for
 from hil.can.emulator.faults import FAULTS
+from hil.can.emulator.slcan import COMMAND_HISTORY
 from hil.can.records import decode_log
 from hil.can.srdo import Fault, State
 
@@ -120,3 +121,15 @@ def test_a_module_configured_for_its_reset_input_ignores_the_reset_request(resou
     finally:
         channel.close()
         world.close()
+
+
+def test_a_running_channel_leaves_nothing_piling_up_in_the_emulated_network(cell):
+    """Hours of demand pairs: the rogue node (it only sends) queues none of them, and the adapter remembers only
+    its latest command lines."""
+    world, channel, outputs = cell
+    sent = channel.sent_pairs
+    wait_for(lambda: channel.sent_pairs >= sent + 20, 10.0, "demand pairs on the wire")
+    assert world.rogue._rx.qsize() == 0
+    for _ in range(COMMAND_HISTORY + 500):
+        world.adapter._command(b"V")                # the version query: answered, changes nothing
+    assert len(world.adapter.commands) == COMMAND_HISTORY

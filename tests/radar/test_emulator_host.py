@@ -12,7 +12,9 @@ import serial
 from fixtures.waits import wait_for
 from hil.board import PROFILES_DIR, rotation
 from hil.errors import FirmwareHalted, InputError
+from hil.logfiles import LogLimits, RotatingFile, log_parts
 from hil.radar.console import RadarCli
+from hil.radar.emulator.framelog import MAXLEN, FrameLog, JsonLinesSink, SentFrame
 from hil.radar.emulator.host import LocalModules, ModuleHost, ModuleProcess
 from hil.radar.reader import FrameReader
 from hil.scenes.catalog import make_scene
@@ -141,3 +143,16 @@ def test_a_child_process_takes_only_what_can_cross_to_it():
 
     with pytest.raises(InputError, match="StaticPose"):
         ModuleProcess([0], pose=Moving())
+
+
+def test_a_modules_frame_ring_is_bounded_and_the_frame_log_file_rotates(tmp_path):
+    """A shift of frames: the in-memory ring keeps the latest MAXLEN, the file rotates at the rig's size."""
+    path = tmp_path / "frames.jsonl"
+    sink = JsonLinesSink(RotatingFile(path, LogLimits(max_bytes=20_000, keep=2)))
+    log = FrameLog(0, sink=sink)
+    for k in range(MAXLEN + 1000):
+        log.add(SentFrame(0, k, 0, float(k), float(k), float(k), 100, 3))
+    sink.close()
+    records = log.records()
+    assert len(records) == MAXLEN and records[-1].frame_number == MAXLEN + 999
+    assert len(log_parts(path)) == 3 and sum(p.stat().st_size for p in log_parts(path)) <= 3 * 20_000

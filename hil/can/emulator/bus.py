@@ -97,9 +97,11 @@ class PortCounters:
 class BusPort(can.BusABC):
     """One node's connection to an `EmulatedBus`, as a python-can bus."""
 
-    def __init__(self, bus: EmulatedBus, name: str, receive_own_messages: bool = False) -> None:
+    def __init__(self, bus: EmulatedBus, name: str, receive_own_messages: bool = False,
+                 receives: bool = True) -> None:
         self._wire = bus
         self.name = name
+        self.receives = receives           # False: a node that only sends (nothing piles up unread in its queue)
         self.channel_info = f"emulated CAN {bus.name} port {name}"
         self.receive_own_messages = receive_own_messages
         self._rx: queue.Queue[can.Message] = queue.Queue()
@@ -165,8 +167,9 @@ class EmulatedBus:
         self._thread = threading.Thread(target=self._run, name=f"can-bus-{name}", daemon=True)
         self._thread.start()
 
-    def attach(self, name: str, receive_own_messages: bool = False) -> BusPort:
-        port = BusPort(self, name, receive_own_messages)
+    def attach(self, name: str, receive_own_messages: bool = False, *, receives: bool = True) -> BusPort:
+        """A node's port; with `receives=False` one that only sends (frames on the wire are not queued for it)."""
+        port = BusPort(self, name, receive_own_messages, receives)
         with self._cond:
             self._ports.append(port)
         return port
@@ -274,7 +277,7 @@ class EmulatedBus:
         for other in self._ports:
             if other is not port:
                 other.counters.rec = min(255, other.counters.rec + 1)
-                if other.error_frames:
+                if other.error_frames and other.receives:
                     other._rx.put(can.Message(timestamp=time.monotonic(), is_error_frame=True, arbitration_id=0,
                                               is_extended_id=False, channel=self.name, data=bytes(8)))
         if port.counters.tec >= BUS_OFF_TEC:
@@ -288,7 +291,7 @@ class EmulatedBus:
                               is_remote_frame=msg.is_remote_frame, dlc=msg.dlc, data=bytes(msg.data),
                               channel=self.name)
         for p in self._ports:
-            if p is not source or p.receive_own_messages:
+            if p.receives and (p is not source or p.receive_own_messages):
                 p._rx.put(stamped)
 
     @staticmethod

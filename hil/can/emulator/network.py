@@ -43,7 +43,7 @@ class CanNetwork:
         self.adapter = SlcanAdapter(self.bus, "slcan")
         self.link_path = None if link_path is None else Path(link_path)
         self._link()
-        self.rogue = self.bus.attach("rogue")
+        self.rogue = self.bus.attach("rogue", receives=False)      # it only sends: nobody reads its queue
         self.injected: list[str] = []
         self._fault_taps: list[Tap] = []
         self.faults = can_faults(self)

@@ -22,6 +22,7 @@ import select
 import threading
 import time
 import tty
+from collections import deque
 
 import can
 
@@ -32,6 +33,8 @@ BITRATE_CODES = {"S0": 10_000, "S1": 20_000, "S2": 50_000, "S3": 100_000, "S4": 
 OK = b"\r"
 BEL = b"\x07"
 MAX_LINE = 64
+#: Command lines the adapter remembers (the latest): a host sends a demand pair every few milliseconds for hours.
+COMMAND_HISTORY = 1000
 
 FLAG_RX_FULL = 0x01
 FLAG_TX_FULL = 0x02
@@ -62,7 +65,7 @@ class SlcanAdapter:
         self.timestamps = False
         self.refuse_all = False
         self.plugged = True
-        self.commands: list[str] = []          # every command line received (for tests and the record)
+        self.commands: deque[str] = deque(maxlen=COMMAND_HISTORY)   # the latest command lines received
         self._flags = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()

@@ -12,7 +12,11 @@ import json
 import threading
 from collections import deque
 from collections.abc import Mapping
-from typing import NamedTuple, TextIO
+from typing import NamedTuple, Protocol
+
+#: Frames each module's ring keeps: 100 s at 30 frames/s, 5 min at 10 (the file keeps everything). A ring of 10 000
+#: took 17 minutes to fill at 10 frames/s, and the process grew 1.4 MB a minute all that time.
+MAXLEN = 3000
 
 
 class SentFrame(NamedTuple):
@@ -36,7 +40,7 @@ class SentFrame(NamedTuple):
 class FrameLog:
     """Bounded in-memory log of one module's frames, mirrored to an optional shared JSON-lines sink."""
 
-    def __init__(self, slot: int, *, maxlen: int = 10_000, sink: JsonLinesSink | None = None) -> None:
+    def __init__(self, slot: int, *, maxlen: int = MAXLEN, sink: JsonLinesSink | None = None) -> None:
         self.slot = slot
         self._records: deque[SentFrame] = deque(maxlen=maxlen)
         self._sink = sink
@@ -59,10 +63,19 @@ class FrameLog:
             self._records.clear()
 
 
-class JsonLinesSink:
-    """A JSON-lines file several modules' logs write to, one flushed line per record."""
+class LineStream(Protocol):
+    """A text file, or a `hil.logfiles.RotatingFile`."""
 
-    def __init__(self, stream: TextIO) -> None:
+    def write(self, text: str, /) -> int: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class JsonLinesSink:
+    """A JSON-lines file several modules' logs write to, one flushed line per record (written through: nothing is
+    kept here)."""
+
+    def __init__(self, stream: LineStream) -> None:
         self._stream = stream
         self._lock = threading.Lock()
 

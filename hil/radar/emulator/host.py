@@ -29,6 +29,7 @@ import numpy as np
 from hil.board import Board, load_board
 from hil.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 from hil.faults import Injected
+from hil.logfiles import UNLIMITED, LogLimits, RotatingFile
 from hil.radar.emulator.framelog import FrameLog, JsonLinesSink, SentFrame
 from hil.radar.emulator.module import RadarEmulator
 from hil.radar.emulator.replay import recording
@@ -71,7 +72,7 @@ class LocalModules:
                  firmware: Firmware | str = Firmware.XWR64XX_AOP, boot_delay_s: float = 0.25,
                  wire_pacing: bool = True, pose: PoseSource | None = None, seed: int = 0,
                  frame_log_path: str | Path | None = None, replay_path: str | Path | None = None,
-                 arm: ArmReflector | None = None) -> None:
+                 arm: ArmReflector | None = None, log_limits: LogLimits = UNLIMITED) -> None:
         self.board = board or load_board()
         self.scene = scene if scene is not None else make_scene("default")
         self.arm = arm                    # the arm's links, shown in every scene these modules see
@@ -81,7 +82,7 @@ class LocalModules:
             if not 0 <= slot < len(self.board.slots):
                 raise InputError(f"slot {slot} is not on the board (slots 0..{len(self.board.slots) - 1})")
         replay = recording(replay_path) if replay_path is not None else None
-        self._sink = JsonLinesSink(open(frame_log_path, "a", encoding="utf-8")) if frame_log_path else None
+        self._sink = JsonLinesSink(RotatingFile(frame_log_path, log_limits)) if frame_log_path else None
         self.modules = {
             slot: RadarEmulator(slot, board=self.board, scene=self.scene, firmware=firmware,
                                 boot_delay_s=boot_delay_s, wire_pacing=wire_pacing, pose=pose, seed=seed,
@@ -153,7 +154,7 @@ class ModuleProcess:
                  firmware: Firmware | str = Firmware.XWR64XX_AOP, boot_delay_s: float = 0.25,
                  wire_pacing: bool = True, pose: PoseSource | FollowRobot | None = None, seed: int = 0,
                  frame_log_path: str | Path | None = None, replay_path: str | Path | None = None,
-                 realtime: str = "normal") -> None:
+                 realtime: str = "normal", log_limits: LogLimits = UNLIMITED) -> None:
         self.board = board or load_board()
         self.scene = scene if scene is not None else make_scene("default")
         _check_named(self.scene)
@@ -175,7 +176,7 @@ class ModuleProcess:
         if not wire_pacing:
             argv.append("--no-pacing")
         if frame_log_path is not None:
-            argv += ["--frame-log", str(frame_log_path)]
+            argv += ["--frame-log", str(frame_log_path), *log_limits.args()]
         if replay_path is not None:
             argv += ["--replay", str(replay_path)]
         if realtime != "normal":
