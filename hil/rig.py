@@ -4,7 +4,9 @@ A rig file (`rigs/emulated.toml` is the default, `rigs/bench.toml` a template) s
 description it carries, the USB location of the hub, each slot's serial ports and CP2105 serial, the sequencer, and
 the robot's address. Drivers say *how* to talk to them. Tests and the `hil` command ask for a device by what it is.
 An optional `[timing]` table overrides the board's bring-up timing for this rig (a slow host, or emulators that need
-no settle time); an optional `[can]` table names the safety channel's bus (`hil.can.resource`). `RigDevices` is what
+no settle time); an optional `[can]` table names the safety channel's bus (`hil.can.resource`); an optional
+`[logging]` table sizes the logs of a long run (`max_mb`: each log rotates at that size, `keep`: rotated files kept
+of each; `hil.logfiles`), so that a shift on the bench does not fill the disk. `RigDevices` is what
 the drivers are handed to reach the devices; `hil.rigs` chooses them, the bring-up itself (`Rig`) is `hil.bringup`.
 """
 
@@ -18,6 +20,7 @@ from typing import Protocol
 from hil.board import POWER_SWITCHING, Board, Timing, load_board
 from hil.can.resource import CanResource, parse_can
 from hil.errors import InputError
+from hil.logfiles import UNLIMITED, LogLimits
 from hil.sequencer.driver import HidFactory
 from hil.tomlfile import TomlTable, load_toml
 from hil.usb.discovery import PortProvider
@@ -102,6 +105,7 @@ class RigDescription:
     timing: Timing | None = None     # the board's timing with this rig's overrides (None: the board's)
     can: CanResource | None = None   # the safety channel on CAN (`[can]`); None: the rig has none
     remote: RemoteRig | None = None  # a labgrid place's devices (`hil.lab.place`); None: this host's or emulators
+    logging: LogLimits = UNLIMITED  # how big each log may grow (`[logging]`); unlimited without the table
 
     def __post_init__(self) -> None:
         if self.timing is None:
@@ -135,9 +139,10 @@ def parse_rig(top: TomlTable, path: Path) -> RigDescription:
     emulation = _emulation(top.table("emulation", required=False))
     timing = _timing(top.table("timing", required=False), board.timing)
     can = parse_can(top.table("can"), kind == "emulated") if top.has("can") else None
+    logging = _logging(top.table("logging", required=False))
     top.finish()
     return RigDescription(path, name, kind, board, hub_location, firmware, ports, sequencer, robot, emulation,
-                          timing, can)
+                          timing, can, logging=logging)
 
 
 _NON_NEGATIVE = (lambda v: v >= 0, "0 or more seconds")
@@ -201,6 +206,14 @@ def _emulation(e: TomlTable) -> Emulation:
     )
     e.finish()
     return emulation
+
+
+def _logging(t: TomlTable) -> LogLimits:
+    """`[logging]`: `max_mb` (a number of MB, 1 MB = 10^6 bytes; absent: logs never rotate) and `keep`."""
+    max_mb = t.get("max_mb", float, None, check=lambda v: 0 < v <= 1e6, rule="greater than 0 MB (at most 10^6)")
+    keep = t.get("keep", int, LogLimits.keep, check=lambda v: 0 <= v <= 1000, rule="0 to 1000 files")
+    t.finish()
+    return LogLimits(None if max_mb is None else int(max_mb * 1e6), keep)
 
 
 def _timing(t: TomlTable, bt: Timing) -> Timing:

@@ -29,12 +29,13 @@ import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
 from hil.board import load_board
 from hil.errors import InputError
+from hil.logfiles import UNLIMITED, LogLimits, RotatingFile, remove_log
 from hil.radar.frames import Frame
 from hil.robot.kinematics import SERIES
 from hil.safety.commands import SAFE_STATES, Command, CommandKind, Decision, Mode
@@ -81,15 +82,18 @@ def dumps(record: dict[str, Any]) -> str:
 
 
 class DecisionLog:
-    """A JSON-lines file written by a background thread; `write` never blocks on the disk."""
+    """A JSON-lines file written by a background thread; `write` never blocks on the disk. With `limits` it
+    rotates (`hil.logfiles`), and every file of it starts with the header, so each one replays on its own."""
 
-    def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
+    def __init__(self, path: str | Path, header: dict[str, Any], limits: LogLimits = UNLIMITED) -> None:
         self.path = Path(path)
-        self._file: IO[str] = self.path.open("w", encoding="utf-8")
+        remove_log(self.path)
+        header_line = dumps(header) + "\n"
+        self._file = RotatingFile(self.path, limits, mode="w", on_rotate=lambda f: f.write(header_line))
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self.written = 0
         self.error: BaseException | None = None
-        self._file.write(dumps(header) + "\n")
+        self._file.write(header_line)
         self._thread = threading.Thread(target=self._run, name=f"decision-log {self.path.name}", daemon=True)
         self._thread.start()
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,27 +21,48 @@ from typing import Any
 import numpy as np
 
 from hil.errors import HilError
+from hil.logfiles import log_parts
 
 _NUMBER = r"(-?[0-9.]+(?:[eE][-+]?[0-9]+)?)"
 
 
 def read_window(path: str | Path, key: str, t0: float, t1: float) -> list[dict[str, Any]]:
     """The JSON-lines records of `path` whose number `key` lies in [t0, t1], in file order."""
+    return list(iter_window(path, key, t0, t1))
+
+
+def iter_window(path: str | Path, key: str, t0: float, t1: float) -> Iterator[dict[str, Any]]:
+    """`read_window` one record at a time (constant memory), over the log's rotated parts first
+    (`hil.logfiles.log_parts`); a part whose records all lie before `t0` is skipped after reading its last line."""
     pattern = re.compile(rf'"{re.escape(key)}"\s*:\s*{_NUMBER}')
-    out = []
+    parts = log_parts(path)
+    for i, part in enumerate(parts):
+        if i < len(parts) - 1 and (last := _last_value(part, pattern)) is not None and last < t0:
+            continue                           # a rotated part, wholly before the window
+        try:
+            with open(part, encoding="utf-8") as f:
+                for line in f:
+                    m = pattern.search(line)
+                    if m is None or not t0 <= float(m.group(1)) <= t1:
+                        continue
+                    try:
+                        yield json.loads(line)
+                    except json.JSONDecodeError:
+                        continue               # the line being written
+        except FileNotFoundError:              # rotated away meanwhile
+            continue
+
+
+def _last_value(path: Path, pattern: re.Pattern[str], tail_bytes: int = 1 << 16) -> float | None:
+    """The number `pattern` finds last in the file's last `tail_bytes` (None: none there, or no file)."""
     try:
-        with open(path, encoding="utf-8") as f:
-            for line in f:
-                m = pattern.search(line)
-                if m is None or not t0 <= float(m.group(1)) <= t1:
-                    continue
-                try:
-                    out.append(json.loads(line))
-                except json.JSONDecodeError:
-                    continue               # the line being written
+        with open(path, "rb") as f:
+            f.seek(max(0, f.seek(0, 2) - tail_bytes))
+            tail = f.read().decode("utf-8", errors="replace")
     except FileNotFoundError:
-        return []
-    return out
+        return None
+    found = pattern.findall(tail)
+    return float(found[-1]) if found else None
 
 
 @dataclass(frozen=True)

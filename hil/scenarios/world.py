@@ -47,6 +47,7 @@ from hil.can.host import SafetyChannel, open_bus
 from hil.emulation.rig import EmulatedRig
 from hil.errors import BringUpError, HilError
 from hil.faults import Injected
+from hil.logfiles import remove_log
 from hil.radar.console import RadarCli
 from hil.radar.emulator.host import FollowRobot, ModuleProcess
 from hil.radar.frames import FrameDecoder
@@ -199,7 +200,7 @@ class World:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         for log in (self.ur_log, self.frame_log, self.can_log):
             if log is not None:
-                log.unlink(missing_ok=True)
+                remove_log(log)
         self.started_at = time.monotonic()
         self._scheduling = ExitStack()                                # threads started now inherit it
         self._scheduling.enter_context(path_process(self.config.realtime.policy("path_process")))
@@ -223,7 +224,8 @@ class World:
                              log_decimation=LOG_DECIMATION.get(self.series, 1),
                              unlock_after_s=self.unlock_after_s, realtime=rt.emulators,
                              can=can is not None, can_log=self.can_log,
-                             can_timing=(can.params.sct_ms, can.params.srvt_ms) if can else None).start()
+                             can_timing=(can.params.sct_ms, can.params.srvt_ms) if can else None,
+                             log_limits=self.description.logging).start()
         self.emulator = self._ur = ur
         ur.set_q(home(self.arm).tolist())
         self.say(f"UR emulator ({self.arm.name}) on {ur.host}; arm at home")
@@ -248,7 +250,8 @@ class World:
             [s.index for s in self.board.slots], board=self.board, scene=make_scene(IDLE_SCENE),
             firmware=self.description.radar_firmware, boot_delay_s=e.enumeration_delay_s + e.boot_delay_s,
             wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, self.series),
-            frame_log_path=self.frame_log, realtime=self.config.realtime.emulators)
+            frame_log_path=self.frame_log, realtime=self.config.realtime.emulators,
+            log_limits=self.description.logging)
         emulated = EmulatedRig(self.description, host=self.modules)
         self.rig = Rig(self.description, emulated.devices, emulator=emulated)
         self.boot = self.rig.boot(on_slot=lambda r: self.say(r.line()))
@@ -277,7 +280,7 @@ class World:
         assert self.link is not None
         supervisor = Supervisor.for_board(self.board, self.arm, self.config)
         path = SafetyPath(supervisor, self.link, safety_io=self.safety_io,
-                          log=DecisionLog(self.decision_log, log_header(supervisor)),
+                          log=DecisionLog(self.decision_log, log_header(supervisor), self.description.logging),
                           realtime=self.config.realtime.policy("path"), collect_garbage=True)
         for slot, port in self.data_ports.items():
             path.attach_port(slot, port, decoder=self.decoders[slot])

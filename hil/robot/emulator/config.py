@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hil.logfiles import UNLIMITED, LogLimits
 from hil.robot.emulator.arm import HOME_Q, UNLOCK_AFTER_S
 from hil.robot.emulator.safety_io import SafetyInputConfig
 
@@ -21,6 +22,7 @@ class EmulatorConfig:
     script_port: int = 30003
     secondary_port: int = 30002
     log_path: str | None = None
+    log_limits: LogLimits = UNLIMITED     # when the log rotates (the rig's [logging])
     log_decimation: int = 1                 # a `state` line every N controller periods
     remote_control: bool = True
     serial_number: str = "20195500001"

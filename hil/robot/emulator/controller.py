@@ -108,7 +108,7 @@ class Controller:
         self.remote_control = config.remote_control
         self.serial_number = config.serial_number
         self.lock = threading.RLock()
-        self.log = EventLog(config.log_path)
+        self.log = EventLog(config.log_path, config.log_limits)
         self.arm = Arm(self.series.arm, self.period_s, config.q, config.unlock_after_s)
         self.registers = Registers()
         self.safety_inputs = SafetyInputs(self, config.safety_inputs)

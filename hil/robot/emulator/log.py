@@ -32,8 +32,11 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
+
+from hil.logfiles import UNLIMITED, LogLimits, RotatingFile, log_parts
 
 
 class EventLog:
@@ -42,8 +45,8 @@ class EventLog:
 
     STATE_FLUSH_S = 0.02
 
-    def __init__(self, path: str | Path | None) -> None:
-        self._file: IO[str] | None = open(path, "a", encoding="utf-8") if path else None
+    def __init__(self, path: str | Path | None, limits: LogLimits = UNLIMITED) -> None:
+        self._file: RotatingFile | None = RotatingFile(path, limits) if path else None
         self._lock = threading.Lock()
         self._flushed_at = 0.0
 
@@ -80,13 +83,10 @@ def _plain(value: Any) -> Any:
 
 
 def read_events(path: str | Path, event: str | None = None, **match: Any) -> list[dict[str, Any]]:
-    """The log's events (optionally one kind, and fields equal to `match`); an unfinished last line is skipped."""
+    """The log's events, its rotated parts' first (optionally one kind, and fields equal to `match`); an unfinished
+    last line is skipped."""
     out = []
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        return []
-    for line in text.splitlines():
+    for line in _lines(path):
         try:
             item = json.loads(line)
         except json.JSONDecodeError:
@@ -96,3 +96,12 @@ def read_events(path: str | Path, event: str | None = None, **match: Any) -> lis
         if all(item.get(k) == v for k, v in match.items()):
             out.append(item)
     return out
+
+
+def _lines(path: str | Path) -> Iterator[str]:
+    for part in log_parts(path):
+        try:
+            with open(part, encoding="utf-8") as f:
+                yield from f
+        except FileNotFoundError:               # rotated away meanwhile
+            continue

@@ -24,6 +24,7 @@ from typing import Any
 
 from hil.errors import BringUpError, DeviceError, DeviceTimeout
 from hil.faults import Injected
+from hil.logfiles import LogLimits
 from hil.robot.emulator.config import EmulatorConfig
 
 START_TIMEOUT_S = 20.0
@@ -58,7 +59,7 @@ class EmulatorProcess:
                  log_decimation: int = 1, local_control: bool = False, unlock_after_s: float | None = None,
                  config: EmulatorConfig | None = None, can: bool = False, can_log: str | Path | None = None,
                  safeguard_reset: str | None = None, can_timing: tuple[int, int] | None = None,
-                 realtime: str = "normal") -> None:
+                 realtime: str = "normal", log_limits: LogLimits | None = None) -> None:
         base = config or EmulatorConfig()
         self.can = can
         self.can_log = can_log
@@ -70,6 +71,7 @@ class EmulatorProcess:
         self.series = series
         self.log_path = Path(log_path) if log_path else None
         self.log_decimation = log_decimation
+        self.log_limits = log_limits or base.log_limits
         self.local_control = local_control
         self.unlock_after_s = base.unlock_after_s if unlock_after_s is None else unlock_after_s
         self.realtime = realtime             # every emulator thread's scheduling (`hil.realtime`)
@@ -101,7 +103,7 @@ class EmulatorProcess:
                "--script-port", str(self.ports["script"]), "--secondary-port", str(self.ports["secondary"]),
                "--log-decimation", str(self.log_decimation), "--unlock-after-s", str(self.unlock_after_s)]
         if self.log_path is not None:
-            cmd += ["--log", str(self.log_path)]
+            cmd += ["--log", str(self.log_path), *self.log_limits.args()]
         if self.local_control:
             cmd.append("--local-control")
         if self.realtime != "normal":

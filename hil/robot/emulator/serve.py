@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 from hil.errors import HilError, InputError
 from hil.faults import Injected
+from hil.logfiles import add_log_arguments, limits_from_args
 from hil.realtime import ThreadPolicy
 from hil.robot.emulator.config import EmulatorConfig
 from hil.robot.emulator.controller import SERIES, Controller
@@ -45,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--secondary-port", type=int, default=d.secondary_port, metavar="PORT",
                         help="secondary script port (default %(default)s; 0: none)")
     parser.add_argument("--log", metavar="FILE", help="append JSON-lines events (commands, arm state) to FILE")
+    add_log_arguments(parser)
     parser.add_argument("--log-decimation", type=int, default=d.log_decimation, metavar="N",
                         help="log the arm's state every N controller periods (default %(default)s)")
     parser.add_argument("--unlock-after-s", type=float, default=d.unlock_after_s, metavar="S",
@@ -86,7 +88,8 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
         raise InputError(f"--realtime: {err}") from None
     return EmulatorConfig(host=args.host, series=args.series, rtde_port=args.rtde_port,
                           dashboard_port=args.dashboard_port, script_port=args.script_port,
-                          secondary_port=args.secondary_port, log_path=args.log, log_decimation=args.log_decimation,
+                          secondary_port=args.secondary_port, log_path=args.log, log_limits=limits_from_args(args),
+                          log_decimation=args.log_decimation,
                           remote_control=not args.local_control, unlock_after_s=args.unlock_after_s,
                           safety_inputs=SafetyInputConfig(reset=args.safeguard_reset))
 
