@@ -5,15 +5,15 @@
 them) and prints every value with where it came from (default, file, environment, option) and the protective
 distances it gives on the default ring. `log` summarises a decision log (mode changes, stops, the closest
 approach against S_p, frame latencies); with `--replay` it also runs the recorded events through a fresh supervisor
-and fails (exit 1) if any decision comes out differently. Exit 2 for a file that cannot be read or is malformed.
+and fails (exit 1) if any decision comes out differently. Both read the log once, a record at a time, and keep only
+counts, the first mode changes and stops, and streaming percentiles (`hil.quantiles`, within 0.5 %), so a log of
+hours costs the memory of a log of a minute. Exit 2 for a file that cannot be read or is malformed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-
-import numpy as np
 
 from hil.board import load_board
 from hil.safety.config import STOP_CHANNELS, resolve_safety_config
@@ -78,54 +78,52 @@ def _toml(value: object) -> str:
 
 
 def run_log(args: argparse.Namespace) -> int:
-    from hil.safety.decisions import read_log, replay, timeline  # the supervisor: scipy
+    from hil.safety.decisions import LogSummary, iter_log, replay_stream  # the supervisor: scipy
 
-    log = read_log(args.file)
-    line = timeline(log)
-    judged = ~np.isnan(line.separation_m)
-    closest = None
-    if judged.any():
-        margin = np.where(judged, line.separation_m - line.s_p_m, np.inf)
-        i = int(np.argmin(margin))
-        closest = {"t": round(float(line.t[i]), 3), "separation_m": round(float(line.separation_m[i]), 3),
-                   "s_p_m": round(float(line.s_p_m[i]), 3), "mode": str(line.mode[i])}
-    lat = line.latency_s[~np.isnan(line.latency_s)] * 1000.0
-    latency = ({"frames": int(len(lat)), "p50": round(float(np.percentile(lat, 50)), 3),
-                "p99": round(float(np.percentile(lat, 99)), 3), "max": round(float(lat.max()), 3)}
-               if len(lat) else None)
-    events: dict[str, int] = {}
-    for r in log.records:
-        events[r.event] = events.get(r.event, 0) + 1
-    summary = {
-        "file": log.path, "decisions": len(log.records), "events": events,
-        "span_s": round(float(line.t[-1]), 3) if len(line.t) else 0.0,
-        "modes": [{"t": round(float(t), 3), "mode": m, "reason": why} for t, m, why in line.mode_changes],
-        "stops": [round(float(t), 3) for t in line.stops], "unlocks": [round(float(t), 3) for t in line.unlocks],
-        "closest_approach": closest, "latency_ms": latency,
-    }
-    mismatches = 0
-    if args.replay:
-        pairs = replay(log)
-        differing = [(rec, d) for rec, d in pairs if not rec.same_decision(d)]
-        mismatches = len(differing)
-        summary["replay"] = {"decisions": len(pairs), "differing": mismatches,
-                             "first": None if not differing else {"line": differing[0][0].line,
-                                                                  "logged": differing[0][0].reason,
-                                                                  "replayed": differing[0][1].reason}}
-    if args.json:
-        print(json.dumps(summary, indent=2))
+    header, records = iter_log(args.file)
+    summary = LogSummary()
+    differing, first, replayed = 0, None, 0
+    if args.replay:                     # one pass: each record summarised and replayed, none kept
+        for record, decision in replay_stream(header, records, str(args.file)):
+            summary.add(record)
+            replayed += 1
+            if not record.same_decision(decision):
+                differing += 1
+                if first is None:
+                    first = {"line": record.line, "logged": record.reason, "replayed": decision.reason}
     else:
-        _print_log_summary(summary)
-    return 1 if mismatches else 0
+        for record in records:
+            summary.add(record)
+    lat = summary.latency_ms
+    doc = {
+        "file": str(args.file), "decisions": summary.decisions, "events": summary.events,
+        "span_s": round(summary.t_last, 3),
+        "modes": [{"t": round(t, 3), "mode": m, "reason": why} for t, m, why in summary.modes],
+        "mode_changes": summary.mode_changes,
+        "stops": [round(t, 3) for t in summary.stops], "stop_count": summary.stop_count,
+        "unlocks": [round(t, 3) for t in summary.unlocks], "unlock_count": summary.unlock_count,
+        "closest_approach": summary.closest,
+        "latency_ms": ({"frames": lat.count, "p50": round(lat.quantile(0.5) or 0.0, 3),
+                        "p99": round(lat.quantile(0.99) or 0.0, 3), "max": round(lat.max, 3),
+                        "relative_error": round(lat.relative_error, 4)} if lat.count else None),
+    }
+    if args.replay:
+        doc["replay"] = {"decisions": replayed, "differing": differing, "first": first}
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        _print_log_summary(doc)
+    return 1 if differing else 0
 
 
 def _print_log_summary(s: dict) -> None:
     print(f"{s['file']}: {s['decisions']} decisions over {s['span_s']:.1f} s "
           f"({', '.join(f'{n} {e}' for e, n in sorted(s['events'].items()))})")
-    print("mode changes:")
+    print("mode changes:" + (f" (the first {len(s['modes'])} of {s['mode_changes']})"
+                             if s["mode_changes"] > len(s["modes"]) else ""))
     for m in s["modes"]:
         print(f"  {m['t']:8.3f} s  {m['mode']:<8} {m['reason']}")
-    print(f"protective stops: {len(s['stops'])}   unlocks: {len(s['unlocks'])}")
+    print(f"protective stops: {s['stop_count']}   unlocks: {s['unlock_count']}")
     c = s["closest_approach"]
     if c is not None:
         margin = c["separation_m"] - c["s_p_m"]
@@ -134,7 +132,8 @@ def _print_log_summary(s: dict) -> None:
     lat = s["latency_ms"]
     if lat is not None:
         print(f"frame latency (last byte -> commands handed over): p50 {lat['p50']:.2f} ms  p99 {lat['p99']:.2f} ms"
-              f"  max {lat['max']:.2f} ms over {lat['frames']} frames")
+              f"  max {lat['max']:.2f} ms over {lat['frames']} frames (percentiles within "
+              f"{100 * lat['relative_error']:.1f} %)")
     if "replay" in s:
         r = s["replay"]
         verdict = "every decision reproduced" if not r["differing"] else (

@@ -27,15 +27,16 @@ import math
 import queue
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from hil.board import load_board
 from hil.errors import InputError
 from hil.logfiles import UNLIMITED, LogLimits, RotatingFile, remove_log
+from hil.quantiles import Quantiles
 from hil.radar.frames import Frame
 from hil.robot.kinematics import SERIES
 from hil.safety.commands import SAFE_STATES, Command, CommandKind, Decision, Mode
@@ -170,8 +171,8 @@ def parse_log(text: str, source: str) -> DecisionLogContents:
     return DecisionLogContents(source, header, records)
 
 
-def iter_lines(text: str, source: str) -> Iterator[tuple[int, dict[str, Any]]]:
-    for n, line in enumerate(text.splitlines(), 1):
+def iter_lines(text: str, source: str, first_line: int = 1) -> Iterator[tuple[int, dict[str, Any]]]:
+    for n, line in enumerate(text.splitlines(), first_line):
         if not line.strip():
             continue
         try:
@@ -407,3 +408,105 @@ def timeline(log: DecisionLogContents) -> Timeline:
             elif c.kind is CommandKind.UNLOCK_PROTECTIVE_STOP:
                 unlocks.append(t[i])
     return Timeline(t, mode, frac, sep, s_p, lat, tuple(changes), np.array(stops), np.array(unlocks))
+
+
+# streaming: one pass, bounded state -----------------------------------------------------------------------------
+
+#: Mode changes, stops and unlocks a `LogSummary` lists (the first ones; it counts them all).
+LISTED = 200
+
+
+def iter_log(path: str | Path) -> tuple[dict[str, Any], Iterator[DecisionRecord]]:
+    """The header of the decision log at `path` and its records one at a time (a log of hours in the memory of one
+    line); a malformed line is an `InputError` when the iteration reaches it."""
+    source = str(path)
+    try:
+        f = open(path, "rb")
+    except OSError:
+        read_text(path, "decision log")               # its one-line error for a file that cannot be read
+        raise
+    lines = _file_lines(f, source)
+    first = next(lines, None)
+    if first is None:
+        f.close()
+        raise InputError("empty: a decision log starts with its header line", path=source)
+    header = _header(*first, source)
+    return header, (_record(n, obj, source) for n, obj in lines)
+
+
+def _file_lines(f: IO[bytes], source: str) -> Iterator[tuple[int, dict[str, Any]]]:
+    with f:
+        for n, raw in enumerate(f, 1):
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as err:
+                raise InputError(f"not UTF-8 text (byte 0x{raw[err.start]:02x})", path=source, line=n) from None
+            yield from iter_lines(text, source, first_line=n)
+
+
+def replay_stream(header: dict[str, Any], records: Iterator[DecisionRecord],
+                  source: str = "<log>") -> Iterator[tuple[DecisionRecord, Decision]]:
+    """`replay` one record at a time."""
+    supervisor = supervisor_from_header(header, source)
+    for record in records:
+        try:
+            decision = _replay_one(supervisor, record)
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(f"inputs of a {record.event} decision cannot be replayed: {err}", path=source,
+                             line=record.line) from None
+        yield record, decision
+
+
+@dataclass
+class LogSummary:
+    """What `hil safety log` says of a log, gathered one record at a time: counts, the first `LISTED` mode
+    changes, stops and unlocks, the closest approach against S_p, frame latencies as streaming percentiles
+    (`hil.quantiles`: within 0.5 %)."""
+
+    decisions: int = 0
+    events: dict[str, int] = field(default_factory=dict)
+    t_first: float | None = None
+    t_last: float = 0.0
+    modes: list[tuple[float, str, str]] = field(default_factory=list)
+    mode_changes: int = 0
+    stops: list[float] = field(default_factory=list)
+    stop_count: int = 0
+    unlocks: list[float] = field(default_factory=list)
+    unlock_count: int = 0
+    closest: dict[str, Any] | None = None
+    latency_ms: Quantiles = field(default_factory=Quantiles)
+    _mode: str | None = None
+    _margin: float = math.inf
+
+    def add(self, r: DecisionRecord) -> None:
+        if self.t_first is None:
+            self.t_first = r.t
+        t = r.t - self.t_first
+        self.t_last = t
+        self.decisions += 1
+        self.events[r.event] = self.events.get(r.event, 0) + 1
+        if r.mode.value != self._mode:
+            self._mode = r.mode.value
+            self.mode_changes += 1
+            if len(self.modes) < LISTED:
+                self.modes.append((t, r.mode.value, r.reason))
+        for c in r.commands:
+            if c.kind is CommandKind.PROTECTIVE_STOP:
+                self.stop_count += 1
+                if len(self.stops) < LISTED:
+                    self.stops.append(t)
+            elif c.kind is CommandKind.UNLOCK_PROTECTIVE_STOP:
+                self.unlock_count += 1
+                if len(self.unlocks) < LISTED:
+                    self.unlocks.append(t)
+        persons = r.inputs.get("persons") or []
+        if persons:
+            worst = min(persons, key=lambda p: p["separation_m"] - p["s_p"]["s_p_m"])
+            margin = worst["separation_m"] - worst["s_p"]["s_p_m"]
+            if margin < self._margin:
+                self._margin = margin
+                self.closest = {"t": round(t, 3), "separation_m": round(float(worst["separation_m"]), 3),
+                                "s_p_m": round(float(worst["s_p"]["s_p_m"]), 3), "mode": r.mode.value}
+        latency = r.extra.get("latency_s")
+        if isinstance(latency, (int, float)) and not isinstance(latency, bool):
+            self.latency_ms.add(float(latency) * 1000.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -120,3 +121,27 @@ def test_the_environments_safety_file_is_named_as_the_source(tmp_path, capsys, m
     assert main(["safety", "config", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["sources"]["tracking.v_h_mode"] == f"environment HIL_SCENARIO_SAFETY ({path})"
+
+
+def _peak_bytes(args: list[str], capsys) -> int:
+    tracemalloc.start()
+    try:
+        assert main(args) == 0
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+        capsys.readouterr()
+
+
+def test_a_long_log_is_summarised_and_replayed_in_the_memory_of_a_short_one(log_file, tmp_path, capsys):
+    """One pass, bounded state: a log eight times as long costs no more memory to summarise and replay."""
+    lines = log_file.read_text().splitlines(keepends=True)
+    long_log = tmp_path / "long.jsonl"
+    long_log.write_text(lines[0] + "".join(lines[1:]) * 8)
+    _peak_bytes(["safety", "log", "--json", str(log_file)], capsys)        # imports and caches warmed up
+    short = _peak_bytes(["safety", "log", "--json", "--replay", str(log_file)], capsys)
+    long = _peak_bytes(["safety", "log", "--json", str(long_log)], capsys)
+    assert long < 1.5 * short, f"peak {long / 1e6:.1f} MB for the long log, {short / 1e6:.1f} MB for the short"
+    assert main(["safety", "log", "--json", str(long_log)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["stop_count"] == 8 and doc["decisions"] == 8 * (len(lines) - 1)
