@@ -195,11 +195,13 @@ def main() -> int:
     print(line("every frame: arrival -> commands handed", path_ms))
     for name, values in breakdown(rec, frames).items():
         print(line(f"  {name}", values))
-    gen2 = [p * 1000 for g, p in gc_pauses.pauses if g == 2]
     worst = max((p for _, p in gc_pauses.pauses), default=0.0) * 1000
+    by_gen = {g: [p * 1000 for k, p in gc_pauses.pauses if k == g] for g in (0, 1, 2)}
     print(f"decisions stopping for an overrun: {overruns}; kicks dropped as expired: {expired}; "
-          f"watchdog stops: {len(watchdog)}; GC pauses: {len(gc_pauses.pauses)} (longest {worst:.2f} ms, "
-          f"{len(gen2)} full)")
+          f"watchdog stops: {len(watchdog)}; GC pauses: {len(gc_pauses.pauses)} (longest {worst:.2f} ms)")
+    print("  GC pauses by generation: " + ", ".join(
+        f"{g}: {len(ms)}" + (f" (p99 {np.percentile(ms, 99):.2f} ms, longest {max(ms):.2f} ms)" if ms else "")
+        for g, ms in by_gen.items()))
     if t_r:
         print(f"T_r as stated: median {np.median(t_r):.1f} ms, max {max(t_r):.1f} ms")
     print("CPU (share of one core): " + ", ".join(f"{name} {100 * share:.0f} %" for name, share in cpu.items()))

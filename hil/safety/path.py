@@ -49,9 +49,11 @@ from hil.safety.commands import CommandKind, Decision
 from hil.safety.decisions import DecisionLog
 from hil.safety.supervisor import Supervisor
 
-#: With `collect_garbage`: the young generations are collected once this many objects are pending (a collection
-#: then takes about a millisecond).
-GC_PENDING_OBJECTS = 5000
+#: With `collect_garbage`: the young generations are collected once this many objects are pending, right after the
+#: frame or tick that took the count past it has been decided and handed over (off that frame's deadline). A pause
+#: grows with the pending objects: at 5000 the longest in a soak's first minute was 2.5 ms; at 2000 it is under
+#: half of that.
+GC_PENDING_OBJECTS = 2000
 #: How many of the latest entries the path keeps of its collections, survived errors and mode changes: the path
 #: runs for hours, and what it remembers must not grow with that (the decision log holds the whole history).
 HISTORY = 1000
