@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench clean docs
+.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-repeat bench soak clean docs
 
 setup: $(STAMP) toolchain
 
@@ -108,7 +108,13 @@ docs/figures/demo/%.png docs/figures/demo/%.txt: $(HIL_SOURCES) | $(STAMP)
 	cp build/docs-demo/$*.txt docs/figures/demo/$*.txt
 
 bench: setup
-	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in $(filter-out bench/bench_soak.py,$(wildcard bench/bench_*.py)); do \
+	    echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# The soak runs the whole emulated world for SOAK_MINUTES (an hour by default): not part of `make bench`.
+SOAK_MINUTES ?= 60
+soak: setup
+	$(BIN)/python bench/bench_soak.py --minutes $(SOAK_MINUTES)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis firmware/sequencer/build docs/figures/demo
