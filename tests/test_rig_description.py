@@ -7,6 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hil.errors import InputError
+from hil.logfiles import LogLimits
 from hil.rig import BENCH_RIG, DEFAULT_RIG, load_rig
 
 HOSTILE = ['1' + '0' * 400, '-1', '0', 'nan', 'inf', '"\\u0000"', '"x"', 'true', '[]', '{}', '[[1, 2]]',
@@ -65,3 +66,12 @@ def test_truncated_and_spliced_rig_files_give_only_input_errors(tmp_path, cut, j
         load_rig(path)
     except InputError as err:
         assert str(err).startswith(str(path))
+
+
+def test_the_emulated_rigs_size_their_logs_and_a_rig_without_logging_never_rotates(tmp_path):
+    assert load_rig(DEFAULT_RIG).logging == LogLimits(max_bytes=64_000_000, keep=3)
+    assert load_rig(BENCH_RIG).logging == LogLimits()
+    path = tmp_path / "rig.toml"
+    path.write_text(DEFAULT_RIG.read_text().replace("max_mb = 64", "max_mb = 0"))
+    with pytest.raises(InputError, match=r"rig.toml: logging.max_mb: must be greater than 0 MB"):
+        load_rig(path)

@@ -9,11 +9,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fixtures.waits import wait_for
+from hil.logfiles import LogLimits, log_parts
 from hil.robot import rtde
 from hil.robot.emulator.config import EmulatorConfig
 from hil.robot.emulator.controller import Controller
 from hil.robot.emulator.dashboard import answer
-from hil.robot.emulator.log import read_events
+from hil.robot.emulator.log import EventLog, read_events
 from hil.robot.emulator.process import free_loopback_host
 from hil.robot.modes import SafetyMode
 from hil.robot.subscriber import RtdeSubscriber
@@ -265,3 +266,13 @@ def test_a_frequency_above_the_controllers_is_streamed_at_its_rate_with_a_warnin
     bad = client.request(rtde.encode_setup_outputs(["timestamp"], -1.0), P.CONTROL_PACKAGE_SETUP_OUTPUTS)
     assert rtde.decode_setup_reply(bad)[0] == 0
     client.close()
+
+
+def test_the_event_log_rotates_at_its_size_and_reads_back_across_the_parts(tmp_path):
+    path = tmp_path / "ur.jsonl"
+    log = EventLog(path, LogLimits(max_bytes=2000, keep=100))
+    for i in range(200):
+        log.write("command", t=float(i), source="rtde", name="speedJ", args={"i": i})
+    log.close()
+    assert len(log_parts(path)) > 5 and all(p.stat().st_size <= 2000 for p in log_parts(path))
+    assert [e["args"]["i"] for e in read_events(path, "command")] == list(range(200))

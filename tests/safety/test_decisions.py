@@ -10,15 +10,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import InputError
+from hil.logfiles import LogLimits, log_parts
 from hil.safety.commands import CommandKind, Mode
 from hil.safety.decisions import (
     DecisionLog,
+    LogSummary,
     dumps,
+    iter_log,
     log_header,
     logged_array,
     parse_log,
     read_log,
     replay,
+    timeline,
 )
 from tests.safety.ring import RingDriver, make_supervisor
 
@@ -206,3 +210,47 @@ def test_arrays_are_logged_as_their_exact_bytes(rows):
 def test_a_broken_logged_array_is_a_value_error(value):
     with pytest.raises(ValueError):
         logged_array(value, np.float32, 4)
+
+
+def test_a_rotated_log_begins_every_part_with_its_header_and_each_part_replays(recorded, tmp_path):
+    _, decisions = recorded
+    path = tmp_path / "rotating.jsonl"
+    sup = make_supervisor()
+    with DecisionLog(path, log_header(sup), LogLimits(max_bytes=400_000, keep=50)) as log:
+        for d in decisions:
+            log.write(d, handed_at=d.t + 0.001)
+    parts = log_parts(path)
+    assert len(parts) >= 2
+    total = 0
+    for part in parts:
+        contents = read_log(part)
+        total += len(contents.records)
+        assert contents.header["kind"] == "header"
+    assert total == len(decisions)
+    first = read_log(parts[0])                 # the first part begins at the start: it replays exactly
+    assert all(rec.same_decision(d) for rec, d in replay(first))
+
+
+@settings(max_examples=100)
+@given(st.binary(max_size=300))
+def test_arbitrary_bytes_streamed_raise_only_input_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("s") / "x.jsonl"
+    path.write_bytes(data)
+    try:
+        header, records = iter_log(path)
+        summary = LogSummary()
+        for r in records:
+            summary.add(r)
+    except InputError as err:
+        assert str(err).startswith(str(path))
+
+
+def test_the_streamed_summary_agrees_with_the_timeline(recorded):
+    path, _ = recorded
+    header, records = iter_log(path)
+    summary = LogSummary()
+    for r in records:
+        summary.add(r)
+    line = timeline(read_log(path))
+    assert summary.modes == [(pytest.approx(t), m, why) for t, m, why in line.mode_changes]
+    assert summary.stop_count == len(line.stops) and summary.decisions == len(line.t)
