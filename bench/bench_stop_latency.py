@@ -22,7 +22,9 @@ Prints, with the machine's load beside them:
 - T_r as the decisions stated it (median, max), and violations against ground truth;
 - each process's CPU share (world = the path's process, the UR emulator, ur_rtde's child, the radar emulator, hogs).
 
-`--hogs N` starts N CPU-bound processes at normal priority beside the world; `--no-realtime` runs every role at
+The bench's own figures read the logs one record at a time (percentiles in `hil.quantiles` histograms, within
+0.5 %); the judge's verdict on the run still reads its whole window (use `bench_soak.py` for long runs, which
+judges a chunk at a time). `--hogs N` starts N CPU-bound processes at normal priority beside the world; `--no-realtime` runs every role at
 normal scheduling (the safety config's `[realtime]` policies set to `normal`).
 
     .venv/bin/python bench/bench_stop_latency.py [--seconds S] [--hogs N] [--no-realtime] [--series e|cb3]
@@ -39,10 +41,12 @@ import os
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from procstat import cpu_seconds, start_hogs
 
+from hil.quantiles import Quantiles
 from hil.rig import load_rig
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
@@ -64,6 +68,12 @@ NO_REALTIME = '\n[realtime]\npath = "normal"\nlink = "normal"\nemulators = "norm
 
 
 def line(name: str, values_ms) -> str:
+    if isinstance(values_ms, Quantiles):
+        q = values_ms
+        if not q.count:
+            return f"{name:<46} no samples"
+        return (f"{name:<46} p50 {q.quantile(0.5):7.2f} ms  p99 {q.quantile(0.99):7.2f} ms  max {q.max:7.2f} ms  "
+                f"(n = {q.count})")
     a = np.asarray(values_ms, float)
     if not len(a):
         return f"{name:<46} no samples"
@@ -85,21 +95,42 @@ class GcPauses:
             self.pauses.append((info["generation"], time.perf_counter() - self._started))
 
 
-def breakdown(rec, frames_by_key: dict) -> dict[str, list[float]]:
-    """Per frame decided in the window: where its latency went (ms)."""
-    out: dict[str, list[float]] = {"written -> read (port, scheduler, GIL)": [], "read -> decision started": [],
-                                   "decision": [], "hand-over to the link": []}
-    for r in logs.decisions(rec.decision_log, rec.t0, rec.t_end):
+@dataclass
+class DecisionStats:
+    """What the bench reads of the decision log, gathered in one pass over its window (constant memory: streaming
+    percentiles, `hil.quantiles`, within 0.5 %)."""
+
+    every_ms: Quantiles = field(default_factory=Quantiles)       # arrival -> commands handed
+    split_ms: dict[str, Quantiles] = field(default_factory=lambda: {
+        "written -> read (port, scheduler, GIL)": Quantiles(), "read -> decision started": Quantiles(),
+        "decision": Quantiles(), "hand-over to the link": Quantiles()})
+    t_r_ms: Quantiles = field(default_factory=Quantiles)
+    overruns: int = 0
+
+
+def decision_stats(rec, frames_by_key: dict) -> DecisionStats:
+    """Per decision in the window: its latency and, for a frame, where the latency went (ms)."""
+    out = DecisionStats()
+    split = out.split_ms
+    for r in logs.iter_window(rec.decision_log, "t", rec.t0, rec.t_end):
+        if r.get("kind") != "decision":
+            continue
+        if "latency_s" in r:
+            out.every_ms.add(r["latency_s"] * 1000)
+        if r["event"] in ("frame", "tick", "overrun") and "overran" in r["reason"] and r["mode"] == "STOP":
+            out.overruns += 1
+        if isinstance(r["inputs"].get("t_r"), dict):
+            out.t_r_ms.add(r["inputs"]["t_r"]["total_s"] * 1000)
         if r["event"] != "frame" or "decided_at" not in r:
             continue
         inputs = r["inputs"]
         written = frames_by_key.get((inputs["slot"], inputs["frame_number"]))
         arrival = float(inputs["arrival_time"])
         if written is not None and abs(written - arrival) < 1.0:
-            out["written -> read (port, scheduler, GIL)"].append(max(0.0, arrival - written) * 1000)
-        out["read -> decision started"].append((r["t"] - arrival) * 1000)
-        out["decision"].append((r["decided_at"] - r["t"]) * 1000)
-        out["hand-over to the link"].append((r["handed_at"] - r["decided_at"]) * 1000)
+            split["written -> read (port, scheduler, GIL)"].add(max(0.0, arrival - written) * 1000)
+        split["read -> decision started"].add((r["t"] - arrival) * 1000)
+        split["decision"].add((r["decided_at"] - r["t"]) * 1000)
+        split["hand-over to the link"].add((r["handed_at"] - r["decided_at"]) * 1000)
     return out
 
 
@@ -171,11 +202,8 @@ def main() -> int:
     summary = summary_ms(samples)
     frames = {(f["slot"], f["frame_number"]): f["last_byte_s"] for f in logs.frame_records(rec.frame_log, rec.t0,
                                                                                            rec.t_end)}
-    records = logs.decisions(rec.decision_log, rec.t0, rec.t_end)
-    path_ms = [r["latency_s"] * 1000 for r in records if "latency_s" in r]   # the run's frames (not the bring-up's)
-    overruns = sum(1 for r in records if r["event"] in ("frame", "tick", "overrun") and "overran" in r["reason"]
-                   and r["mode"] == "STOP")
-    t_r = [r["inputs"]["t_r"]["total_s"] * 1000 for r in records if isinstance(r["inputs"].get("t_r"), dict)]
+    stats = decision_stats(rec, frames)          # the run's frames (not the bring-up's), one record at a time
+    path_ms, overruns, t_r = stats.every_ms, stats.overruns, stats.t_r_ms
     watchdog = [s for s in logs.stop_arrivals(rec.ur_log, rec.t0, rec.t_end) if "watchdog" in s[1]]
     print(f"world up in {boot_s:.1f} s ({world.series}-series), {args.seconds:.0f} s of intrusions, {args.hogs} hogs, "
           f"load average {load_before:.2f} before / {load_after:.2f} after (1 min), {os.cpu_count()} cores")
@@ -193,7 +221,7 @@ def main() -> int:
                 for name, values in rtde_split(mine, link_events).items():
                     print(line(f"      {name}", values))
     print(line("every frame: arrival -> commands handed", path_ms))
-    for name, values in breakdown(rec, frames).items():
+    for name, values in stats.split_ms.items():
         print(line(f"  {name}", values))
     worst = max((p for _, p in gc_pauses.pauses), default=0.0) * 1000
     by_gen = {g: [p * 1000 for k, p in gc_pauses.pauses if k == g] for g in (0, 1, 2)}
@@ -202,8 +230,8 @@ def main() -> int:
     print("  GC pauses by generation: " + ", ".join(
         f"{g}: {len(ms)}" + (f" (p99 {np.percentile(ms, 99):.2f} ms, longest {max(ms):.2f} ms)" if ms else "")
         for g, ms in by_gen.items()))
-    if t_r:
-        print(f"T_r as stated: median {np.median(t_r):.1f} ms, max {max(t_r):.1f} ms")
+    if t_r.count:
+        print(f"T_r as stated: median {t_r.quantile(0.5):.1f} ms, max {t_r.max:.1f} ms")
     print("CPU (share of one core): " + ", ".join(f"{name} {100 * share:.0f} %" for name, share in cpu.items()))
     emulated = sum(share for name, share in cpu.items() if name in ("UR emulator", "ur_rtde child (link)",
                                                                       "radar emulator"))
@@ -216,7 +244,7 @@ def main() -> int:
     for x in v.violations[:5]:
         print(f"  violation at {x.t:.3f} s: separation {x.separation_m:.2f} m < S_p {x.s_p_m:.2f} m, arm at "
               f"{x.arm_speed_mps:.2f} m/s ({x.link})")
-    every = float(np.percentile(path_ms, 99)) if len(path_ms) else float("nan")
+    every = path_ms.quantile(0.99) if path_ms.count else float("nan")
     print(f"targets: stop p99 <= 10 ms {'met' if summary['p99'] is not None and summary['p99'] <= 10 else 'NOT met'}"
           f", every-frame p99 <= 5 ms {'met' if every <= 5 else 'NOT met'}; logs in {out}")
     with open(os.path.join(out, "bench.json"), "w") as f:

@@ -53,8 +53,8 @@ def stop_latencies(decision_log: str | Path, frame_log: str | Path, ur_log: str 
                    t1: float) -> list[StopLatency]:
     """Every frame-decided stop in [t0, t1] (protective, the slider to 0, STOP on CAN) matched to its frame's last
     byte and its arrival."""
-    stops = [(r, kind) for r in logs.decisions(decision_log, t0, t1) if r["event"] == "frame"
-             for kind in _stop_kinds(r["commands"])]
+    stops = [(r, kind) for r in logs.iter_window(decision_log, "t", t0, t1)   # one record at a time: keep the stops
+             if r.get("kind") == "decision" and r["event"] == "frame" for kind in _stop_kinds(r["commands"])]
     if not stops:
         return []
     frames = logs.frame_records(frame_log, t0 - 2.0, t1)
