@@ -97,6 +97,7 @@ nav:
       - Robot link: measurements/robot-link.md
       - Safety path: measurements/safety-path.md
       - Stop latency: measurements/stop-latency.md
+      - Soak: measurements/soak.md
       - CAN channel: measurements/can.md
       - SSM productivity: measurements/ssm-productivity.md
       - Command start-up: measurements/cli.md

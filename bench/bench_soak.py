@@ -104,28 +104,35 @@ class LogMeter:
 
 
 class GcPauses:
-    """Collector pauses in this process (the path's), by generation, for the current window."""
+    """Collector pauses in this process (the path's), by generation, for the current window; and, of the longest,
+    the CPU time the collecting thread spent in it (much less than the pause: the thread was preempted meanwhile,
+    the collection itself was short)."""
 
     def __init__(self) -> None:
-        self._started = 0.0
+        self._started = self._cpu = 0.0
         self.lock = threading.Lock()
         self.by_gen: dict[int, tuple[int, float]] = {}
+        self.longest_cpu_ms: dict[int, float] = {}
 
     def reset(self) -> dict[int, tuple[int, float]]:
         """Start a new window; returns the last one's {generation: (count, longest ms)}."""
         with self.lock:
-            last, self.by_gen = getattr(self, "by_gen", {}), {}
+            last, self.by_gen = self.by_gen, {}
+            self.last_cpu_ms, self.longest_cpu_ms = self.longest_cpu_ms, {}
         return last
 
     def __call__(self, phase: str, info: dict) -> None:
         if phase == "start":
-            self._started = time.perf_counter()
+            self._started, self._cpu = time.perf_counter(), time.thread_time()
             return
         ms = (time.perf_counter() - self._started) * 1000.0
+        cpu_ms = (time.thread_time() - self._cpu) * 1000.0
         g = info["generation"]
         with self.lock:
             n, worst = self.by_gen.get(g, (0, 0.0))
             self.by_gen[g] = (n + 1, max(worst, ms))
+            if ms >= worst:
+                self.longest_cpu_ms[g] = cpu_ms
 
 
 # -- the analysis, in its own process ---------------------------------------------------------------------------
@@ -176,6 +183,7 @@ class Window:
     failed: list[str] = field(default_factory=list)
     log_bytes: int = 0
     gc: dict[int, tuple[int, float]] = field(default_factory=dict)
+    gc_cpu_ms: dict[int, float] = field(default_factory=dict)      # the longest pause's CPU time, by generation
 
 
 def fmt(v: float | None, spec: str = "6.2f") -> str:
@@ -226,6 +234,8 @@ def main() -> int:
         print(f"world up in {boot_s:.1f} s; {args.minutes:g} min in windows of {args.window_min:g} min, chunks of "
               f"{args.chunk_s:g} s, memory every {args.sample_s:g} s; load {load_before[0]:.2f}, "
               f"{os.cpu_count()} cores; logs in {out}", flush=True)
+        print("scheduling: " + ", ".join(f"{role.replace('_', ' ')} {policy}"
+                                         for role, policy in world.realtime().items()), flush=True)
         print(f"{'win':>3} {'min':>5}  " + "  ".join(f"{n[:14]:>14} MB  /min" for n in pids()) +
               "   stop p50/p99/max ms     frame p50/p99/max ms  gc gen0/1/2 n (max ms)  logs MB  viol", flush=True)
         chunk = 0
@@ -248,6 +258,7 @@ def main() -> int:
         def close_window(now: float) -> None:
             nonlocal window
             window.gc = pauses.reset()
+            window.gc_cpu_ms = pauses.last_cpu_ms
             window.log_bytes = sum(m.take() for m in meters.values())
             windows.append(window)
             window = Window(len(windows), now)
@@ -322,6 +333,10 @@ def summary(args: argparse.Namespace, windows: list[Window], samples: dict[str, 
                   max((w.gc.get(g, (0, 0.0))[1] for w in windows), default=0.0)) for g in (0, 1, 2)}
     print("collector pauses in the path's process: " +
           ", ".join(f"generation {g}: {n} (longest {m:.2f} ms)" for g, (n, m) in by_gen.items()))
+    print("  the longest pause of each window, and the CPU time its thread spent in it: " +
+          ", ".join(f"{max(w.gc.values(), key=lambda v: v[1])[1]:.2f} ms ("
+                    f"{w.gc_cpu_ms.get(max(w.gc, key=lambda k: w.gc[k][1]), 0.0):.2f} ms CPU)"
+                    for w in windows if w.gc))
     if peaks:
         print(f"analysis worker's peak memory: {peaks[0]:.0f} MB after the first chunk, {max(peaks):.0f} MB at the end")
     checks = {
