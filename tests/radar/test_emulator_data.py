@@ -198,7 +198,8 @@ def test_bytes_leave_at_the_baud_rate_unless_pacing_is_off(module):
 
 
 def test_every_frame_of_slot_0_sees_the_default_walker(module):
-    emulator = module("default")
+    # the clean sensor: where the points land, every frame; the realistic one's dropouts are the fidelity test's
+    emulator = module(make_scene("default", realism="ideal"))
     frames = run(emulator, cfg_text(), 16)
     log = {r.frame_number: r for r in logged(emulator, frames)}
     pose = emulator.module_pose(0.0)
