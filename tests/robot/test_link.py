@@ -215,7 +215,9 @@ def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emul
     # the stall must find every interface up: a control interface still connecting when it begins waits it out in
     # ur_rtde's constructor, and its child sees no gap to reconnect from
     wait_for(lambda: (link.kick_watchdog() or True) and running(link), 15.0, "the control script")
-    ur_emulator.inject("stall", seconds=3.0)
+    # 4.5 s: well past ur_rtde's 2.5 s receive timeout, so its receive thread gives up and the child reconnects (at
+    # 3 s a receive thread that read the last bytes late outlived the gap: stale, then fresh, no disconnect)
+    ur_emulator.inject("stall", seconds=4.5)
     wait_for(link.is_stale, 5.0, "the link to go stale")
     slowest = 0.0
     deadline = time.monotonic() + 3.5

@@ -183,8 +183,8 @@ def test_watchdog_stops_the_program_when_kicks_stop(ur_emulator, clients):
 
 def test_receive_reconnects_after_a_stall_that_killed_it(ur_emulator, clients):
     r = clients("receive")
-    ur_emulator.inject("stall", seconds=3.0)
-    wait_for(lambda: not r.isConnected(), 5.0, "ur_rtde's receive thread to give up (2.5 s)")
+    ur_emulator.inject("stall", seconds=4.5)          # well past the 2.5 s: a late last read cannot outlive it
+    wait_for(lambda: not r.isConnected(), 6.0, "ur_rtde's receive thread to give up (2.5 s)")
     frozen = r.getTimestamp()
     time.sleep(0.8)
     assert r.reconnect()
