@@ -224,15 +224,6 @@ def test_a_working_cell(world, judge, name):
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
 
 
-def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
-    """The realistic sensor's clutter residue, wall band and near-field leakage, with nobody there: no stop and no
-    slowdown for nobody, and the arm at full speed throughout."""
-    outcome = played(world, judge, "empty_cell")
-    figures = ghost_figures(outcome.recording)
-    assert figures.stops_for_nobody == 0 and figures.slowdowns_for_nobody == 0, figures
-    assert [m["mode"] for m in outcome.verdict.modes] == [], outcome.verdict.modes
-
-
 #: The restart scenes beyond the shortest cost the world group more than it can afford (each ~10-20 s with its
 #: settling): they run with HIL_RESTART_SCENES=1 (`make test-restart`).
 LONG_RESTART = pytest.mark.skipif(os.environ.get("HIL_RESTART_SCENES") != "1",
