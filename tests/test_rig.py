@@ -21,7 +21,7 @@ FAST = """
 [emulation]
 scene = "default"
 enumeration_delay_s = 0.05
-boot_delay_s = 0.1
+boot_delay_s = {boot_delay_s}
 wire_pacing = true
 sequencer = "{sequencer}"
 {extra_emulation}
@@ -41,12 +41,12 @@ def make_ring(tmp_path: Path, pytestconfig, sequencer_kind):
         pytest.skip("injects faults into the emulated rig")
     made = []
 
-    def make(*, serials=None, enumeration_timeout_s=1.0, hub_power_switching=None, **options):
+    def make(*, serials=None, enumeration_timeout_s=1.0, hub_power_switching=None, boot_delay_s=0.1, **options):
         base = DEFAULT_RIG.read_text()
         base = base[:base.index("[emulation]")]
         extra = f'hub_power_switching = "{hub_power_switching}"' if hub_power_switching else ""
         text = base + FAST.format(extra_emulation=extra, enumeration_timeout_s=enumeration_timeout_s,
-                                  sequencer=sequencer_kind)
+                                  sequencer=sequencer_kind, boot_delay_s=boot_delay_s)
         for slot, serial in (serials or {}).items():
             text += f'\n[[radar.slot]]\nslot = {slot}\nserial = "{serial}"\n'
         text = text.replace('[radar]\nfirmware = "xwr64xx-aop"\n', '[radar]\nfirmware = "xwr64xx-aop"\n', 1)
@@ -174,9 +174,11 @@ def test_a_power_fault_the_sequencer_saw_is_named(make_ring):
 
 
 def test_a_module_that_loses_power_while_booting(make_ring):
-    ring = make_ring()
+    # the CP2105 enumerates 0.05 s after power, the banner comes 1.05 s after; the timeout trips at 0.5 s, in the
+    # middle (at 0.08 s of a 0.15 s boot, a busy host had not seen the enumeration before the port went away)
+    ring = make_ring(boot_delay_s=1.0)
     model_only(ring.emulator.sequencer, "the model's power-good timeout is a knob; the firmware's is 200 ms (test_firmware.py)")
-    ring.emulator.sequencer.pgood_timeout_s = 0.08     # trips after the CP2105 enumerated, before the banner
+    ring.emulator.sequencer.pgood_timeout_s = 0.5
     ring.emulator.sequencer.inject("no_power_good", channel=1)
     s = ring.boot(retries=0).slot(1)
     assert s.state == "no-banner" and s.enumerated_t is not None
