@@ -41,6 +41,7 @@ from hil.scenarios.world import (
     LOG_DECIMATION,
     READY_TIMEOUT_S,
     STATE_HZ,
+    WORLD_REALISM,
     World,
 )
 from hil.scenes.catalog import make_scene
@@ -69,7 +70,7 @@ class EmulatedBench:
                                             log_decimation=LOG_DECIMATION.get(series, 1)).start()
             self.emulator.set_q(home(arm_for_series(series)).tolist())
             self.modules = ModuleProcess(
-                [s.index for s in board.slots], board=board, scene=make_scene(IDLE_SCENE),
+                [s.index for s in board.slots], board=board, scene=make_scene(IDLE_SCENE, realism=WORLD_REALISM),
                 firmware=description.radar_firmware, boot_delay_s=e.enumeration_delay_s + e.boot_delay_s,
                 wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, series), frame_log_path=self.frame_log)
             self.rig = EmulatedRig(description, host=self.modules)
@@ -90,7 +91,8 @@ class EmulatedBench:
         assert self.modules is not None and self.emulator is not None
         cmd = request.get("cmd")
         if cmd == "scene":
-            self.modules.set_scene(make_scene(str(request["name"]), t0=float(request["t0"])))
+            self.modules.set_scene(make_scene(str(request["name"]), t0=float(request["t0"]),
+                                               realism=str(request.get("realism", WORLD_REALISM))))
             return {"ok": True}
         if cmd == "inject":
             injected = self.modules.inject(str(request["fault"]), slot=int(request["slot"]),
@@ -165,7 +167,7 @@ class RemoteModules:
     def __init__(self, control: EmulationControl, pid: int | None) -> None:
         self.control = control
         self.pid = pid
-        self.scene: Scene = make_scene(IDLE_SCENE)
+        self.scene: Scene = make_scene(IDLE_SCENE, realism=WORLD_REALISM)
 
     def set_scene(self, scene: Scene) -> None:
         self.control.request("scene", name=scene.name, t0=scene.t0)

@@ -29,7 +29,9 @@ def world(request: pytest.FixtureRequest, rig: RigDescription,
     # The stop channel: HIL_STOP_CHANNEL (rtde, can or both: `make test-channels` plays on each), else the test
     # module's STOP_CHANNEL, else rtde
     channel = os.environ.get("HIL_STOP_CHANNEL") or getattr(request.module, "STOP_CHANNEL", "rtde")
-    w = World(rig, tmp_path_factory.mktemp("world"), config=config, stop_channel=channel, progress=print)
+    # the sensor: the test module's REALISM ("real" or "ideal"), else the world's default (WORLD_REALISM)
+    w = World(rig, tmp_path_factory.mktemp("world"), config=config, stop_channel=channel, progress=print,
+              realism=getattr(request.module, "REALISM", ""))
     try:
         w.start()
         yield w

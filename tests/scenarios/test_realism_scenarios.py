@@ -13,6 +13,7 @@ from hil.scenarios.ghosts import ghost_figures
 from .test_scenarios import played
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
+REALISM = "real"              # the world's sensor (tests/scenarios/conftest.py): the realistic one
 
 
 def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
