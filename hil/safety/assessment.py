@@ -123,6 +123,13 @@ class _RingGeometry:
         return bool(columns) and bool(self.sees[:, columns].any(axis=1).all())
 
 
+def first_sighting_delay_s(config: SafetyConfig, frame_period_s: float) -> float:
+    """How much later than their first sighting a person first seen counts (`[person] confirm`): the next
+    frame, which comes within `[radar] lost_after_periods` frame periods or the radar is lost; 0 with no
+    confirmation."""
+    return config.radar.lost_after_periods * frame_period_s if config.person.confirm else 0.0
+
+
 class Assessor:
     """Judges the ring for a decision: the fail-safe rules, then every person present against the arm."""
 
@@ -130,8 +137,6 @@ class Assessor:
         self.config = config
         self.radars = radars            # the supervisor's: it fills them, this drops their expired rejections
         self.detector = PersonDetector(config.person, config.radar)
-        self.memory = PersonMemory(config.person.vanish_hold_s, config.person.cluster_radius_m,
-                                   max(config.human.approach_speed_mps, config.human.near_approach_speed_mps))
         self.distance = DistanceModel(config)
         self.speeds = SpeedChooser(self.distance, config.reaction.command_ms / 1000.0,
                                    keep_slider_stop=config.speed.keep_slider_stop and config.stop.rtde)
@@ -139,6 +144,11 @@ class Assessor:
         self.ramp = SliderRamp(config.reaction.command_ms / 1000.0)
         self._ring = _RingGeometry.of(board, config.radar.coverage_range_m)
         self.frame_period_s = max(r.figures.frame_period_s for r in radars.values())
+        self.confirm_delay_s = first_sighting_delay_s(config, self.frame_period_s)
+        self.memory = PersonMemory(config.person.vanish_hold_s, config.person.cluster_radius_m,
+                                   max(config.human.approach_speed_mps, config.human.near_approach_speed_mps),
+                                   confirm_within_s=2 * self.confirm_delay_s,
+                                   confirm_points=config.person.min_points)
         self.ceiling = self._sensing_ceiling()
         self.interlock = RestartInterlock(config.restart, self._latch_range_m())
         self._tracked_key: tuple | None = None          # the frames the tracker last measured (`_cloud_key`)
@@ -164,7 +174,8 @@ class Assessor:
         allowed = allowed_up = self.ceiling
         limiting = f"the sensing range ceiling ({self.ceiling:g})" if self.ceiling < 1.0 else None
         persons = []
-        for judged in self._judge_persons(now, detection, pose, motion, reaction.total_s, period_s):
+        measurement = {s: self.radars[s].arrival for s in live}
+        for judged in self._judge_persons(now, detection, pose, motion, reaction.total_s, period_s, measurement):
             persons.append(judged.summary)
             if stop is None:
                 stop = judged.stop_reason
@@ -173,6 +184,8 @@ class Assessor:
             allowed_up = min(allowed_up, judged.allowed_up)
         if self.interlock.held or self.interlock.cleared:
             inputs["interlock"] = self.interlock.summary()
+        if self.memory.candidates:
+            inputs["candidates"] = [p.summary() for p in self.memory.candidates]
         inputs.update(persons=persons, detection=detection.counts(), t_r=reaction.as_dict(),
                       v_r_mps=round(motion.v_now, 5), arm_speed_mps=round(motion.arm_mps, 5),
                       fraction_now=round(motion.f_now, 5), ceiling=self.ceiling)
@@ -232,11 +245,12 @@ class Assessor:
         return stop, reduce, lost, bursts
 
     def _judge_persons(self, now: float, detection: Detection, pose: ArmPose, motion: _Motion, t_r_s: float,
-                       lookahead_s: float) -> list[_Judged]:
-        """Every person present (seen now, or remembered where last seen), tracked over frames, judged."""
+                       lookahead_s: float, measurement: dict[int, float | None]) -> list[_Judged]:
+        """Every person present (seen now and confirmed, or remembered where last seen), tracked over frames,
+        judged."""
         measured = self._cloud_key() != self._tracked_key
         self._tracked_key = self._cloud_key()
-        present = self.memory.update(now, detection.persons, pose)
+        present = self.memory.update(now, detection.persons, pose, measurement)
         present += self.interlock.update(now, self.memory.expired, self.memory.new, pose)
         estimates = self.tracker.update(now, present, pose, measured=measured)
         return [self._judge(p, est, motion, t_r_s, lookahead_s) for p, est in zip(present, estimates, strict=True)]
@@ -278,10 +292,11 @@ class Assessor:
         cfg = self.config
         r = cfg.speed.detection_range_m
         reaction = reaction_time(cfg, self.frame_period_s, 0.0)
+        t_r = reaction.total_s + self.confirm_delay_s        # a person first seen counts one measurement later
         z_d = max(position_uncertainty_m(r, radar.figures, cfg.distance.sensor_cells, cfg.distance.angle_cells)
                   for radar in self.radars.values())
         return self.speeds.ceiling(detection_range_m=r, approach_mps=cfg.human.approach_speed_mps,
-                                   t_r_s=reaction.total_s, z_d_m=z_d, lookahead_s=self.frame_period_s,
+                                   t_r_s=t_r, z_d_m=z_d, lookahead_s=self.frame_period_s,
                                    extra_m=cfg.distance.margin_m)
 
     def _latch_range_m(self) -> float:

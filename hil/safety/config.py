@@ -110,6 +110,7 @@ class PersonConfig:
     min_points: int = field(metadata=_rule(lambda v: 1 <= v <= 1000, "in 1..1000"))
     self_margin_m: float = field(metadata=_between(0.0, 0.5))
     vanish_hold_s: float = field(metadata=_between(0.0, 60.0))
+    confirm: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
 
 
 @dataclass(frozen=True)

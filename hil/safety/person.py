@@ -15,6 +15,7 @@ is numpy and scipy over all points at once; Python loops only over the few clust
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -41,6 +42,8 @@ class Person:
     unseen_s: float = 0.0         # > 0: not seen for this long, kept where it was last seen (`PersonMemory`)
     median_approach_mps: float = 0.0   # the median approach among its points (0 when most recede): the body's
     held: bool = False            # held by the restart interlock (`hil.safety.interlock`): lost, not cleared
+    # (slot, points) for each slot whose points make it up (which frames saw it: `PersonMemory`'s confirmation)
+    slot_points: tuple[tuple[int, int], ...] = ()
 
     def summary(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -121,6 +124,7 @@ class PersonDetector:
         persons = []
         by_label = np.argsort(labels, kind="stable")
         closing = np.split(-cloud.radial_mps[idx[by_label]], np.cumsum(members)[:-1])
+        seen_by = np.split(cloud.slot[idx[by_label]], np.cumsum(members)[:-1])
         for row, c in zip(firsts, clusters, strict=True):
             point = idx[row]
             persons.append(Person(
@@ -134,6 +138,8 @@ class PersonDetector:
                 centroid=sums[c] / members[c],
                 xyz=members_xyz[c],
                 median_approach_mps=float(max(0.0, np.median(closing[c]))),
+                slot_points=tuple((int(v), int(n)) for v, n in zip(*np.unique(seen_by[c], return_counts=True),
+                                                                  strict=True)),
             ))
         persons.sort(key=lambda p: p.separation_m)
         return Detection(tuple(persons), **counts)
@@ -147,6 +153,15 @@ class Sighting:
     t: float
     person: Person
     alone: bool
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A cluster seen in one measurement (`frames`: the slots and frame numbers that showed it), not yet confirmed."""
+
+    t: float
+    person: Person
+    frames: frozenset[tuple[int, float | int | None]]
 
 
 class PersonMemory:
@@ -166,19 +181,40 @@ class PersonMemory:
 
     Time is not evidence that a person has gone: the persons forgotten at an update are `expired` (as last seen),
     for the restart interlock (`hil.safety.interlock`) to hold, and the persons found that account for nobody
-    remembered are `new`."""
+    remembered are `new`.
 
-    def __init__(self, hold_s: float, cluster_radius_m: float, speed_mps: float) -> None:
+    With `confirm_within_s` > 0, a cluster that accounts for nobody remembered is a person only once a second
+    measurement shows it: a cluster again where it could be by then (the same reach as above), within
+    `confirm_within_s`, with at least `confirm_points` of its points from frames its first sighting did not hold
+    (`measurement`: which frame of each slot the fused cloud holds; one module's frame stays in it until its next,
+    so the old points alone never confirm). Until then it is a `candidate`: not present, not remembered, never held. Each module's
+    CFAR lets weak detections through at random cells, and now and then four of them chain into a one-frame
+    "person" beside the arm (three from one module and one from its neighbour, SNR 16-17 dB, at rest: seen in the
+    empty cell of the scenario world); a person is there in the next frame too. What waiting costs is one more
+    frame of the slowest module before a person first seen counts (`hil.safety.assessment`'s sensing ceiling
+    counts it), and nothing for a person already known: a remembered one found again counts at once."""
+
+    def __init__(self, hold_s: float, cluster_radius_m: float, speed_mps: float, *,
+                 confirm_within_s: float = 0.0, confirm_points: int = 1) -> None:
         self.hold_s = hold_s
         self.cluster_radius_m = cluster_radius_m
         self.speed_mps = speed_mps
+        self.confirm_within_s = confirm_within_s
+        self.confirm_points = confirm_points
         self._kept: list[Sighting] = []
+        self._candidates: list[_Candidate] = []
         self._updated_at: float | None = None
+        self._updates = 0
         self.expired: tuple[Sighting, ...] = ()      # forgotten at the last update, as last seen
         self.new: tuple[Person, ...] = ()            # found at the last update, accounting for nobody remembered
+        self.candidates: tuple[Person, ...] = ()     # found at the last update, not yet confirmed
 
-    def update(self, now: float, seen: tuple[Person, ...], pose: ArmPose) -> tuple[Person, ...]:
-        """The persons `seen` now, followed by the remembered ones not seen again, re-judged against `pose`."""
+    def update(self, now: float, seen: tuple[Person, ...], pose: ArmPose,
+               measurement: Mapping[int, float | None] | None = None) -> tuple[Person, ...]:
+        """The persons `seen` now (less the candidates not yet confirmed), followed by the remembered ones not seen
+        again, re-judged against `pose`. `measurement` names the frame of each slot in the cloud `seen` came from (its
+        arrival time; None: every update is a new measurement)."""
+        self._updates += 1
         expired: list[Sighting] = []
         live: list[Sighting] = []
         for k in self._kept:
@@ -203,12 +239,41 @@ class PersonMemory:
                            if any(_floor_distance(p, k.person) <= near for p in seen))
         remembered = [(k, self._rejudged(k.person, max(now - k.t, 1e-6), pose))      # unseen_s > 0: remembered
                       for i, k in enumerate(live) if i not in found_again]
+        if self.confirm_within_s > 0:
+            beside = {j for j, p in enumerate(seen) for k in live if _floor_distance(p, k.person) <= near}
+            unknown = [j for j in range(len(seen)) if j not in accounted and j not in beside]
+            confirmed = self._confirm(now, [seen[j] for j in unknown], measurement)
+            waiting = {j for j, ok in zip(unknown, confirmed, strict=True) if not ok}
+            self.candidates = tuple(seen[j] for j in sorted(waiting))
+            seen = tuple(p for j, p in enumerate(seen) if j not in waiting)
+            accounted = {j - sum(1 for w in waiting if w < j) for j in accounted}
         around = seen + tuple(r for _, r in remembered)
         self._kept = [k for k, _ in remembered] + [Sighting(now, p, self._alone(p, around)) for p in seen]
         self._updated_at = now
         self.expired = tuple(expired)
         self.new = tuple(p for j, p in enumerate(seen) if j not in accounted)
         return seen + tuple(sorted((r for _, r in remembered), key=lambda p: p.separation_m))
+
+    def _confirm(self, now: float, unknown: list[Person],
+                 measurement: Mapping[int, float | None] | None) -> list[bool]:
+        """Which of the clusters that account for nobody known a second measurement confirms; the others become
+        (or stay) candidates, each first sighting kept until `confirm_within_s` has passed."""
+        self._candidates = [c for c in self._candidates if now - c.t <= self.confirm_within_s]
+        out = []
+        for p in unknown:
+            frames = {s: (s, measurement.get(s) if measurement is not None else -self._updates)
+                      for s, _ in p.slot_points}
+            near = [c for c in self._candidates if float(np.linalg.norm(p.centroid - c.person.centroid))
+                    <= self.cluster_radius_m + self.speed_mps * max(now - c.t, 0.0)]
+            match = next((c for c in near
+                          if sum(n for s, n in p.slot_points if frames[s] not in c.frames) >= self.confirm_points),
+                         None)
+            out.append(match is not None)
+            if match is not None:
+                self._candidates.remove(match)
+            elif not near:
+                self._candidates.append(_Candidate(now, p, frozenset(frames.values())))
+        return out
 
     def next_expiry(self) -> float | None:
         """When the first person remembered but not seen at the last update is forgotten."""

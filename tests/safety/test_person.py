@@ -274,3 +274,63 @@ def test_cluster_labels_are_the_connected_components_of_the_radius_graph(xyz, ra
     assert len(set(zip(labels.tolist(), expected.tolist(), strict=True))) == len(set(labels.tolist())) \
         == len(set(expected.tolist()))
     assert sorted(set(labels.tolist())) == list(range(len(set(labels.tolist()))))
+
+
+def confirming() -> PersonMemory:
+    return PersonMemory(2.0, CONFIG.person.cluster_radius_m, 2.0, confirm_within_s=0.2,
+                        confirm_points=CONFIG.person.min_points)
+
+
+def two_modules(center, arrival_a: float, arrival_b: float, n_a: int = 3, n_b: int = 1):
+    """A 4-point cluster: `n_a` points from slot 1's frame (arrived `arrival_a`), `n_b` from slot 2's."""
+    pts = blob(center, n=n_a + n_b, spread=0.05)
+    c = PointCloud.concat([cloud(pts[:n_a], slot=1), cloud(pts[n_a:], slot=2)])
+    return DETECTOR.detect(c, POSE).persons, {1: arrival_a, 2: arrival_b}
+
+
+def test_a_cluster_one_measurement_shows_is_a_candidate_and_never_present_or_remembered():
+    """Three weak detections of one module and one of its neighbour chained into a 4-point 'person' 0.6 m from
+    the forearm for one frame of the realistic sensor's empty cell: it must neither stop the arm nor be held."""
+    mem = confirming()
+    ghost, frames = two_modules((0.8, 0.8, 1.0), 10.0, 9.97)
+    assert len(ghost) == 1 and ghost[0].slot_points == ((1, 3), (2, 1))
+    assert mem.update(10.0, ghost, POSE, frames) == () and mem.candidates == ghost and mem.new == ()
+    # the same fused cloud judged again (a tick, a robot state, another slot's frame): the same measurement
+    assert mem.update(10.01, ghost, POSE, {**frames, 3: 10.01}) == ()
+    assert mem.update(10.5, (), POSE, {}) == () and mem.candidates == ()
+    assert mem.update(13.0, (), POSE, {}) == () and mem.expired == ()        # nothing for the interlock to hold
+
+
+def test_a_second_measurement_confirms_a_person_and_a_remembered_one_counts_at_once():
+    mem = confirming()
+    first, frames = two_modules((2.0, 0.0, 1.0), 10.0, 9.98, n_a=4, n_b=1)
+    assert mem.update(10.0, first, POSE, frames) == ()
+    # slot 1's next frame shows them 0.1 m on, slot 2's old frame still fused
+    on, frames = two_modules((1.9, 0.0, 1.0), 10.067, 9.98, n_a=4, n_b=1)
+    assert mem.update(10.067, on, POSE, frames) == on and mem.new == on and mem.candidates == ()
+    # they drop out of a frame and come back: the memory knows them, no second wait
+    assert len(mem.update(10.13, (), POSE, {1: 10.13, 2: 10.05})) == 1
+    back, frames = two_modules((1.8, 0.0, 1.0), 10.2, 10.12, n_a=4, n_b=1)
+    assert mem.update(10.2, back, POSE, frames) == back and mem.candidates == ()
+
+
+def test_old_points_with_a_new_one_beside_them_do_not_confirm():
+    """A module's frame stays in the fused cloud until its next: its three ghost points and one fresh detection of
+    the neighbour beside them are not a second measurement of four points."""
+    mem = confirming()
+    ghost, frames = two_modules((0.8, 0.8, 1.0), 10.0, 9.97)
+    mem.update(10.0, ghost, POSE, frames)
+    again, frames = two_modules((0.8, 0.8, 1.0), 10.0, 10.03)             # slot 2's next frame, slot 1's old one
+    assert mem.update(10.03, again, POSE, frames) == () and mem.candidates == again
+    far, frames = two_modules((2.5, 0.8, 1.0), 10.07, 10.1, n_a=4)          # new frames, but 1.7 m away
+    assert mem.update(10.1, far, POSE, frames) == ()
+
+
+def test_an_unconfirmed_candidate_is_dropped_after_the_window():
+    mem = confirming()
+    first, frames = two_modules((2.0, 0.0, 1.0), 10.0, 9.98, n_a=4)
+    mem.update(10.0, first, POSE, frames)
+    late, frames = two_modules((2.0, 0.0, 1.0), 10.3, 10.28, n_a=4)         # 0.3 s on: a new first sighting
+    assert mem.update(10.3, late, POSE, frames) == () and mem.candidates == late
+    again, frames = two_modules((2.0, 0.0, 1.0), 10.37, 10.28, n_a=4)
+    assert mem.update(10.37, again, POSE, frames) == again
