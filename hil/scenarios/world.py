@@ -144,11 +144,9 @@ class Recording:
     can_log: Path | None = None                                   # the CAN bus, with a CAN stop channel
 
 
-#: How messy the sensor a scenario plays against is ("real" or "ideal", `hil.scenes.realism`). The realistic sensor
-#: once made a one-frame "person" 0.37-0.38 m from the upper arm of a moving arm (2 of 8 fresh runs of the suite:
-#: the empty cell, and robot_link_loss's first stop), which the restart interlock then holds until a reset; until
-#: that is found the stop path's scenarios play the clean sensor by default and `make test-realism` the realistic.
-WORLD_REALISM = "ideal"
+#: How messy the sensor a scenario plays against is ("real" or "ideal", `hil.scenes.realism`): the realistic one,
+#: calibrated against recordings of a real IWR6843AOP (docs/guides/emulator-calibration.md).
+WORLD_REALISM = "real"
 
 
 class World:

@@ -1,8 +1,7 @@
-"""The stop path against the realistic sensor's hardest cases: an empty cell whose clutter must never stop the
-arm, a metal wall that shows the person twice and puts clutter in the zone, and a person standing so still that the
-radars lose them for frames on end. Played in their own world (`make test-realism`; `make test` leaves them out)
-and judged from ground truth. The empty cell stopped for nobody in 1 of 5 fresh runs of `make test` (a "person"
-0.38 m from the upper arm for one frame): an open defect, so it is not part of the suite's verdict until fixed."""
+"""The stop path against the realistic sensor's hardest cases beyond the empty cell: a metal wall that shows the
+person twice and puts clutter in the zone, and a person standing so still that the radars lose them for frames on
+end. Played in their own world (`make test-realism`; `make test` plays the empty cell with the catalog) and judged
+from ground truth."""
 
 from __future__ import annotations
 
@@ -13,16 +12,6 @@ from hil.scenarios.ghosts import ghost_figures
 from .test_scenarios import played
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
-REALISM = "real"              # the world's sensor (tests/scenarios/conftest.py): the realistic one
-
-
-def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
-    """The realistic sensor's clutter residue, wall band and near-field leakage, with nobody there: no stop and no
-    slowdown for nobody, and the arm at full speed throughout."""
-    outcome = played(world, judge, "empty_cell")
-    figures = ghost_figures(outcome.recording)
-    assert figures.stops_for_nobody == 0 and figures.slowdowns_for_nobody == 0, figures
-    assert [m["mode"] for m in outcome.verdict.modes] == [], outcome.verdict.modes
 
 
 def test_a_metal_wall_beside_the_person_stops_the_arm_for_the_person_only(world, judge):

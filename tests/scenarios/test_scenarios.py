@@ -216,6 +216,15 @@ def test_a_starved_path_is_stopped_by_the_watchdog_before_it_runs_again(world, j
     assert "overran" in reason or "robot state stale" in reason, reason
 
 
+def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
+    """The realistic sensor's clutter residue, wall band, near-field leakage and CFAR false alarms, with nobody
+    there: no stop and no slowdown for nobody, and the arm at full speed throughout."""
+    outcome = played(world, judge, "empty_cell")
+    figures = ghost_figures(outcome.recording)
+    assert figures.stops_for_nobody == 0 and figures.slowdowns_for_nobody == 0, figures
+    assert [m["mode"] for m in outcome.verdict.modes] == [], outcome.verdict.modes
+
+
 @pytest.mark.parametrize("name", ["bench_worker", "pass_by_2m", "door_to_bench", "walk_away"])
 def test_a_working_cell(world, judge, name):
     outcome = played(world, judge, name)
