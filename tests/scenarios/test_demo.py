@@ -17,8 +17,10 @@ from hil.cli import main
 from hil.scenarios.catalog import DEFAULT_SCENARIO, SCENARIOS
 
 REPO = Path(__file__).resolve().parents[2]
-#: The stops a busy host's lateness makes (the path's own deadline, a stale robot state, every radar stale)
-LATE_HOST = ("robot state stale", "the path overran", "every radar is stale")
+#: The stops a busy host's lateness makes (the path's own deadline, a stale robot state, every radar stale, and in
+#: radar_loss, whose fault takes slot 1 only, a neighbour of it lost too: the radar emulator's frames came over 1.5
+#: periods apart, seen when this test's world and the world test group's shared the two cores)
+LATE_HOST = ("robot state stale", "the path overran", "every radar is stale", "adjacent radars lost")
 
 
 def _late_host_stop(modes: list[dict]) -> str | None:
