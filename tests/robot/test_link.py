@@ -231,9 +231,14 @@ def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emul
         time.sleep(0.01)
     assert slowest < NOT_BLOCKING_S
     wait_for(lambda: not link.is_stale(), 15.0, lambda: f"fresh state after the stall; the link said {link.events()}")
-    kinds = [e.kind for e in link.events()]
-    # reconnected in the child, or (if ur_rtde crashed during the stall) a fresh child from the supervisor
-    assert ("disconnected" in kinds and "reconnected" in kinds) or "child_restarted" in kinds, link.events()
+
+    def recovered() -> bool:
+        kinds = [e.kind for e in link.events()]
+        return ("disconnected" in kinds and "reconnected" in kinds) or "child_restarted" in kinds
+
+    # reconnected in the child, or (if ur_rtde crashed during the stall) a fresh child from the supervisor; the
+    # child's events come through a queue, the state through shared memory: the fresh state can be read first
+    wait_for(recovered, 5.0, lambda: f"the link's account of the stall: {[e.kind for e in link.events()]}")
     # the control script was stopped with the stream down (the arm halts); it comes back when a command needs it
     assert emulator_events(ur_emulator, "program", action="stopped")
 
