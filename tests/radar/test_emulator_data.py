@@ -44,11 +44,17 @@ def cfg_text(**replace: str) -> str:
 
 
 def run(emulator: RadarEmulator, cfg: str, n_frames: int, *, stop: bool = True) -> list[Frame]:
-    """Configure the emulator through the driver and take `n_frames` decoded frames from its data port."""
+    """Configure the emulator through the driver and take the first `n_frames` decoded frames of the new run from its
+    data port. The firmware numbers frames from 1 at each sensorStart: a frame of the previous run still on the line
+    (its bytes written while that run was stopped, read by this reader on a busy host) comes before frame 1 and is
+    not this configuration's."""
     cli_path, data_path = emulator.ports()
     with RadarCli(cli_path, timeout_s=TIMEOUT_S, start_timeout_s=TIMEOUT_S) as cli, FrameReader(data_path) as reader:
         cli.configure(cfg, source="test.cfg")
-        frames = [reader.get(TIMEOUT_S) for _ in range(n_frames)]
+        first = reader.get(TIMEOUT_S)
+        while first.frame_number != 1:
+            first = reader.get(TIMEOUT_S)
+        frames = [first] + [reader.get(TIMEOUT_S) for _ in range(n_frames - 1)]
         if stop:
             cli.stop()
     return frames
