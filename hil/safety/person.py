@@ -157,7 +157,8 @@ class Sighting:
 
 @dataclass(frozen=True)
 class _Candidate:
-    """A cluster seen in one measurement (`frames`: the slots and frame numbers that showed it), not yet confirmed."""
+    """A cluster seen in one measurement, not yet confirmed (`frames`: each slot that showed it, with its frame's
+    arrival)."""
 
     t: float
     person: Person
@@ -187,10 +188,10 @@ class PersonMemory:
     measurement shows it: a cluster again where it could be by then (the same reach as above), within
     `confirm_within_s`, with at least `confirm_points` of its points from frames its first sighting did not hold
     (`measurement`: which frame of each slot the fused cloud holds; one module's frame stays in it until its next,
-    so the old points alone never confirm). Until then it is a `candidate`: not present, not remembered, never held. Each module's
-    CFAR lets weak detections through at random cells, and now and then four of them chain into a one-frame
-    "person" beside the arm (three from one module and one from its neighbour, SNR 16-17 dB, at rest: seen in the
-    empty cell of the scenario world); a person is there in the next frame too. What waiting costs is one more
+    so the old points alone never confirm). Until then it is a `candidate`: not present, not remembered, never
+    held. Each module's CFAR lets weak detections through at random cells, and now and then four of them chain into a
+    one-frame "person" beside the arm (three from one module and one from its neighbour, SNR 16-17 dB, at rest:
+    seen in the empty cell of the scenario world); a person is there in the next frame too. What waiting costs is one more
     frame of the slowest module before a person first seen counts (`hil.safety.assessment`'s sensing ceiling
     counts it), and nothing for a person already known: a remembered one found again counts at once."""
 
