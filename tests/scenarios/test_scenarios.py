@@ -20,6 +20,7 @@ from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.ghosts import ghost_figures
+from hil.scenarios.judge import MOVING_MPS
 from hil.scenarios.latency import summary_ms
 from hil.scenarios.report import Outcome, as_json, summary
 from hil.scenarios.run import play
@@ -302,7 +303,8 @@ def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
     assert not any("person" in reason for reason in stops), stops
     assert len(v.violations) > 10
     worst = max(v.violations, key=lambda x: x.deficit_m)
-    assert worst.separation_m < worst.s_p_m and worst.arm_speed_mps > 0.05
+    # moving, as the judge counts it: the worst deficit can fall where the arm slows to turn at a waypoint
+    assert worst.separation_m < worst.s_p_m and worst.arm_speed_mps > MOVING_MPS
     assert not v.passed
     latency = summary_ms(STOP_LATENCIES)
     if latency["n"]:
