@@ -251,15 +251,19 @@ def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emul
     link.stop(10.0)
 
 
-def test_slider_writes_reach_the_controller_after_its_rtde_connections_closed(ur_emulator, link):
+@pytest.mark.parametrize("when", ["before the link sees the drop", "while the link is down"])
+def test_slider_writes_reach_the_controller_after_its_rtde_connections_closed(ur_emulator, link, when):
     """A closed RTDE connection leaves ur_rtde's IO interface writing into a dead socket while it reports success:
-    the link connects it afresh with the state stream, and a slider write made meanwhile is sent then."""
+    the link connects it afresh with the state stream; a slider write made meanwhile is sent then, and one that
+    went into the dead socket before the link saw the drop is sent again."""
     link.wait_for_state()
     link.set_speed_fraction(0.5)
     wait_for(lambda: emulator_events(ur_emulator, "command", name="speed_slider"), 10.0, "the first slider write")
     ur_emulator.inject("drop", servers=["rtde"])
     ur_emulator.inject("stall", seconds=0.5)      # down long enough for the child to see it (a pulled cable)
-    wait_for(link.is_stale, 5.0, "the link to go stale")
+    if when == "while the link is down":
+        wait_for(lambda: any(e.kind == "disconnected" and e.detail["interface"] == "io" for e in link.events()),
+                 10.0, "the link to drop its IO interface")
     link.set_speed_fraction(0.3)
     wait_for(lambda: not link.is_stale(), 15.0, "fresh state after the drop")
     wait_for(lambda: [e for e in emulator_events(ur_emulator, "command", name="speed_slider")

@@ -14,8 +14,9 @@ child that replaces a dead one arms it too).
 Dead links: when no new state has come for `reconnect_after_s`, or ur_rtde's receive thread died (it does after
 2.5 s without data), the child reconnects. If a control interface it dropped comes back by itself and keeps the
 RTDE input registers (the controller then refuses a new one), the child exits so that they are freed. The IO
-interface is connected afresh after a dead link (its writes into a dead socket report success), and slider writes
-wait for it. The parent's supervisor replaces a child that exits or stops beating.
+interface is connected afresh after a dead link (its writes into a dead socket report success), slider writes wait
+for it, and the last slider write sent before the link was seen dead is sent again on it: it may have gone into the
+dead socket between the drop and its discovery. The parent's supervisor replaces a child that exits or stops beating.
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ class LinkChild:
         self.dashboard: Any = None
         self.watchdog_hz: float | None = config.watchdog_hz     # a replaced child arms what its parent was told
         self.pending: list[Command] = []
+        self.slider: Command | None = None                       # the last slider write the IO interface took
+        self.resent: set[int] = set()
         self.restarting_since: float | None = None
         self.last_timestamp = -1.0
         self.last_new_state = time.monotonic()
@@ -264,6 +267,10 @@ class LinkChild:
         threading.Thread(target=_quietly_disconnect, args=(io,), daemon=True).start()
         self.retired.append(io)
         self.report("disconnected", interface="io", reason="the state stream is down")
+        if self.slider is not None and not any(c.name == "set_speed_fraction" for c in self.pending):
+            # a write sent after the drop and before its discovery reported success and went nowhere
+            self.pending.append(self.slider._replace(enqueued=time.monotonic()))
+            self.resent.add(self.slider.ident)
 
     def _publish(self, r: Any) -> None:
         timestamp = r.getTimestamp()
@@ -299,6 +306,7 @@ class LinkChild:
             return False
         self.pending, dropped = collapse(self.pending + batch)
         for command in dropped:
+            self.resent.discard(command.ident)
             self._report_command(command, None, False, note="superseded")
         return True
 
@@ -330,16 +338,24 @@ class LinkChild:
                 if self.io is None and now - command.enqueued < 10.0:
                     return False                  # kept: sent once the IO interface is (back) up
                 ok = self._io().setSpeedSlider(args[0])
+                self.slider = command
             elif name == "unlock_protective_stop":
                 self._dashboard().unlockProtectiveStop()
                 ok = True
             else:
                 return self._execute_on_control(command, now, sent)
         except RuntimeError as err:
-            self._report_command(command, sent, False, error=str(err))
+            self._report_command(command, sent, False, error=str(err), **self._again(command))
             return True
-        self._report_command(command, sent, bool(ok))
+        self._report_command(command, sent, bool(ok), **self._again(command))
         return True
+
+    def _again(self, command: Command) -> dict[str, str]:
+        """The note on a command sent a second time (the slider after a dead link), once."""
+        if command.ident not in self.resent:
+            return {}
+        self.resent.discard(command.ident)
+        return {"note": "sent again on the reconnected IO interface"}
 
     def _execute_on_control(self, command: Command, now: float, sent: float) -> bool:
         """A command the control script carries out; False if it must wait for the script. ur_rtde's
