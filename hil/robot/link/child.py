@@ -350,7 +350,7 @@ class LinkChild:
         self._report_command(command, sent, bool(ok), **self._again(command))
         return True
 
-    def _again(self, command: Command) -> dict[str, str]:
+    def _again(self, command: Command) -> dict[str, Any]:
         """The note on a command sent a second time (the slider after a dead link), once."""
         if command.ident not in self.resent:
             return {}
