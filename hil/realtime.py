@@ -4,11 +4,15 @@ A policy is written `fifo:N` (SCHED_FIFO at priority N, 1-99), `nice:N` (normal 
 `normal`. The plan (the safety config's `[realtime]` section holds it):
 - the safety path's thread: `fifo:80`. It makes every stop and never spins (it waits in `poll()` on its ports), so
   it can take a core whenever it needs one without ever holding one;
-- the robot link's child (ur_rtde) and the emulators' processes: raised among the normal tasks (`nice:-10`,
-  `nice:-5`), so a CPU-bound job beside them gets a small share of the CPU they want, yet the kernel still shares
-  it. Not real-time: ur_rtde busy-waits while it connects, so at a real-time priority on a 2-core host it can
-  starve a UR emulator that is real-time too and hang the connection; `fifo` for the link is for a bench whose
-  controller is another machine;
+- the emulators' processes (the radar modules, the UR controller): `fifo:70`, below the path. They are the world
+  the path is judged against, and a world does not slow down with its host: at `nice:-5` two worlds on two cores
+  (the suite's two workers) sent radar frames p99 34-55 ms and at most 96 ms late, and the path rightly stopped
+  for radars lost; at `fifo:70` p99 3 ms, at most 11 ms (16 ms with three worlds beside two CPU hogs). They sleep
+  between frames and control periods (about 15 % of a core each);
+- the robot link's child (ur_rtde): raised among the normal tasks (`nice:-10`), so a CPU-bound job beside it gets
+  a small share of the CPU it wants, yet the kernel still shares it. Not real-time: ur_rtde busy-waits while it
+  connects, so at a real-time priority above a real-time UR emulator on a 2-core host it can starve the emulator
+  and hang the connection; `fifo` for the link is for a bench whose controller is another machine;
 - everything else (loggers, the arm's motion, the test runner, other jobs) at normal scheduling.
 Linux schedules threads, so `ThreadPolicy.apply()` acts on the calling thread only; threads it starts afterwards
 inherit the policy (so a process applies it first). Where a policy is not permitted (no CAP_SYS_NICE or rtprio
