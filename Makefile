@@ -50,11 +50,10 @@ lint: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/lint-imports --no-cache
 
-# Tests that run a whole emulated cell with its safety path carry an xdist group (loadgroup): the scenario catalog
-# ("world") on one worker, the CAN channel's and the labgrid place's cells ("second_world") on another, each group's
-# cells one after the other; the cells' emulators and paths are real-time, so two of them on two cores keep their
-# times. The other workers take the rest, which mostly waits on emulated devices. The catalog's worker sets the
-# suite's time. The 15 slowest tests are listed at the end.
+# Tests that run a whole emulated cell with its safety path (the scenario catalog, the CAN channel's, the labgrid
+# place's) carry xdist_group("world"): one worker plays them one after the other (loadgroup), so one cell runs at a
+# time and its real-time roles keep their share of the two cores; the other workers take the rest, which mostly
+# waits on emulated devices. The world's worker sets the suite's time. The 15 slowest tests are listed at the end.
 WORKERS ?= 3
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15 \

@@ -21,10 +21,10 @@ from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.run import play
 
 # The place's bring-up, holds and refusals run no safety path: a group of their own, on any worker. The scenario
-# played through the place is a whole cell with its path, so it takes its turn with the CAN channel's cells, beside
-# the catalog's (tests/scenarios/conftest.py); the module's lab is then started on both workers.
+# played through the place is a whole cell with its path, so it takes its turn on the world's worker (a second
+# cell beside the scenario world would share two cores with it); the module's lab is then started on both.
 pytestmark = pytest.mark.slow
-LAB, WORLD = pytest.mark.xdist_group("lab"), pytest.mark.xdist_group("second_world")   # xdist joins a test's groups
+LAB, WORLD = pytest.mark.xdist_group("lab"), pytest.mark.xdist_group("world")   # xdist joins a test's groups
 
 #: The shortest scenario of the catalog: a worker comes in through the door and the stop at the bench holds.
 SCENARIO = "door_to_bench"

@@ -1,10 +1,7 @@
 """The emulated world a scenario test module plays in (brought up once per module), and its judge.
 
 The world needs the emulators' ground truth and fault injection, so these tests skip on a bench rig. They are
-`slow` and share the world, so a module carries one xdist group: xdist keeps its tests on one worker, in order. The
-catalog (`test_scenarios.py`, "world") and the other cells (the CAN channel's, the labgrid place's: "second_world")
-play on two workers side by side: each cell's emulators and path are real-time (`hil.realtime`), so two cells on
-two cores keep their times.
+`slow` and share the world, so they carry `xdist_group("world")`: xdist keeps them on one worker, in order.
 """
 
 from __future__ import annotations

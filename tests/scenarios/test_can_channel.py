@@ -17,7 +17,7 @@ from hil.scenarios.catalog import SCENARIOS
 
 from .test_scenarios import played, window_decisions
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("second_world")]     # beside the catalog: conftest.py
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
 
 STOP_CHANNEL = "can"                                  # this module's world (conftest.py)
 
