@@ -35,6 +35,7 @@ from hil.rigs import open_rig
 from hil.robot.emulator.process import EmulatorProcess
 from hil.robot.kinematics import arm_for_series
 from hil.robot.link import RobotLink
+from hil.safety.config import load_safety_config
 from hil.scenarios.motion import home
 from hil.scenarios.world import (
     IDLE_SCENE,
@@ -54,7 +55,9 @@ class EmulatedBench:
     """An emulated rig as the bench host of a place serves it, with the scenario world's emulators behind it."""
 
     def __init__(self, description: RigDescription, out_dir: str | Path, *, host: str = "127.0.0.1",
-                 base_port: int) -> None:
+                 base_port: int, realtime: str | None = None) -> None:
+        """`realtime`: the emulators' scheduling (`hil.realtime`); by default the safety config's, as the scenario
+        world runs its own: the place's hardware keeps its times whatever else the bench host runs."""
         if not description.emulated:
             raise InputError("--world needs an emulated rig (ground truth, fault injection)", path=str(description.path))
         out = Path(out_dir)
@@ -66,13 +69,16 @@ class EmulatedBench:
         self.rig: EmulatedRig | None = None
         self.server: RigServer | None = None
         try:
-            self.emulator = EmulatorProcess(series=series, log_path=self.ur_log,
+            if realtime is None:
+                realtime = load_safety_config().realtime.emulators
+            self.emulator = EmulatorProcess(series=series, log_path=self.ur_log, realtime=realtime,
                                             log_decimation=LOG_DECIMATION.get(series, 1)).start()
             self.emulator.set_q(home(arm_for_series(series)).tolist())
             self.modules = ModuleProcess(
                 [s.index for s in board.slots], board=board, scene=make_scene(IDLE_SCENE, realism=WORLD_REALISM),
                 firmware=description.radar_firmware, boot_delay_s=e.enumeration_delay_s + e.boot_delay_s,
-                wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, series), frame_log_path=self.frame_log)
+                wire_pacing=e.wire_pacing, pose=FollowRobot(self.emulator.host, series), frame_log_path=self.frame_log,
+                realtime=realtime)
             self.rig = EmulatedRig(description, host=self.modules)
             layout = Layout(base_port, len(board.slots))
             self.server = RigServer(description, self.rig.devices, host=host, base_port=base_port,
