@@ -11,6 +11,7 @@ from fixtures.robot import emulator_events
 from fixtures.waits import machine_load, wait_for
 from hil.robot.link import RobotLink
 from hil.robot.link.child import collapse
+from hil.robot.link.parent import CHILD_START_S, replacement_reason
 from hil.robot.link.protocol import Command
 from hil.robot.modes import SafetyMode
 
@@ -332,14 +333,28 @@ def test_commands_sent_while_the_child_is_replaced_reach_the_new_one(ur_emulator
 
 
 def test_a_hung_child_is_replaced(ur_emulator, robot_host):
-    with RobotLink(robot_host, remote_control_check=False, hang_after_s=1.0) as link:
+    # hang_after_s: short for the test, yet longer than a connect into ur_rtde takes on a loaded host (a child
+    # beats before each call, not during it)
+    with RobotLink(robot_host, remote_control_check=False, hang_after_s=3.0) as link:
         link.wait_for_state(30.0)
         old = link.child_pid
         os.kill(old, signal.SIGSTOP)                # as a ur_rtde call that never returns
         wait_for(lambda: link.child_pid not in (old, None), 10.0, "the hung child to be replaced")
-        wait_for(lambda: not link.is_stale(), 30.0, "fresh state from the new child")
+        wait_for(lambda: not link.is_stale(), 30.0,
+                 lambda: f"fresh state from the new child; the link said {link.events()}")
         reasons = [e.detail["reason"] for e in link.events() if e.kind == "child_restarted"]
         assert any("stopped beating" in r for r in reasons)
+
+
+def test_a_fresh_child_has_its_start_to_beat_and_a_started_one_its_hang_limit():
+    """A new interpreter that imports ur_rtde takes seconds on a loaded host: a hang limit shorter than that would
+    replace every new child before its first beat, over and over (seen with hang_after_s = 1 s beside a suite)."""
+    started = 100.0
+    assert replacement_reason(None, started, 0.0, started + 5.0, hang_after_s=1.0) is None
+    assert "did not start" in replacement_reason(None, started, 0.0, started + CHILD_START_S + 0.1, hang_after_s=1.0)
+    assert replacement_reason(None, started, started + 5.0, started + 5.5, hang_after_s=1.0) is None
+    assert "stopped beating for 1.5 s" in replacement_reason(None, started, started + 5.0, started + 6.5, 1.0)
+    assert replacement_reason(-9, started, started + 5.0, started + 5.1, 1.0) == "the child exited (code -9)"
 
 
 def test_queued_commands_collapse_to_what_matters():

@@ -120,7 +120,10 @@ def _filter(report: int, pairs: list[tuple[int, int]], verbose: bool) -> None:
             *lines, pending[read] = (pending[read] + chunk).split(b"\n")
             for data in lines:
                 line(read, data + b"\n")
-    os.write(report, json.dumps(counts).encode())
+    try:
+        os.write(report, json.dumps(counts).encode())
+    except BrokenPipeError:
+        pass                              # the child was killed: nobody is left to read the counts
 
 
 if __name__ == "__main__":

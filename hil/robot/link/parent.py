@@ -4,8 +4,8 @@ running.
 Nothing `RobotLink` offers blocks, except `close()` and the explicit `wait_for_state()`: a state is a read of
 shared memory, a command a put on a queue whose feeder thread never waits for the child (see `hil.robot.link`).
 A supervisor thread restarts the child when it exits or stops beating for `hang_after_s` (a ur_rtde call that never
-returns); commands not yet sent move to the new child, except speedJ and watchdog kicks, which must never be
-replayed late, and slider writes but the newest. `close()` keeps reading the child's reports while it waits: a child
+returns; a fresh child gets `CHILD_START_S` for its first beat); commands not yet sent move to the new child, except
+speedJ and watchdog kicks, which must never be replayed late, and slider writes but the newest. `close()` keeps reading the child's reports while it waits: a child
 flushes them before it exits, and would otherwise block on a full pipe.
 """
 
@@ -31,6 +31,10 @@ from hil.robot.link.protocol import CLOSE, ChildConfig, Command, LinkEvent, Robo
 DASHBOARD_PORT = 29999
 _CTX = mp.get_context("spawn")
 
+#: How long a fresh child may take to beat for the first time: a new interpreter that imports ur_rtde, far longer
+#: than a beat on a loaded host (the child's first beat comes before any ur_rtde call that could hang). A short
+#: `hang_after_s` alone replaced each new child before it could start, over and over, on a slow host.
+CHILD_START_S = 30.0
 _NOT_REPLAYED = ("speed_j", "kick_watchdog")     # late, they would vouch for information that has expired
 
 
@@ -167,14 +171,9 @@ class RobotLink:
             if generation is None:
                 return
             self._drain(generation)
-            beat = generation.snapshot.heartbeat
-            now = time.monotonic()
-            since = max(generation.started_at, beat)
-            reason = None
-            if not generation.process.is_alive():
-                reason = f"the child exited (code {generation.process.exitcode})"
-            elif now - since > self.hang_after_s:
-                reason = f"the child stopped beating for {now - since:.1f} s"
+            process = generation.process
+            reason = replacement_reason(None if process.is_alive() else process.exitcode, generation.started_at,
+                                        generation.snapshot.heartbeat, time.monotonic(), self.hang_after_s)
             if reason is None:
                 continue
             if generation.process.is_alive():
@@ -308,6 +307,19 @@ class RobotLink:
     def unlock_protective_stop(self) -> None:
         """Dashboard `unlock protective stop` (refused by the controller within 5 s of the stop: see events())."""
         self._send("unlock_protective_stop")
+
+
+def replacement_reason(exitcode: int | None, started_at: float, beat: float, now: float,
+                       hang_after_s: float) -> str | None:
+    """Why a child must be replaced (None: it need not): it exited (`exitcode` not None), it beat once and then
+    not for `hang_after_s`, or it has not beaten once within `CHILD_START_S` of its start."""
+    if exitcode is not None:
+        return f"the child exited (code {exitcode})"
+    if beat and now - beat > hang_after_s:
+        return f"the child stopped beating for {now - beat:.1f} s"
+    if not beat and now - started_at > max(hang_after_s, CHILD_START_S):
+        return f"the child did not start within {now - started_at:.1f} s"
+    return None
 
 
 def _release(generation: _Generation) -> None:
