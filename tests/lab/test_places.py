@@ -108,10 +108,13 @@ def test_a_place_without_its_resources_is_refused_naming_the_resource(lab):
 @LAB
 def test_no_coordinator_and_no_place_are_one_line_each(lab):
     with socket.socket() as s:
+        # bound, never listening, and held for the test: a connection there is refused, and no other test's
+        # server can take the port meanwhile (a port merely freed was: the kernel handed it on within seconds)
         s.bind(("127.0.0.1", 0))
         closed = s.getsockname()[1]
-    for rig, words in ((f"labgrid://127.0.0.1:{closed}/{lab.place}", f"no labgrid coordinator answers at 127.0.0.1:{closed}"),
-                       ("place:nowhere", "has no place 'nowhere'")):
-        done = lab.hil("rig", "boot", "--rig", rig)
-        assert done.returncode == 2 and words in done.stderr, done.stderr
+        for rig, words in ((f"labgrid://127.0.0.1:{closed}/{lab.place}",
+                            f"no labgrid coordinator answers at 127.0.0.1:{closed}"),
+                           ("place:nowhere", "has no place 'nowhere'")):
+            done = lab.hil("rig", "boot", "--rig", rig)
+            assert done.returncode == 2 and words in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1
