@@ -124,11 +124,16 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
                  "the protective stop at the UR emulator")
         if not unsent():
             # on a loaded host the stop may have found the script stopped by the watchdog: the link's child then
-            # uploads it again first, and polls no state while ur_rtde does
-            wait_for(lambda: (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP,
-                     15.0, lambda: f"the robot reporting the protective stop; the robot at {link.state()}, the link "
-                                   f"said {link.events()[-12:]}, the controller logged "
-                                   f"{[e for e in emulator_events(emulator) if e.get('event') != 'state'][-12:]}")
+            # uploads it again first, and polls no state while ur_rtde does; so the controller's own log is the
+            # ground truth of the stop (it may be over, unlocked, before the link polls a state again)
+            def stopped() -> bool:
+                return bool(emulator_events(emulator, "safety", safety_mode=int(SafetyMode.PROTECTIVE_STOP))) or (
+                    (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP)
+
+            wait_for(stopped, 15.0,
+                     lambda: f"the robot in its protective stop; the robot at {link.state()}, the link said "
+                             f"{link.events()[-12:]}, the controller logged "
+                             f"{[e for e in emulator_events(emulator) if e.get('event') != 'state'][-12:]}")
     else:
         wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == 0.0, 5.0,
                  "the controller reporting the slider at 0")
