@@ -107,7 +107,9 @@ def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
 def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     path, scene, walk, link, emulator, log_path = ring
     sup = path.supervisor
-    wait_for(lambda: sup.mode is Mode.NORMAL, 30.0, "NORMAL after every radar and the robot reported")
+    wait_for(lambda: sup.mode is Mode.NORMAL, 30.0,
+             lambda: f"NORMAL after every radar and the robot reported (the path says: {sup.reason}; the robot at "
+                     f"{link.state()})")
     assert emulator_events(emulator, "command", name="setWatchdog")
     sliders = [e["args"] for e in emulator_events(emulator, "command", name="speed_slider")]
     assert sliders and sliders[-1]
