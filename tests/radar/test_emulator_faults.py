@@ -41,6 +41,16 @@ def frames_for(reader: FrameReader, seconds: float) -> list:
     return out
 
 
+def next_frames(reader: FrameReader, count: int) -> list:
+    """The next `count` frames, each within TIMEOUT_S: as many as asked however slowly a busy host reads them."""
+    return [reader.get(TIMEOUT_S) for _ in range(count)]
+
+
+def latest(reader: FrameReader) -> int:
+    """The newest frame's number, after what was already on the line."""
+    return (frames_for(reader, 0.2) or next_frames(reader, 1))[-1].frame_number
+
+
 def test_stall_silences_both_ports_and_frames_due_meanwhile_are_lost(streaming):
     endpoint, cli, reader = streaming
     before = reader.get(TIMEOUT_S).frame_number
@@ -57,13 +67,12 @@ def test_stall_silences_both_ports_and_frames_due_meanwhile_are_lost(streaming):
 
 def test_dropped_bytes_cost_one_frame_and_the_next_is_intact(streaming):
     endpoint, _, reader = streaming
-    last = frames_for(reader, 0.2)[-1].frame_number
+    last = latest(reader)
     endpoint.emulator.inject("drop_bytes", count=20)
-    frames = frames_for(reader, 0.6)
+    frames = next_frames(reader, 6)
     numbers = [last] + [f.frame_number for f in frames]
-    assert [b - a for a, b in pairwise(numbers)].count(2) == 1    # exactly one frame lost
+    assert [b - a for a, b in pairwise(numbers)].count(2) == 1, numbers    # exactly one frame lost
     assert reader.counters.bytes_skipped > 0
-    assert len(frames) >= 6
 
 
 def test_a_drop_rate_loses_frames_until_it_is_set_back_to_zero(streaming):
@@ -74,7 +83,7 @@ def test_a_drop_rate_loses_frames_until_it_is_set_back_to_zero(streaming):
     assert rejected > 0
     endpoint.emulator.inject("drop_bytes", rate=0)
     frames_for(reader, 0.2)
-    frames = frames_for(reader, 0.6)
+    frames = next_frames(reader, 6)
     numbers = [f.frame_number for f in frames]
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
 
@@ -84,7 +93,7 @@ def test_a_garbage_burst_is_skipped_and_no_frame_is_lost(streaming):
     frames_for(reader, 0.2)
     skipped = reader.counters.bytes_skipped
     endpoint.emulator.inject("garbage", bytes=500)
-    frames = frames_for(reader, 0.6)
+    frames = next_frames(reader, 6)
     numbers = [f.frame_number for f in frames]
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
     assert reader.counters.bytes_skipped - skipped >= 500
@@ -92,11 +101,11 @@ def test_a_garbage_burst_is_skipped_and_no_frame_is_lost(streaming):
 
 def test_a_truncated_frame_is_rejected_and_the_next_one_arrives(streaming):
     endpoint, _, reader = streaming
-    last = frames_for(reader, 0.2)[-1].frame_number
+    last = latest(reader)
     endpoint.emulator.inject("truncate", keep_fraction=0.4)
-    frames = frames_for(reader, 0.6)
+    frames = next_frames(reader, 6)
     numbers = [last] + [f.frame_number for f in frames]
-    assert [b - a for a, b in pairwise(numbers)].count(2) == 1
+    assert [b - a for a, b in pairwise(numbers)].count(2) == 1, numbers
     assert reader.counters.rejected_total >= 1
 
 
