@@ -1,6 +1,7 @@
 """RobotLink: ur_rtde in a child process, driven without ever blocking the caller."""
 
 import os
+import queue
 import signal
 import threading
 import time
@@ -10,9 +11,9 @@ import pytest
 from fixtures.robot import emulator_events
 from fixtures.waits import machine_load, wait_for
 from hil.robot.link import RobotLink
-from hil.robot.link.child import collapse
+from hil.robot.link.child import LinkChild, collapse
 from hil.robot.link.parent import CHILD_START_S, replacement_reason
-from hil.robot.link.protocol import Command
+from hil.robot.link.protocol import ChildConfig, Command
 from hil.robot.modes import SafetyMode
 
 #: Each test waits on the UR emulator's real time (a reconnect, an unlock, a replaced child): not in test-fast
@@ -364,6 +365,31 @@ def test_queued_commands_collapse_to_what_matters():
     kept, dropped = collapse(queued)
     assert [c.ident for c in kept] == [4, 5, 6, 8]
     assert sorted(c.ident for c in dropped) == [1, 2, 3, 7]
+
+
+class ScriptEndingControl:
+    """ur_rtde's control interface whose script its watchdog ends while a stop waits to be carried out: ur_rtde
+    then gives up on the stop and returns False."""
+
+    def __init__(self) -> None:
+        self.running = True
+
+    def isProgramRunning(self) -> bool:  # noqa: N802 (ur_rtde's name)
+        return self.running
+
+    def triggerProtectiveStop(self) -> bool:  # noqa: N802
+        self.running = False
+        return False
+
+
+def test_a_stop_whose_script_ended_before_carrying_it_out_says_so():
+    events: queue.Queue = queue.Queue()
+    child = LinkChild(ChildConfig("127.0.0.1", "e", None, 29999, 1.0, None, "normal"), queue.Queue(), events,
+                      None)  # type: ignore[arg-type]
+    child.control = ScriptEndingControl()
+    assert child._execute(Command("protective_stop", 1, (), time.monotonic()), time.monotonic())
+    detail = events.get_nowait().detail
+    assert (detail["name"], detail["ok"], detail.get("note")) == ("protective_stop", False, "script stopped meanwhile")
 
 
 def test_bad_arguments_are_refused_in_the_caller():

@@ -129,8 +129,13 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
             # uploads it again first, and polls no state while ur_rtde does; so the controller's own log is the
             # ground truth of the stop (it may be over, unlocked, before the link polls a state again)
             def stopped() -> bool:
-                return bool(emulator_events(emulator, "safety", safety_mode=int(SafetyMode.PROTECTIVE_STOP))) or (
-                    (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP)
+                if emulator_events(emulator, "safety", safety_mode=int(SafetyMode.PROTECTIVE_STOP)) or (
+                        (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP):
+                    return True
+                # or the script ended (its watchdog) as the stop came, before carrying it out: that end braked the
+                # arm (the link notes "script stopped meanwhile")
+                arrived = emulator_events(emulator, "command", name="triggerProtectiveStop")[0]["t"]
+                return any(0.0 <= e["t"] - arrived <= 1.0 for e in emulator_events(emulator, "program", action="stopped"))
 
             wait_for(stopped, 15.0,
                      lambda: f"the robot in its protective stop; the robot at {link.state()}, the link said "

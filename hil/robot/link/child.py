@@ -382,7 +382,13 @@ class LinkChild:
         call = _CONTROL_CALLS.get(name)
         if call is None:
             raise RuntimeError(f"unknown command {name!r}")
-        self._report_command(command, sent, bool(call(control, args)))
+        ok = bool(call(control, args))
+        if not ok and name in _STOPS and not control.isProgramRunning():
+            # ur_rtde gives up on a command whose script ended before carrying it out (a watchdog stop): the
+            # program's end brakes the arm, and no stop is left to send
+            self._report_command(command, sent, ok, note="script stopped meanwhile")
+        else:
+            self._report_command(command, sent, ok)
         return True
 
     def _paused(self) -> bool:
