@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup toolchain firmware flash demo lint test test-fast test-stress test-channels test-realism test-restart test-repeat bench soak clean docs
+.PHONY: setup toolchain firmware flash demo lint test test-all test-fast test-stress test-channels test-realism test-restart test-repeat bench soak clean docs
 
 setup: $(STAMP) toolchain
 
@@ -54,10 +54,16 @@ lint: $(STAMP)
 # place's) carry xdist_group("world"): one worker plays them one after the other (loadgroup), so one cell runs at a
 # time and its real-time roles keep their share of the two cores; the other workers take the rest, which mostly
 # waits on emulated devices. The world's worker sets the suite's time. The 15 slowest tests are listed at the end.
+# make test leaves out the world scenes marked `long` (the working cell's, the figure-eight, the long restart scenes,
+# a scenario through the labgrid place), so that it keeps its 5 minutes with set-up; make test-all plays everything.
 WORKERS ?= 3
 test: setup firmware
-	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15 \
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15 -m "not long" \
 	    --ignore=tests/scenarios/test_realism_scenarios.py
+
+# Everything: make test's suite, the `long` world scenes and the realistic sensor's hardest scenes (~9 min).
+test-all: setup firmware
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 
 # The stop path against the realistic sensor's hardest scenes (a metal wall, a still person): ~1 min.
 test-realism: setup firmware
@@ -76,7 +82,7 @@ test-channels: setup firmware
 # Every restart scene (a person standing still near the arm 3 s and 10 s, with and without micro-motion, a slow step
 # out, one still beside a walker), judged strictly; make test plays only still_3s (the rest ~1.5 min here).
 test-restart: setup firmware
-	HIL_RESTART_SCENES=1 $(BIN)/python -m pytest -q -s tests/scenarios/test_scenarios.py -k lost_near_the_arm
+	$(BIN)/python -m pytest -q -s tests/scenarios/test_scenarios.py -k lost_near_the_arm
 
 # make test beside two CPU-bound processes (`.ci/hogs`): a verdict that depends on the host's speed shows here.
 test-stress:

@@ -166,12 +166,15 @@ class Person:
     def centre(self, t: float) -> np.ndarray:
         """The skeleton centre: on the spine (behind the torso's axis), halfway up the torso."""
         a, b, _, st = self.skeleton(t)
+        return self._centre(a, b, st)
+
+    def _centre(self, a: np.ndarray, b: np.ndarray, st: PathState) -> np.ndarray:
         fwd = np.array([math.cos(st.heading_rad), math.sin(st.heading_rad), 0.0])
         return 0.5 * (a[0] + b[0]) - self.body.torso_forward_m * fwd
 
     def truth(self, t: float) -> PersonTruth:
         a, b, r, st = self.skeleton(t)
-        return PersonTruth(self.id, self.centre(t), st.velocity, st.heading_rad,
+        return PersonTruth(self.id, self._centre(a, b, st), st.velocity, st.heading_rad,
                            tuple(Capsule(n, a[i], b[i], float(r[i])) for i, n in enumerate(PART_NAMES)))
 
     def areas(self) -> np.ndarray:

@@ -52,6 +52,7 @@ def test_hil_rig_boot_takes_the_ring_from_the_place_and_gives_it_back(lab):
 
 
 @WORLD
+@pytest.mark.long   # 30-45 s: make test boots the ring through the place (above); this plays a scene through it too
 def test_a_scenario_plays_through_the_place_while_a_second_client_is_refused(lab, tmp_path):
     with held_place(lab.url) as rig:
         me = f"{socket.gethostname()}/{getpass.getuser()}"

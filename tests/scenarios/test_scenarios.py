@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -128,6 +127,7 @@ def test_straight_pass_by_at_1_m(world, judge):
     assert len(slots) >= 3, f"the walk across the ring is seen by one module after another, got slots {slots}"
 
 
+@pytest.mark.long       # the moving walker's cover: approach_leave, pass_by_1m and two_people in make test
 def test_double_figure_eight(world, judge):
     outcome = played(world, judge, "figure_eight")
     rec = outcome.recording
@@ -226,6 +226,7 @@ def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
     assert [m["mode"] for m in outcome.verdict.modes] == [], outcome.verdict.modes
 
 
+@pytest.mark.long       # a cell's everyday scenes, for the productivity figures more than for a new safety response
 @pytest.mark.parametrize("name", ["bench_worker", "pass_by_2m", "door_to_bench", "walk_away"])
 def test_a_working_cell(world, judge, name):
     outcome = played(world, judge, name)
@@ -234,10 +235,9 @@ def test_a_working_cell(world, judge, name):
           f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
 
 
-#: The restart scenes beyond the shortest cost the world group more than it can afford (each ~10-20 s with its
-#: settling): they run with HIL_RESTART_SCENES=1 (`make test-restart`).
-LONG_RESTART = pytest.mark.skipif(os.environ.get("HIL_RESTART_SCENES") != "1",
-                                  reason="a long restart scene: make test-restart plays it")
+#: The restart scenes beyond the shortest cost the world group more than make test can afford (each ~10-20 s with
+#: its settling): `make test-restart` plays them, and `make test-all`.
+LONG_RESTART = pytest.mark.long
 
 
 def _lenient_violations(judge, recording) -> int:
