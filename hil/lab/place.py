@@ -21,6 +21,8 @@ import asyncio
 import atexit
 import dataclasses
 import logging
+import os
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -58,6 +60,7 @@ class PlaceSession:
         if not logging.getLogger().handlers:
             logging.getLogger().addHandler(logging.NullHandler())   # labgrid logs grpc failures; we say them once
         try:
+            _refuse_early(spec.coordinator)
             self.session = self._call(self._start(), CONNECT_TIMEOUT_S)
         except BaseException as err:
             self._stop_loop()
@@ -216,6 +219,21 @@ class PlaceSession:
 
 def _reason(err: BaseException) -> str:
     return str(err) or type(err).__name__
+
+
+def _refuse_early(coordinator: str) -> None:
+    """Raise ConnectionRefusedError when nothing listens at the coordinator's address. gRPC retries a refused
+    connection with backoff until the call's timeout, which a slow host can reach first: the plain refusal is the
+    clearer answer, and immediate. Through an LG_PROXY the address is the proxy's to reach: not probed."""
+    host, _, port = coordinator.rpartition(":")
+    if os.environ.get("LG_PROXY") or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except ConnectionRefusedError:
+        raise
+    except OSError:
+        pass                     # unreachable or silent: gRPC's own attempt says so
 
 
 # -- the rig description -------------------------------------------------------------------------------------------
