@@ -192,7 +192,8 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
     gap_ms = 1000 * max(b - a for a, b in zip(kicks, kicks[1:], strict=False))
     assert running(link) and not [e for e in stopped if e.get("reason") == "watchdog"], (
         f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
-        f"{1000 * period_s:.0f} ms ({machine_load()})")
+        f"{1000 * period_s:.0f} ms ({machine_load()}); the link's last kicks and other events "
+        f"{[e for e in link.events() if e.kind != 'state'][-15:]}")
 
 
 def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_still_holds_an_older_state(

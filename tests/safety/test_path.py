@@ -64,13 +64,17 @@ def start_walking(scene: Scene, path: BackAndForth) -> None:
 
 
 @pytest.fixture
-def ring(rig, radar_ports, ur_emulator, ur_series, tmp_path):
+def ring(rig, radar_ports, ur_emulator_factory, ur_series, tmp_path):
     """Everything running: link, radars configured and streaming, the path started; yields (path, scene, ...)."""
     if not rig.emulated:
         pytest.skip("needs the emulated radars' scene and the UR emulator")
     arm = arm_for_series(ur_series)
     config = safety_config_from_text(RELAXED, "relaxed.toml")
     rt = config.realtime
+    # the controller keeps its period and reads the watchdog's kicks on time, as in the scenario world: at normal
+    # priority on a loaded host it stamped kicks sent 40 ms apart up to 0.43 s apart, and its watchdog stopped the
+    # script (once just as a protective stop came)
+    ur_emulator = ur_emulator_factory(realtime=rt.emulators)
     # scheduled as docs/guides/safety-path.md#scheduling (and the scenario world) has it: a loaded machine must not starve the path
     with path_process(rt.policy("path_process")):
         link = RobotLink(ur_emulator.host, series=ur_series, realtime=rt.link)
