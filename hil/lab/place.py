@@ -35,7 +35,11 @@ from hil.errors import BringUpError, InputError
 from hil.lab.spec import PlaceSpec, is_place, parse_place
 from hil.rig import RIGS_DIR, RadarPorts, RigDescription, RigDevices, RobotResource, SequencerResource, load_rig
 
-CONNECT_TIMEOUT_S = 5.0
+#: How long a coordinator that accepted the connection has to start the session (its places and resources): a
+#: busy coordinator host took over 5 s at load 10
+CONNECT_TIMEOUT_S = 10.0
+#: The plain connect before it: a refusal comes at once, and a silent address is left to gRPC after this
+PROBE_TIMEOUT_S = 2.0
 CALL_TIMEOUT_S = 10.0
 POLL_S = 0.2
 RIG_TAG, KIND_TAG, MOTION_TAG = "rig", "hil", "motion"
@@ -229,7 +233,7 @@ def _refuse_early(coordinator: str) -> None:
     if os.environ.get("LG_PROXY") or not host or not port.isdigit():
         return
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        socket.create_connection((host.strip("[]"), int(port)), timeout=PROBE_TIMEOUT_S).close()
     except ConnectionRefusedError:
         raise
     except OSError:
