@@ -1,7 +1,7 @@
 """`hil capture record|decode|stats|export`: record a radar data port to a file; decode, measure or export a capture.
 
-    hil capture record --port P [--baud B] [--seconds S] OUT     P: a device path, a pty or a pyserial URL
-    hil capture record --rig PATH --slot K [--seconds S] OUT     the slot's data port as the rig file names it
+    hil capture record --port P [--baud B] [--seconds S] [--frames N] OUT    P: a device path, a pty or a pyserial URL
+    hil capture record --rig PATH --slot K [--seconds S] [--frames N] OUT    the slot's data port in the rig file
     hil capture decode [--json] [--format F] FILE                FILE: a recording or a raw dump (cat /dev/ttyUSB1)
     hil capture stats [--json] [--format F] [--height M] [--tilt DEG] [--period-ms MS] FILE
     hil capture export --jsonl [--format F] FILE                 one JSON line per frame: t, frame, points
@@ -41,6 +41,7 @@ def register(tree) -> None:
     p.add_argument("--rig", metavar="PATH", help="rig description for --slot (default: rigs/emulated.toml)")
     p.add_argument("--baud", type=int, metavar="B", help=f"baud (default: the board's data baud, {DATA_BAUD})")
     p.add_argument("--seconds", type=float, default=10.0, metavar="S", help="how long to record (default 10)")
+    p.add_argument("--frames", type=int, metavar="N", help="stop once N frames came, if before --seconds")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("out", metavar="OUT", help="the recording to write")
 
@@ -76,6 +77,8 @@ def register(tree) -> None:
 def run_record(args: argparse.Namespace) -> int:
     if not 0 < args.seconds < math.inf:            # nan and inf too: a recording must end
         raise InputError(f"--seconds {args.seconds}: give a positive, finite duration")
+    if args.frames is not None and args.frames <= 0:
+        raise InputError(f"--frames {args.frames}: give a positive count")
     port, baud, label = args.port, args.baud, "radar data"
     if args.slot is not None:
         rig = load_rig(args.rig)
@@ -95,7 +98,7 @@ def run_record(args: argparse.Namespace) -> int:
         print(f"hil: recording {port}: {elapsed_s:.0f} s of {args.seconds:g}, {size} bytes, {frames} frames",
               file=sys.stderr, flush=True)
 
-    summary = record(port, args.seconds, args.out, baud=baud, label=label, progress=progress)
+    summary = record(port, args.seconds, args.out, baud=baud, label=label, frames=args.frames, progress=progress)
     if args.json:
         print(json.dumps(summary.as_dict()))
     else:

@@ -183,14 +183,16 @@ class RecordSummary:
 
 #: How often `record` reports its progress (elapsed seconds, bytes and frames so far) to its `progress` callback.
 PROGRESS_EVERY_S = 2.0
+FRAMES_POLL_S = 0.05            # how often a recording checks its frame count
 
 
 def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, baud: int = DATA_BAUD,
-           label: str = "radar data",
+           label: str = "radar data", frames: int | None = None,
            progress: Callable[[float, int, int], None] | None = None) -> RecordSummary:
-    """Record the data port `port` (a path, a pyserial URL or an open port) for `seconds` into `out`; frames are
-    decoded on the way, to count them. A disconnect ends the recording early: what came before it stays in the file
-    and the summary says so. `progress(elapsed_s, bytes, frames)` is called every `PROGRESS_EVERY_S` meanwhile."""
+    """Record the data port `port` (a path, a pyserial URL or an open port) for `seconds` into `out`, or until
+    `frames` frames came if that is sooner; frames are decoded on the way, to count them. A disconnect ends the
+    recording early: what came before it stays in the file and the summary says so. `progress(elapsed_s, bytes,
+    frames)` is called every `PROGRESS_EVERY_S` meanwhile."""
     owns = isinstance(port, str)
     if isinstance(port, str):
         ser = open_serial(port, baud, timeout_s=READ_TIMEOUT_S, name=port_label(label, port))
@@ -204,12 +206,13 @@ def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, ba
             started = time.monotonic()
             reader.start()
             try:
-                deadline = started + seconds
-                while not reader.wait(min(PROGRESS_EVERY_S, max(0.0, deadline - time.monotonic()))):
+                deadline, said = started + seconds, started
+                while not reader.wait(min(FRAMES_POLL_S, max(0.0, deadline - time.monotonic()))):
                     now = time.monotonic()
-                    if now >= deadline:
+                    if now >= deadline or (frames is not None and reader.counters.frames >= frames):
                         break
-                    if progress is not None:
+                    if progress is not None and now - said >= PROGRESS_EVERY_S:
+                        said = now
                         progress(now - started, writer.bytes, reader.counters.frames)
             finally:
                 reader.stop()

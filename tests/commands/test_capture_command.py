@@ -68,6 +68,7 @@ def test_decode_of_a_capture_without_frames_in_a_forced_format_exits_1(tmp_path,
      "/dev/pts/no-such-pty: no such file"),
     (["capture", "record", "--port", "loop://", "--seconds", "0", "out.cap"], "--seconds 0"),
     (["capture", "record", "--port", "loop://", "--seconds", "nan", "out.cap"], "--seconds nan"),
+    (["capture", "record", "--port", "loop://", "--frames", "0", "out.cap"], "--frames 0"),
     (["capture", "record", "--port", "loop://", "--seconds", "inf", "out.cap"], "--seconds inf"),
     (["capture", "record", "--slot", "0", "out.cap"], "names no data port for slot 0"),
     (["capture", "record", "--slot", "9", "out.cap"], "--slot 9"),
@@ -94,7 +95,8 @@ def test_record_then_decode(tmp_path, capsys):
     # pyserial empties a port's input when it opens it: the frames go out once the recording (its file) has begun
     start_when(out.exists, os.write, master, data)
     try:
-        assert hil(["capture", "record", "--port", os.ttyname(slave), "--seconds", "1", "--json", str(out)]) == 0
+        assert hil(["capture", "record", "--port", os.ttyname(slave), "--frames", "5", "--seconds", "30", "--json",
+                    str(out)]) == 0
     finally:
         os.close(master)
         os.close(slave)
@@ -152,8 +154,8 @@ host = "192.0.2.1"
 """)
     start_when((tmp_path / "s2.cap").exists, os.write, master, frames(3))
     try:
-        code = hil(["capture", "record", "--rig", str(rig), "--slot", "2", "--seconds", "1", "--json",
-                    str(tmp_path / "s2.cap")])
+        code = hil(["capture", "record", "--rig", str(rig), "--slot", "2", "--frames", "3", "--seconds", "30",
+                    "--json", str(tmp_path / "s2.cap")])
     finally:
         os.close(master)
         os.close(slave)
@@ -253,11 +255,13 @@ def test_stats_and_export_of_an_emulated_recording(emulated_radar, tmp_path, cap
     out = tmp_path / "slot0.cap"
     with RadarCli(emulated_radar.cli, timeout_s=10, start_timeout_s=10) as cli:
         cli.configure(PROFILES_DIR / "ring_ssm.cfg")
-        assert hil(["capture", "record", "--port", emulated_radar.data, "--seconds", "1.5", "--json", str(out)]) == 0
+        # twelve frames however long a busy host takes to deliver them (1.5 s gave 9 at load 9)
+        assert hil(["capture", "record", "--port", emulated_radar.data, "--frames", "12", "--seconds", "60", "--json",
+                    str(out)]) == 0
     capsys.readouterr()
     assert hil(["capture", "decode", "--json", str(out)]) == 0
     decoded = json.loads(capsys.readouterr().out)
-    assert decoded["format"] == "sdk3" and decoded["sniffed"] and decoded["frames"] >= 10
+    assert decoded["format"] == "sdk3" and decoded["sniffed"] and 12 <= decoded["frames"] < 100   # not 60 s
     assert hil(["capture", "stats", "--json", str(out)]) == 0
     f = json.loads(capsys.readouterr().out)
     assert f["format"] == "sdk3" and f["frames"] == decoded["frames"]
