@@ -200,8 +200,10 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
         ur_emulator, robot_host, ur_series):
     """ur_rtde's control interface sees the pause at once; at 4 states a second the link's own state says NORMAL and
     PLAYING for up to 250 ms after. A command in that window must not upload the script afresh: the paused one
-    resumes by itself when the Safeguard Stop ends, a new one would end it."""
-    with RobotLink(robot_host, series=ur_series, remote_control_check=False, state_hz=4.0) as slow:
+    resumes by itself when the Safeguard Stop ends, a new one would end it. (A stream silent for a second, as on a
+    busy host, would make the link reconnect and upload the script afresh, rightly: that is not this test's case.)"""
+    with RobotLink(robot_host, series=ur_series, remote_control_check=False, state_hz=4.0,
+                   reconnect_after_s=10.0) as slow:
         slow.wait_for_state(30.0)
         wait_for(lambda: (slow.kick_watchdog() or True) and slow.state().program_running, 15.0, "the control script")
         ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)

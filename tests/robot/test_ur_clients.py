@@ -54,9 +54,8 @@ def _disconnect(holder):
     del client                            # the last reference: the destructor runs in this thread
 
 
-def states(emulator, since=None):
-    items = emulator_events(emulator, "state")
-    return [s for s in items if since is None or s["t"] >= since]
+def states(emulator):
+    return emulator_events(emulator, "state")
 
 
 @BOTH
@@ -125,22 +124,27 @@ def test_stopj_stops_the_arm_inside_the_stopping_data(ur_emulator, clients, ur_s
     c.stopJ(0.5)                                              # slower than the stopping data allow
     # at standstill when stopJ returns; the receive stream's newest state can be a few periods behind on a busy host
     wait_for(lambda: max(abs(v) for v in r.getActualQd()) == 0.0, 1.0, "standstill after stopJ")
-    arrived = emulator_events(ur_emulator, "command", name="stopJ")[-1]["t"]
-    assert issued <= arrived
+    command = emulator_events(ur_emulator, "command", name="stopJ")[-1]
+    assert issued <= command["t"]
+    # the stop event is the period the controller applied the command in, on its own clock: a busy host may run its
+    # periods late and write a state's line after a command that came later, so host time would misplace it
+    braking_from = command["timestamp"]
 
-    def logged_to_standstill() -> list | None:        # the emulator's log may trail the stream on a busy host
-        after = states(ur_emulator, arrived)
-        return after if any(max(abs(v) for v in s["qd"]) == 0 for s in after) else None
+    def logged_to_standstill() -> tuple[dict, list] | None:   # the emulator's log may trail the stream on a busy host
+        logged = states(ur_emulator)
+        after = [s for s in logged if s["timestamp"] > braking_from]
+        if not any(max(abs(v) for v in s["qd"]) == 0 for s in after):
+            return None
+        return [s for s in logged if s["timestamp"] <= braking_from][-1], after
 
-    after = wait_for(logged_to_standstill, 5.0, "the emulator's log to show the standstill", interval_s=0.05)
+    at_stop, after = wait_for(logged_to_standstill, 5.0, "the emulator's log to show the standstill",
+                              interval_s=0.05)
     moving = [s for s in after if max(abs(v) for v in s["qd"]) > 0]
-    # the ramp runs on the controller's clock: a busy host logs its periods late, so host time would overstate it
-    braking_from = after[0]["timestamp"]
     for s in moving:
         for qd, limit in zip(s["qd"], arm.joint_max_speed_rad_s, strict=True):
             assert abs(qd) <= monitored_fraction(s["timestamp"] - braking_from) * limit + 1e-9
     end = next(s for s in after if max(abs(v) for v in s["qd"]) == 0)
-    travelled = math.dist(end["tcp"][:3], after[0]["tcp"][:3])
+    travelled = math.dist(end["tcp"][:3], at_stop["tcp"][:3])
     assert travelled <= stopping_distance_m(speed)
 
 

@@ -309,7 +309,10 @@ class Controller:
             program = self.program
             if isinstance(program, RegisterProtocol) and program.running:
                 program.note_write(fields.keys(), arrived)
-        self.log.write("command", t=arrived, source="rtde", name=name, args=args, connection=connection)
+            applied = self.tick * self.period_s
+        # `timestamp`: the controller time it was applied at; the next period is the first to see it
+        self.log.write("command", t=arrived, source="rtde", name=name, args=args, connection=connection,
+                       timestamp=applied)
 
     def _input_command(self, fields: dict[str, object]) -> tuple[str, dict[str, object]]:
         """Apply the I/O fields of a package (masks with their values); name the command for the log."""
