@@ -10,9 +10,13 @@ Events (names and fields are stable; new fields may be added):
 | `listening` | host, series, ports {rtde, dashboard, script, secondary}, frequency_hz | servers are up |
 | `connect` / `disconnect` | source (rtde, dashboard, script), peer, connection | a client came or went |
 | `protocol_error` | source, connection, message | a malformed package or line; that connection is closed |
-| `command` | source (rtde, dashboard), name, args | every command received, stamped at arrival |
+| `command` | source (rtde, dashboard), name, args; RTDE: timestamp (controller time it was applied at) | every |
+|  |  | command received, stamped at arrival |
 | `state` | timestamp, q, qd, tcp, tcp_speed, safety_mode, robot_mode, runtime_state, | the arm, every |
 |  | speed_fraction, speed_scaling | `decimation` periods |
+
+A `state` line's `t` is when it was written, which on a busy host can be after a later command's arrival: order
+states and commands by `timestamp`, the controller's own clock.
 | `program` | action (started, stopped, refused), kind, reason | a program started or ended |
 | `safety` | safety_mode, robot_mode | a safety or robot mode change |
 | `fault` | name, args | a fault injected (`inject`), or `clear` |
