@@ -17,8 +17,8 @@ deciding is stopped by the controller's watchdog (see `hil.safety.supervisor`) a
 (each kick's `valid_until` also bounds the demand stream: `SafetyChannel.vouch`). `stall(seconds)` makes the thread
 stop deciding for a while, as a starved host does, to show that. `realtime` (a `hil.realtime.ThreadPolicy`) is
 applied to the thread when it starts. With `collect_garbage`, the caller has turned the interpreter's automatic
-garbage collection off (`gc.disable()`) and the path runs the young generations itself, on its own thread, once
-enough objects have piled up: a collection runs on whichever thread allocates, and one on a normal-priority thread
+garbage collection off (`gc.disable()`) and the path runs the young generations itself, on its own thread
+(`YoungCollector`): a collection runs on whichever thread allocates, and one on a normal-priority thread
 that the kernel then preempts holds the interpreter lock all that time (142 ms seen). The path knows nothing of
 emulators: the same code runs against the bench.
 """
@@ -49,11 +49,11 @@ from hil.safety.commands import CommandKind, Decision
 from hil.safety.decisions import DecisionLog
 from hil.safety.supervisor import Supervisor
 
-#: With `collect_garbage`: the young generations are collected once this many objects are pending, right after the
-#: frame or tick that took the count past it has been decided and handed over (off that frame's deadline). A pause
-#: grows with the pending objects: at 5000 the longest in a soak's first minute was 2.5 ms; at 2000 it is under
-#: half of that.
+#: With `collect_garbage`: the young generations are collected once this many objects are pending, or this long
+#: after the last collection, right after the frame or tick then being decided has been handed over (off that
+#: frame's deadline). A pause grows with the objects in the young generations (about 40 ns each).
 GC_PENDING_OBJECTS = 2000
+GC_INTERVAL_S = 0.2
 #: How many of the latest entries the path keeps of its collections, survived errors and mode changes: the path
 #: runs for hours, and what it remembers must not grow with that (the decision log holds the whole history).
 HISTORY = 1000
@@ -95,6 +95,32 @@ class _Port:
     error: DeviceDisconnected | None = None
 
 
+class YoungCollector:
+    """Collects the young generations (0 and 1) when `GC_PENDING_OBJECTS` are pending or `GC_INTERVAL_S` has passed,
+    with the interpreter's automatic collection off; survivors go to the oldest generation, which it never collects.
+
+    The time matters as much as the count: the count is allocations less deallocations, so a ring that replaces its
+    oldest entries (frozen or old) by new ones keeps it near 0 while every new entry stays young. Collected by count
+    alone, a ring-filled process let its young generations grow to all the rings held and paid for them in one
+    pause (10.5 ms of CPU in a soak); collected every 0.2 s, a pause covers what 0.2 s allocated."""
+
+    def __init__(self, pending: int = GC_PENDING_OBJECTS, interval_s: float = GC_INTERVAL_S) -> None:
+        self.pending = pending
+        self.interval_s = interval_s
+        self._due_at = -math.inf
+        self.pauses_s: deque[float] = deque(maxlen=HISTORY)   # the collections run, how long each took
+
+    def collect_if_due(self, now: float) -> bool:
+        """Collect if due at monotonic time `now`; True if it did."""
+        if gc.get_count()[0] < self.pending and now < self._due_at:
+            return False
+        started = time.perf_counter()
+        gc.collect(1)
+        self.pauses_s.append(time.perf_counter() - started)
+        self._due_at = now + self.interval_s
+        return True
+
+
 class SafetyPath:
     """Runs `supervisor` on a thread of its own; `attach_port` the data ports (or feed frames through `sink`),
     then `start()`."""
@@ -111,8 +137,7 @@ class SafetyPath:
         self.log = log
         self.realtime = realtime
         self.realtime_applied: str | None = None          # what the thread got, once it runs
-        self.collect_garbage = collect_garbage
-        self.gc_pauses_s: deque[float] = deque(maxlen=HISTORY)   # the collections the path ran, how long each took
+        self.collector = YoungCollector() if collect_garbage else None
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -280,10 +305,8 @@ class SafetyPath:
             if deadline is not None and deadline <= now:
                 self._dispatch(sup.on_tick(now, deadline), None)
                 ticked = deadline
-            if self.collect_garbage and gc.get_count()[0] >= GC_PENDING_OBJECTS:
-                started = time.perf_counter()
-                gc.collect(1)
-                self.gc_pauses_s.append(time.perf_counter() - started)
+            if self.collector is not None:
+                self.collector.collect_if_due(now)
 
     def _take_events(self) -> bool:
         """Frames from sinks, stalls; False when asked to stop."""
