@@ -200,8 +200,11 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
         ur_emulator, robot_host, ur_series):
     """ur_rtde's control interface sees the pause at once; at 4 states a second the link's own state says NORMAL and
     PLAYING for up to 250 ms after. A command in that window must not upload the script afresh: the paused one
-    resumes by itself when the Safeguard Stop ends, a new one would end it. (A stream silent for a second, as on a
-    busy host, would make the link reconnect and upload the script afresh, rightly: that is not this test's case.)"""
+    resumes by itself when the Safeguard Stop ends, a new one would end it.
+
+    A link that finds its stream dead reconnects and uploads the script afresh, rightly; on a busy host that can
+    happen while the test waits for the script (seen once at load 8: ur_rtde's receive thread ended), so what is
+    judged is the script the pause found, from the pause on."""
     with RobotLink(robot_host, series=ur_series, remote_control_check=False, state_hz=4.0,
                    reconnect_after_s=10.0) as slow:
         slow.wait_for_state(30.0)
@@ -213,7 +216,10 @@ def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_stil
         wait_for(lambda: slow.kick_watchdog() or slow.state().program_running, 5.0, "the program to resume",
                  interval_s=0.01)
         events = [(e.kind, e.detail) for e in slow.events() if e.kind not in ("command", "state")]
-    assert not emulator_events(ur_emulator, "program", action="stopped"), f"the link's events: {events}"
+    paused = emulator_events(ur_emulator, "safety", safety_mode=int(SafetyMode.SAFEGUARD_STOP))[0]["t"]
+    programs = emulator_events(ur_emulator, "program")
+    assert [e["action"] for e in programs if e["t"] <= paused][-1] == "started", "no script ran when the pause came"
+    assert not [e for e in programs if e["t"] > paused], f"the link's events: {events}"
 
 
 def test_a_stall_is_seen_as_stale_and_the_link_recovers_without_blocking(ur_emulator, link):
