@@ -20,8 +20,10 @@ latched its safe state meanwhile (its SCT ran out): only the host's reset reques
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -112,6 +114,7 @@ class SafetyChannel:
         self.module = ModuleView()
         self.error: DeviceError | None = None
         self.sent_pairs = 0
+        self.sent_at: float | None = None   # when the latest pair was written
         # the latest CHANGE_HISTORY of each: when each new state's first pair was written, and when the sender began
         # to withhold a demand its vouch no longer covered
         self.changes: deque[tuple[float, State]] = deque(maxlen=CHANGE_HISTORY)
@@ -291,6 +294,7 @@ class SafetyChannel:
                 for cob_id, data in pair(self.params.demand_cob_ids, demand.payload()):
                     self.network.send_message(cob_id, data)
                 self.sent_pairs += 1
+                self.sent_at = time.monotonic()
                 if state != last_sent:
                     self.changes.append((time.monotonic(), state))
                     last_sent = state
@@ -327,6 +331,27 @@ class SafetyChannel:
         """The module has reported its latch clear in a status SRDO sent since the last reset request."""
         s, at = self.module.status, self.module.status_at
         return s is not None and at is not None and at > self._reset_at and not (s.flags & StatusFlags.LATCHED)
+
+    def describe(self) -> str:
+        """Where the channel stands, in one line for a failure's message: what it sent and heard, and where its
+        sender is if it is not sending."""
+        now = time.monotonic()
+
+        def ago(t: float | None) -> str:
+            return "never" if t is None else f"{now - t:.2f} s ago"
+
+        parts = [f"{self.sent_pairs} demand pairs sent, the latest {ago(self.sent_at)}",
+                 f"module status heard {ago(self.module.status_at)}", f"error: {self.error}",
+                 f"reopened {self.reopened} times", f"demanded {self._state.name}"]
+        thread = self._thread
+        frame = sys._current_frames().get(thread.ident) if thread is not None and thread.ident is not None else None
+        if thread is None or not thread.is_alive() or frame is None:
+            parts.append("the sender thread is not running")
+        else:
+            stack = traceback.extract_stack(frame)[-4:]
+            parts.append("its sender at " + " < ".join(f"{f.filename.rsplit('/', 1)[-1]}:{f.lineno} {f.name}"
+                                                      for f in reversed(stack)))
+        return "; ".join(parts)
 
     def status_fresh(self, now: float | None = None) -> bool:
         at = self.module.status_at

@@ -343,8 +343,9 @@ class World:
                 self.path.request_reset("scenario world: the idle scene has nobody in the cell")
                 reset_at = now
             if now > deadline:
+                can = f"; the CAN channel: {self.safety_io.describe()}" if self.safety_io is not None else ""
                 raise HilError(f"the path did not return to NORMAL within {timeout_s:.0f} s: "
-                               f"{self.path.supervisor.reason}", where="scenario world")
+                               f"{self.path.supervisor.reason}{can}", where="scenario world")
             if now - said >= 1.0:
                 self.say(f"settling: {self.mode.value}, {self.path.supervisor.reason}")
                 said = now

@@ -206,3 +206,13 @@ def test_the_default_rig_names_the_emulated_channel():
     rig = parse_rig(parse_toml(DEFAULT_RIG.read_text(), str(DEFAULT_RIG)), DEFAULT_RIG)
     assert rig.can is not None and rig.can.emulated and rig.can.params.module_node_id == 16
     assert os.path.basename(str(DEFAULT_EDS)) == "safety_io.eds"
+
+
+def test_the_channel_describes_what_it_sent_and_where_its_sender_is(cell):
+    world, channel, outputs = cell
+    wait_for(lambda: channel.sent_pairs > 0 and channel.module.status_at is not None, 5.0, "a pair sent and heard")
+    described = channel.describe()
+    assert "demand pairs sent, the latest" in described and "module status heard" in described
+    assert "demanded RUN" in described and "its sender at " in described and "_run" in described
+    channel.close()
+    assert "the sender thread is not running" in channel.describe()
