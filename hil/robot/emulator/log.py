@@ -14,15 +14,15 @@ Events (names and fields are stable; new fields may be added):
 |  |  | command received, stamped at arrival |
 | `state` | timestamp, q, qd, tcp, tcp_speed, safety_mode, robot_mode, runtime_state, | the arm, every |
 |  | speed_fraction, speed_scaling | `decimation` periods |
-
-A `state` line's `t` is when it was written, which on a busy host can be after a later command's arrival: order
-states and commands by `timestamp`, the controller's own clock.
 | `program` | action (started, stopped, refused), kind, reason | a program started or ended |
 | `safety` | safety_mode, robot_mode | a safety or robot mode change |
 | `fault` | name, args | a fault injected (`inject`), or `clear` |
 | `operation` | name (set_q, release_emergency_stop), args | a control-channel operation that changed the arm |
 | `text` | source, level, text | a text message a client sent |
 | `error` | where, message | an internal fault the emulator survived (a bug: please report) |
+
+A `state` line's `t` is when it was written, which on a busy host can be after a later command's arrival: order
+states and commands by `timestamp`, the controller's own clock.
 
 `command` names: for an RTDE package that writes the command register of ur_rtde's control script, the client call
 (speedJ, stopJ, triggerProtectiveStop, setWatchdog, stopScript, ...; `clear` for id 0, which is also what
