@@ -141,16 +141,21 @@ class SafetyChannel:
         self.network.notifier.add_listener(_BusErrors(self))
 
     def _reopen(self) -> None:
-        """The bus failed: open it afresh (`reopen`) and carry on on the new one; on failure, try again later."""
+        """The bus failed: shut it down, open it afresh (`reopen`) and carry on on the new one; on failure, try again
+        later (nothing is sent meanwhile). Shut down first: an adapter still plugged in (a receive error, not a pulled
+        adapter) is one adapter under both buses, and the old bus's close command, sent after the new one's open,
+        closed it under the new bus: every demand after was refused, and nothing said so."""
         assert self.reopen is not None
+        if self.network.bus is not None:
+            try:
+                self.network.disconnect()   # the notifier stopped, the failed bus shut down
+            except Exception:  # noqa: BLE001 - canopen re-raises the receive thread's error (any type) here
+                pass
+            self.network.bus = None
         try:
             bus = self.reopen()
         except (BringUpError, DeviceError, can.CanError, OSError, ValueError):
             return
-        try:
-            self.network.disconnect()       # the notifier stopped, the dead bus shut down
-        except Exception:  # noqa: BLE001 - canopen re-raises the receive thread's error (the vanished port) here
-            pass
         self.network.bus = self.bus = bus
         self._connect()
         self.reopened += 1
@@ -275,6 +280,9 @@ class SafetyChannel:
             if self.error is not None and self.reopen is not None and time.monotonic() >= reopen_at:
                 reopen_at = time.monotonic() + REOPEN_S
                 self._reopen()
+            if self.network.bus is None:    # shut down for a reopen that has not succeeded yet
+                self._wake.wait(refresh)
+                continue
             self._wake.clear()              # before reading the state: a change after this wakes the next round
             with self._lock:
                 state = self._state
@@ -298,9 +306,9 @@ class SafetyChannel:
                 if state != last_sent:
                     self.changes.append((time.monotonic(), state))
                     last_sent = state
-            except (can.CanError, OSError, ValueError) as err:
+            except Exception as err:  # noqa: BLE001 - canopen's send re-raises the receive thread's error, any type
                 if self.error is None:
-                    self.error = DeviceDisconnected(f"sending the demand SRDO failed: {err}", where=self.where)
+                    self.error = DeviceDisconnected(f"sending the demand SRDO failed: {err!r}", where=self.where)
             self._wake.wait(refresh)
 
     def gfc(self) -> None:

@@ -17,7 +17,7 @@ from hil.can.emulator.bus import EmulatedBus
 from hil.can.emulator.module import SafetyModule
 from hil.can.emulator.network import CanNetwork
 from hil.can.emulator.slcan import SlcanAdapter, wait_closed
-from hil.can.host import SafetyChannel, open_bus
+from hil.can.host import SafetyChannel, _BusErrors, open_bus
 from hil.can.resource import CanResource
 from hil.can.srdo import State
 from hil.errors import BringUpError, InputError
@@ -216,3 +216,30 @@ def test_the_channel_describes_what_it_sent_and_where_its_sender_is(cell):
     assert "demanded RUN" in described and "its sender at " in described and "_run" in described
     channel.close()
     assert "the sender thread is not running" in channel.describe()
+
+
+def test_a_receive_error_on_an_adapter_still_there_reopens_it_and_the_demands_go_on(tmp_path, resource):
+    """A garbled line (bytes an overrun dropped) fails the receive thread while the adapter stays plugged in: the
+    channel opens the same adapter afresh, and the module keeps getting demands. (Opened before the old bus was
+    shut down, the old one's close command closed the one adapter under the new bus: the demands stopped for good,
+    with no error.)"""
+    world = CanNetwork(resource.params, link_path=tmp_path / "usb-slcan")
+    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
+                            reopen=lambda: open_bus(resource, world.channel))
+    try:
+        channel.bring_up(timeout_s=10.0)
+        channel.demand(State.RUN)
+        wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after RUN")
+        assert channel.network.notifier is not None
+        failure = ValueError("non-hexadecimal number found in fromhex() arg at position 3")
+        channel.network.notifier.exception = failure        # what python-can's receive thread keeps after a failure
+        _BusErrors(channel).on_error(failure)
+        wait_for(lambda: channel.reopened == 1 and channel.error is None, 5.0, "the channel to reopen the adapter")
+        counter = world.module.counter
+        time.sleep(1.0)                                      # several SCTs
+        assert world.adapter.is_open, f"the adapter was closed; its last commands: {list(world.adapter.commands)[-8:]}"
+        assert world.module.counter != counter and not world.module.latched and world.module.outputs == 0xF, \
+            channel.describe()
+    finally:
+        channel.close()
+        world.close()
