@@ -3,43 +3,14 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
-from typing import TypeVar
 
 import pytest
-from can_cell import SDO_TIMEOUT_S, TEST_PARAMS
+from can_cell import REALTIME, SDO_TIMEOUT_S, TEST_PARAMS, started_as_emulator
 
 from fixtures.waits import wait_for
 from hil.can.emulator.network import CanNetwork
 from hil.can.host import SafetyChannel, open_bus
 from hil.can.resource import CanResource
-from hil.safety.config import load_safety_config
-
-T = TypeVar("T")
-#: Scheduled as in the scenario world: the module emulator as an emulator, the channel's sender as the path
-REALTIME = load_safety_config().realtime
-
-
-def started_as_emulator(make: Callable[[], T]) -> T:
-    """`make()` on a thread with the emulators' policy, so the threads it starts take it (a Linux thread inherits
-    its creator's scheduling): the emulated module keeps its clock on a busy host, as a real one does. In the
-    world it runs in the UR emulator's process, real-time as a whole; here it shares the test's process."""
-    made: list[T] = []
-    failed: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            REALTIME.policy("emulators").apply("the emulated CAN module")
-            made.append(make())
-        except BaseException as err:  # raised again in the caller
-            failed.append(err)
-
-    thread = threading.Thread(target=run, name="can emulator start")
-    thread.start()
-    thread.join()
-    if failed:
-        raise failed[0]
-    return made[0]
 
 
 class Outputs:

@@ -9,7 +9,7 @@ import time
 import can
 import pytest
 import serial
-from can_cell import SDO_TIMEOUT_S
+from can_cell import REALTIME, SDO_TIMEOUT_S, started_as_emulator
 
 from fixtures.waits import wait_for
 from hil.can.eds import DEFAULT_EDS, load_module_od
@@ -150,10 +150,10 @@ def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path,
     """Pulled out, the adapter's port vanishes and the module latches its safe state; plugged back in (a new pty
     behind the same link, as udev's by-id link), the channel opens it again, and only the host's reset releases the
     module."""
-    world = CanNetwork(resource.params, link_path=tmp_path / "usb-slcan")
+    world = started_as_emulator(lambda: CanNetwork(resource.params, link_path=tmp_path / "usb-slcan"))
     first = world.adapter.path
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
-                            reopen=lambda: open_bus(resource, world.channel))
+                            realtime=REALTIME.policy("path"), reopen=lambda: open_bus(resource, world.channel))
     try:
         channel.bring_up(timeout_s=10.0)
         channel.demand(State.RUN)
@@ -162,7 +162,7 @@ def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path,
         assert not os.path.lexists(world.channel)
         wait_for(lambda: channel.error is not None, 5.0, "the channel's error on the vanished port")
         wait_for(lambda: world.module.latched and world.module.outputs == 0, 5.0, "the module's safe state")
-        world.clear()                                       # plugged back in
+        started_as_emulator(world.clear)                    # plugged back in (its threads as an emulator's)
         assert world.adapter.path != first and os.path.realpath(world.channel) == world.adapter.path
         wait_for(lambda: channel.error is None, 5.0, "the channel to open the adapter again")
         assert channel.reopened == 1
@@ -223,9 +223,9 @@ def test_a_receive_error_on_an_adapter_still_there_reopens_it_and_the_demands_go
     channel opens the same adapter afresh, and the module keeps getting demands. (Opened before the old bus was
     shut down, the old one's close command closed the one adapter under the new bus: the demands stopped for good,
     with no error.)"""
-    world = CanNetwork(resource.params, link_path=tmp_path / "usb-slcan")
+    world = started_as_emulator(lambda: CanNetwork(resource.params, link_path=tmp_path / "usb-slcan"))
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
-                            reopen=lambda: open_bus(resource, world.channel))
+                            realtime=REALTIME.policy("path"), reopen=lambda: open_bus(resource, world.channel))
     try:
         channel.bring_up(timeout_s=10.0)
         channel.demand(State.RUN)
