@@ -50,6 +50,14 @@ CHANNEL_OPTIONS = [("grpc.keepalive_time_ms", 7500), ("grpc.keepalive_timeout_ms
                    ("grpc.use_local_subchannel_pool", 1)]
 
 
+def _import_client() -> None:
+    """Import labgrid's client and grpc (seconds on a busy host), so that `_start` only waits for the coordinator."""
+    import grpc  # noqa: F401
+    from labgrid.remote.client import ClientSession  # noqa: F401
+    from labgrid.remote.generated import labgrid_coordinator_pb2_grpc  # noqa: F401
+    from labgrid.util.proxy import proxymanager  # noqa: F401
+
+
 class PlaceSession:
     """A labgrid `ClientSession` on its own thread and event loop, so the coordinator's updates keep arriving
     while the suite runs; every call blocks the caller until the coordinator answered."""
@@ -65,6 +73,7 @@ class PlaceSession:
             logging.getLogger().addHandler(logging.NullHandler())   # labgrid logs grpc failures; we say them once
         try:
             _refuse_early(spec.coordinator)
+            _import_client()        # before the clock starts: the deadline is the coordinator's, not our imports'
             self.session = self._call(self._start(), CONNECT_TIMEOUT_S)
         except BaseException as err:
             self._stop_loop()
