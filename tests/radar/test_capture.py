@@ -305,7 +305,8 @@ def test_record_the_emulated_data_port_and_replay_its_timing(emulated_radar, tmp
         summary = record(data, 1.5, out, label="slot 0 data")
     assert summary.frames >= 10 and summary.disconnected is None
     decoded = decode_file(out)
-    assert decoded.frames >= summary.frames and decoded.rejected == 0 and decoded.frame_number_gaps == 0
+    assert decoded.frames >= summary.frames and decoded.frame_number_gaps == 0
+    assert decoded.rejected == 0, f"rejected {decoded.rejected_by_reason}, {decoded.bytes_skipped} bytes skipped"
     assert decoded.tlv_types.get("1") == decoded.frames and decoded.points > 0
     times = [t for t, _ in iter_chunks(out)]
     # each chunk keeps its arrival time: from the first, in order, none after the recording ended (the host's
