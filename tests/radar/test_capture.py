@@ -294,15 +294,10 @@ def test_record_ends_early_on_a_disconnect_and_keeps_what_it_had(tmp_path):
 def test_record_the_emulated_data_port_and_replay_its_timing(emulated_radar, tmp_path):
     from hil.board import PROFILES_DIR
     from hil.radar.console import RadarCli
-    from hil.radar.port import DATA_BAUD, open_serial
-    from hil.radar.reader import READ_TIMEOUT_S
     out = tmp_path / "slot0.cap"
-    # the data port open before the sensor starts, so the recording begins with the first frame whole: opened after,
-    # a busy host opened it in the middle of one (a leading partial frame, rejected by the decoder)
-    with open_serial(emulated_radar.data, DATA_BAUD, timeout_s=READ_TIMEOUT_S, name="slot 0 data") as data, \
-            RadarCli(emulated_radar.cli, timeout_s=10, start_timeout_s=10) as cli:
+    with RadarCli(emulated_radar.cli, timeout_s=10, start_timeout_s=10) as cli:
         cli.configure(PROFILES_DIR / "ring_ssm.cfg")
-        summary = record(data, 1.5, out, label="slot 0 data")
+        summary = record(emulated_radar.data, 1.5, out, label="slot 0 data")
     assert summary.frames >= 10 and summary.disconnected is None
     decoded = decode_file(out)
     assert decoded.frames >= summary.frames and decoded.frame_number_gaps == 0
