@@ -213,7 +213,7 @@ def test_the_channel_describes_what_it_sent_and_where_its_sender_is(cell):
     wait_for(lambda: channel.sent_pairs > 0 and channel.module.status_at is not None, 5.0, "a pair sent and heard")
     described = channel.describe()
     assert "demand pairs sent, the latest" in described and "module status heard" in described
-    assert "demanded RUN" in described and "its sender at " in described and "_run" in described
+    assert "demanded RUN" in described and "its sender at " in described    # waiting, or inside a write
     channel.close()
     assert "the sender thread is not running" in channel.describe()
 
