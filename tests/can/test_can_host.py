@@ -146,18 +146,30 @@ def test_demand_never_blocks_even_on_a_dead_port(cell):
     assert "CAN slcan:emulated node 16" in str(channel.error)
 
 
-def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path, resource):
-    """Pulled out, the adapter's port vanishes and the module latches its safe state; plugged back in (a new pty
-    behind the same link, as udev's by-id link), the channel opens it again, and only the host's reset releases the
-    module."""
+def running_with_reopen(tmp_path, resource) -> tuple[CanNetwork, SafetyChannel]:
+    """A CAN cell behind a stable adapter link, scheduled as in the world, its channel able to reopen the adapter,
+    brought up and demanding RUN with the module's outputs high."""
     world = started_as_emulator(lambda: CanNetwork(resource.params, link_path=tmp_path / "usb-slcan"))
-    first = world.adapter.path
     channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
                             realtime=REALTIME.policy("path"), reopen=lambda: open_bus(resource, world.channel))
     try:
         channel.bring_up(timeout_s=10.0)
         channel.demand(State.RUN)
         wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after RUN")
+    except BaseException:
+        channel.close()
+        world.close()
+        raise
+    return world, channel
+
+
+def test_an_adapter_plugged_back_in_is_opened_again_by_its_stable_path(tmp_path, resource):
+    """Pulled out, the adapter's port vanishes and the module latches its safe state; plugged back in (a new pty
+    behind the same link, as udev's by-id link), the channel opens it again, and only the host's reset releases the
+    module."""
+    world, channel = running_with_reopen(tmp_path, resource)
+    first = world.adapter.path
+    try:
         world.unplug()
         assert not os.path.lexists(world.channel)
         wait_for(lambda: channel.error is not None, 5.0, "the channel's error on the vanished port")
@@ -223,13 +235,8 @@ def test_a_receive_error_on_an_adapter_still_there_reopens_it_and_the_demands_go
     channel opens the same adapter afresh, and the module keeps getting demands. (Opened before the old bus was
     shut down, the old one's close command closed the one adapter under the new bus: the demands stopped for good,
     with no error.)"""
-    world = started_as_emulator(lambda: CanNetwork(resource.params, link_path=tmp_path / "usb-slcan"))
-    channel = SafetyChannel(open_bus(resource, world.channel), resource, sdo_timeout_s=SDO_TIMEOUT_S,
-                            realtime=REALTIME.policy("path"), reopen=lambda: open_bus(resource, world.channel))
+    world, channel = running_with_reopen(tmp_path, resource)
     try:
-        channel.bring_up(timeout_s=10.0)
-        channel.demand(State.RUN)
-        wait_for(lambda: world.module.outputs == 0xF, 10.0, "the module's outputs high after RUN")
         assert channel.network.notifier is not None
         failure = ValueError("non-hexadecimal number found in fromhex() arg at position 3")
         channel.network.notifier.exception = failure        # what python-can's receive thread keeps after a failure
