@@ -184,13 +184,17 @@ class RecordSummary:
 #: How often `record` reports its progress (elapsed seconds, bytes and frames so far) to its `progress` callback.
 PROGRESS_EVERY_S = 2.0
 FRAMES_POLL_S = 0.05            # how often a recording checks its frame count
+#: How long a recording that is due to end waits for the frame the port is sending to complete (one frame's bytes
+#: take ~5 ms at 921600 baud), so that its file ends on a frame boundary rather than inside a frame.
+FRAME_END_WAIT_S = 1.0
 
 
 def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, baud: int = DATA_BAUD,
            label: str = "radar data", frames: int | None = None,
            progress: Callable[[float, int, int], None] | None = None) -> RecordSummary:
     """Record the data port `port` (a path, a pyserial URL or an open port) for `seconds` into `out`, or until
-    `frames` frames came if that is sooner; frames are decoded on the way, to count them. A disconnect ends the
+    `frames` frames came if that is sooner, then to the end of the frame under way (at most `FRAME_END_WAIT_S`), so
+    that the file does not end inside a frame; frames are decoded on the way, to count them. A disconnect ends the
     recording early: what came before it stays in the file and the summary says so. `progress(elapsed_s, bytes,
     frames)` is called every `PROGRESS_EVERY_S` meanwhile."""
     owns = isinstance(port, str)
@@ -215,7 +219,7 @@ def record(port: str | serial.SerialBase, seconds: float, out: str | Path, *, ba
                         said = now
                         progress(now - started, writer.bytes, reader.counters.frames)
             finally:
-                reader.stop()
+                reader.stop_at_frame_end(FRAME_END_WAIT_S)
             elapsed = time.monotonic() - started
     finally:
         if owns:

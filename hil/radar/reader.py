@@ -61,6 +61,7 @@ class FrameReader:
         self.chunks = 0
         self.last_arrival: float | None = None   # monotonic time of the last byte received
         self._stop = threading.Event()
+        self._at_frame_end = threading.Event()
         self._ping: threading.Event | None = None
         self._ping_tail = b""
         self._thread = threading.Thread(target=self._run, name=f"reader {self.name}", daemon=True)
@@ -91,6 +92,15 @@ class FrameReader:
             self._thread.join(timeout_s)
         if self._owns_port:
             self.port.close()
+
+    def stop_at_frame_end(self, timeout_s: float) -> bool:
+        """Stop once no frame is under way (the decoder holds no byte), waiting at most `timeout_s` for the one that
+        is, then as `stop`: what `on_chunk` saw then ends on a frame boundary, not inside the frame the port was
+        sending. True if it did; False if the stream gave no boundary in time (a frame then stays cut short)."""
+        self._at_frame_end.set()
+        ended = self.wait(timeout_s)
+        self.stop()
+        return ended
 
     def __enter__(self) -> FrameReader:
         return self.start()
@@ -152,6 +162,8 @@ class FrameReader:
         port, decoder = self.port, self.decoder
         try:
             while not self._stop.is_set():
+                if self._at_frame_end.is_set() and decoder.pending_bytes == 0:
+                    return
                 timeout = LINE_IDLE_S if decoder.holding else READ_TIMEOUT_S
                 try:
                     if port.timeout != timeout:

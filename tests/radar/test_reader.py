@@ -155,6 +155,33 @@ def test_stop_closes_only_a_port_it_opened(peer):
     assert not reader.port.is_open
 
 
+def test_a_stop_at_the_frame_end_waits_for_the_frame_under_way_and_no_further(peer):
+    import threading
+    first, second = frame_bytes(1), frame_bytes(2, 40)
+    chunks: list[bytes] = []
+    reader = FrameReader(peer.path, on_chunk=lambda t, data: chunks.append(data)).start()
+    peer.write(first + second[:100])
+    assert reader.get(5).frame_number == 1
+    ended: list[bool] = []
+    stopping = threading.Thread(target=lambda: ended.append(reader.stop_at_frame_end(5.0)))
+    stopping.start()
+    stopping.join(0.3)
+    assert stopping.is_alive(), "the reader stopped inside frame 2"
+    peer.write(second[100:])
+    stopping.join(5)
+    peer.write(frame_bytes(3))
+    assert ended == [True] and not reader.running
+    assert b"".join(chunks) == first + second and reader.counters.frames == 2
+
+
+def test_a_stop_at_the_frame_end_gives_up_on_a_frame_that_never_ends(peer):
+    reader = FrameReader(peer.path).start()
+    peer.write(frame_bytes(1)[:60])
+    t0 = time.monotonic()
+    assert reader.stop_at_frame_end(0.3) is False
+    assert not reader.running and 0.3 <= time.monotonic() - t0 < 5
+
+
 def test_the_people_counting_decoder_plugs_in(peer):
     with FrameReader(peer.path, decoder=PeopleCountingDecoder()) as reader:
         peer.write(encode_people_counting(PeopleCountingFrame(5, presence=1)))
