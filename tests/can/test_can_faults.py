@@ -68,7 +68,8 @@ def test_a_demand_no_kick_vouches_for_is_withheld_until_the_module_trips(cell):
     channel.demand(State.RUN)
     channel.request_reset()
     wait_for(lambda: not world.module.latched and world.module.applied == State.RUN, 10.0,
-             "RUN again once vouched, after the reset")
+             lambda: f"RUN again once vouched, after the reset; the module's last events {world.module.events[-6:]}, "
+                     f"healthy for {world.module.checker.healthy_for_s(time.monotonic()):.3f} s; {channel.describe()}")
 
 
 def test_the_latch_clears_only_on_a_reset_after_a_healthy_stream(cell):
