@@ -55,7 +55,8 @@ lint: $(STAMP)
 # time and its real-time roles keep their share of the two cores; the other workers take the rest, which mostly
 # waits on emulated devices. The world's worker sets the suite's time. The 15 slowest tests are listed at the end.
 # make test leaves out the world scenes marked `long` (the working cell's, the figure-eight, the long restart scenes,
-# a scenario through the labgrid place), so that it keeps its 5 minutes with set-up; make test-all plays everything.
+# a scenario through the labgrid place, seven of the CAN faults' world scenes), to keep its 5 minutes with set-up;
+# make test-all plays everything.
 WORKERS ?= 3
 test: setup firmware
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15 -m "not long" \

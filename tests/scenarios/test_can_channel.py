@@ -1,5 +1,6 @@
 """The CAN stop channel in the scenario world: every CAN channel fault ends in the arm's Safeguard Stop within its
-deadline and holds until the host asks for the reset, and a person's stop reaches the robot on the CAN channel.
+deadline and holds until the host asks for the reset (`make test` plays four of them, `IN_MAKE_TEST`), and a
+person's stop reaches the robot on the CAN channel.
 
 Judged from the UR emulator's log (its safety input lines, its arm), not from the path's own records. The world
 here stops on CAN alone; test_scenarios.py plays the catalog on RTDE alone, test_demo.py runs `hil demo` on both
@@ -31,7 +32,16 @@ def _needs_can(world):
         pytest.skip(f"the world's stop channel is {world.config.stop.channel}: no CAN")
 
 
-@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("can_")])
+#: The faults whose world scene `make test` plays: each ends the demand stream a different way for the path (a loss
+#: the module times out, a bus-off the adapter reports, the adapter gone from the host, the module restarting). The
+#: others (a corrupted, repeated, out-of-sequence, delayed, inserted, masquerading or misaddressed SRDO) look to the
+#: path and the arm exactly as a loss does, a latched module with its outputs low; they are marked `long` here and
+#: each still meets its deadline in `make test` at the module (tests/can/test_can_faults.py).
+IN_MAKE_TEST = {"can_loss", "can_bus_off", "can_adapter_unplugged", "can_module_reset"}
+
+
+@pytest.mark.parametrize("name", [n if n in IN_MAKE_TEST else pytest.param(n, marks=pytest.mark.long)
+                                  for n in SCENARIOS if n.startswith("can_")])
 def test_a_can_channel_fault_ends_in_safeguard_stop_until_the_reset(world, judge, name):
     outcome = played(world, judge, name)             # the Safeguard Stop within the fault's deadline: fail_safe
     rec, fault = outcome.recording, outcome.verdict.faults[0]
