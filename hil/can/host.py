@@ -54,6 +54,9 @@ SDO_TIMEOUT_S = 0.5
 REOPEN_S = 0.5
 #: State changes and withheld demands the channel remembers (the latest): it runs for hours.
 CHANGE_HISTORY = 1000
+#: The counters of the latest demands sent with the reset request: a status echoing one of them (`last_counter`)
+#: answers this request. Half the 8-bit counter's range, so that a wrapped counter cannot pass for a recent one.
+RESET_COUNTERS = 128
 NMT_STATES = {0x00: "BOOT-UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
 
 
@@ -124,6 +127,7 @@ class SafetyChannel:
         self._withholding = False
         self._reset = False
         self._reset_at = 0.0
+        self._reset_counters: deque[int] = deque(maxlen=RESET_COUNTERS)
         self._counter = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -263,6 +267,7 @@ class SafetyChannel:
     def request_reset(self) -> None:
         """Carry the reset request in the demands until the module reports its latch cleared."""
         self._reset_at = time.monotonic()
+        self._reset_counters.clear()
         self._reset = True
         self._wake.set()
 
@@ -297,6 +302,8 @@ class SafetyChannel:
             if self._reset and self.reset_done():
                 self._reset = False
             self._counter = (self._counter + 1) & 0xFF
+            if self._reset:
+                self._reset_counters.append(self._counter)
             demand = Demand(state, self._counter, self.params.module_node_id, self.params.host_address, self._reset)
             try:
                 for cob_id, data in pair(self.params.demand_cob_ids, demand.payload()):
@@ -336,9 +343,13 @@ class SafetyChannel:
                 self.module.boot_ups += 1
 
     def reset_done(self) -> bool:
-        """The module has reported its latch clear in a status SRDO sent since the last reset request."""
+        """The module has reported its latch clear in a status SRDO that answers the last reset request: one whose
+        last accepted demand carried it. Not merely one heard since: a status the module sent before it latched, read
+        late by a busy host after the request, says "not latched" too, and would end the request before the module
+        ever saw it."""
         s, at = self.module.status, self.module.status_at
-        return s is not None and at is not None and at > self._reset_at and not (s.flags & StatusFlags.LATCHED)
+        return s is not None and at is not None and at > self._reset_at and not (s.flags & StatusFlags.LATCHED) \
+            and s.last_counter in self._reset_counters
 
     def describe(self) -> str:
         """Where the channel stands, in one line for a failure's message: what it sent and heard, and where its

@@ -6,6 +6,7 @@ machine; the measured figure is printed on failure. Judged from the module's out
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
@@ -14,7 +15,7 @@ from fixtures.waits import wait_for
 from hil.can.emulator.faults import FAULTS
 from hil.can.emulator.slcan import COMMAND_HISTORY
 from hil.can.records import decode_log
-from hil.can.srdo import Fault, State
+from hil.can.srdo import Fault, State, StatusFlags
 
 MARGIN_S = 0.5           # scheduling noise on a shared 2-core machine; the protocol's own deadline is in params
 
@@ -70,6 +71,29 @@ def test_a_demand_no_kick_vouches_for_is_withheld_until_the_module_trips(cell):
     wait_for(lambda: not world.module.latched and world.module.applied == State.RUN, 10.0,
              lambda: f"RUN again once vouched, after the reset; the module's last events {world.module.events[-6:]}, "
                      f"healthy for {world.module.checker.healthy_for_s(time.monotonic()):.3f} s; {channel.describe()}")
+
+
+def test_a_status_read_late_does_not_end_the_reset_request_before_the_module_saw_it(cell):
+    """A busy host reads the module's status late: one sent before the latch ("not latched") can be taken after the
+    reset request. It answers nothing: the demands carry the request until a status that echoes one of them says
+    the latch is clear."""
+    world, channel, outputs = cell
+    world.inject("loss")
+    wait_for(lambda: world.module.latched and channel.module.status is not None
+             and channel.module.status.flags & StatusFlags.LATCHED, 5.0, "the latch, reported")
+    world.clear()
+    stale = channel.module.status
+    world.module.silence()                            # no fresher status may overwrite the stale one meanwhile
+    channel.request_reset()
+    channel.module.status = dataclasses.replace(stale, flags=StatusFlags.OPERATIONAL)
+    channel.module.status_at = time.monotonic()
+    assert not channel.reset_done(), "a status from before the request ended it"
+    pairs = channel.sent_pairs
+    wait_for(lambda: channel.sent_pairs > pairs + 5, 5.0, "more demand pairs")
+    wait_for(lambda: not world.module.latched, 10.0,
+             lambda: f"the module's reset; its last events {world.module.events[-4:]}; {channel.describe()}")
+    world.module.silence(False)
+    wait_for(channel.reset_done, 5.0, "the module's status answering the reset")
 
 
 def test_the_latch_clears_only_on_a_reset_after_a_healthy_stream(cell):
