@@ -21,6 +21,7 @@ import asyncio
 import atexit
 import dataclasses
 import logging
+import math
 import os
 import socket
 import threading
@@ -35,12 +36,13 @@ from hil.errors import BringUpError, InputError
 from hil.lab.spec import PlaceSpec, is_place, parse_place
 from hil.rig import RIGS_DIR, RadarPorts, RigDescription, RigDevices, RobotResource, SequencerResource, load_rig
 
-#: How long a coordinator that accepted the connection has to start the session (its places and resources): a
-#: busy coordinator host took over 5 s at load 10
-CONNECT_TIMEOUT_S = 10.0
+#: How long a coordinator that accepted the connection has to start the session (its places and resources), and to
+#: answer each call after: a busy coordinator host took over 5 s at load 10. `HIL_LAB_TIMEOUT_S` overrides it (the
+#: suite's own lab shares two cores with real-time emulators).
+COORDINATOR_TIMEOUT_S = 10.0
+TIMEOUT_VARIABLE = "HIL_LAB_TIMEOUT_S"
 #: The plain connect before it: a refusal comes at once, and a silent address is left to gRPC after this
 PROBE_TIMEOUT_S = 2.0
-CALL_TIMEOUT_S = 10.0
 POLL_S = 0.2
 RIG_TAG, KIND_TAG, MOTION_TAG = "rig", "hil", "motion"
 MOTION_RESERVED = "yes"
@@ -56,6 +58,20 @@ def _import_client() -> None:
     from labgrid.remote.client import ClientSession  # noqa: F401
     from labgrid.remote.generated import labgrid_coordinator_pb2_grpc  # noqa: F401
     from labgrid.util.proxy import proxymanager  # noqa: F401
+
+
+def coordinator_timeout_s() -> float:
+    """The coordinator's deadline: `HIL_LAB_TIMEOUT_S` if set (seconds, > 0), else `COORDINATOR_TIMEOUT_S`."""
+    text = os.environ.get(TIMEOUT_VARIABLE, "").strip()
+    if not text:
+        return COORDINATOR_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{TIMEOUT_VARIABLE}={text!r} is not a number of seconds above 0", path="environment")
+    return value
 
 
 class PlaceSession:
@@ -74,7 +90,7 @@ class PlaceSession:
         try:
             _refuse_early(spec.coordinator)
             _import_client()        # before the clock starts: the deadline is the coordinator's, not our imports'
-            self.session = self._call(self._start(), CONNECT_TIMEOUT_S)
+            self.session = self._call(self._start())
         except BaseException as err:
             self._stop_loop()
             if isinstance(err, (InputError, BringUpError)):
@@ -98,7 +114,9 @@ class PlaceSession:
         await session.start()
         return session
 
-    def _call(self, coro: Any, timeout_s: float = CALL_TIMEOUT_S) -> Any:
+    def _call(self, coro: Any, timeout_s: float | None = None) -> Any:
+        if timeout_s is None:
+            timeout_s = coordinator_timeout_s()
         future = asyncio.run_coroutine_threadsafe(coro, self._loop)
         try:
             return future.result(timeout_s)

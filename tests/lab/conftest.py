@@ -25,12 +25,14 @@ import pytest
 
 from fixtures.waits import machine_load
 from hil.lab.layout import Layout
+from hil.lab.place import TIMEOUT_VARIABLE
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 RIG = "rigs/lab-emulated.toml"
 PLACE = "lab"
 START_TIMEOUT_S = 60.0
+LAB_COORDINATOR_TIMEOUT_S = 60.0
 
 
 @dataclass
@@ -125,6 +127,10 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     coordinator_port = free_block(1, rng)
     base = free_block(Layout(30000, 6).size, rng)
     coordinator = f"127.0.0.1:{coordinator_port}"
+    # the coordinator is a normal-priority process here, beside the world's real-time emulators on two cores: it gets
+    # the time a loaded host leaves it (a lab's coordinator has a host of its own), in this process too (`holder`)
+    patch = pytest.MonkeyPatch()
+    patch.setenv(TIMEOUT_VARIABLE, str(LAB_COORDINATOR_TIMEOUT_S))
     env = {**os.environ, "LG_COORDINATOR": coordinator, "PATH": f"{BIN}:{os.environ.get('PATH', '')}"}
     for key in ("LG_PLACE", "LG_TOKEN"):
         env.pop(key, None)
@@ -167,3 +173,4 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     finally:
         for proc in reversed(procs):
             _stop(proc)
+        patch.undo()

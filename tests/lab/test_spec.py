@@ -51,3 +51,15 @@ def test_place_without_a_name_needs_lg_place(monkeypatch):
         parse_place("place:")
     with pytest.raises(InputError, match="needs LG_TOKEN"):
         parse_place("place:+")
+
+
+def test_the_coordinators_deadline_takes_its_variable_and_refuses_a_bad_one(monkeypatch):
+    from hil.lab.place import COORDINATOR_TIMEOUT_S, TIMEOUT_VARIABLE, coordinator_timeout_s
+    monkeypatch.delenv(TIMEOUT_VARIABLE, raising=False)
+    assert coordinator_timeout_s() == COORDINATOR_TIMEOUT_S
+    monkeypatch.setenv(TIMEOUT_VARIABLE, "45")
+    assert coordinator_timeout_s() == 45.0
+    for bad in ("soon", "0", "-3", "nan", "inf"):
+        monkeypatch.setenv(TIMEOUT_VARIABLE, bad)
+        with pytest.raises(InputError, match=f"environment: {TIMEOUT_VARIABLE}='{bad}' is not a number of seconds"):
+            coordinator_timeout_s()
