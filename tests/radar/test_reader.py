@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import serial
 
+from fixtures.waits import wait_for
 from hil.errors import DeviceDisconnected, DeviceTimeout
 from hil.radar.frames import MAGIC, Frame, encode_frame
 from hil.radar.pplcount import (
@@ -162,6 +163,7 @@ def test_a_stop_at_the_frame_end_waits_for_the_frame_under_way_and_no_further(pe
     reader = FrameReader(peer.path, on_chunk=lambda t, data: chunks.append(data)).start()
     peer.write(first + second[:100])
     assert reader.get(5).frame_number == 1
+    wait_for(lambda: reader.counters.bytes == len(first) + 100, 5.0, "frame 2's first bytes read")
     ended: list[bool] = []
     stopping = threading.Thread(target=lambda: ended.append(reader.stop_at_frame_end(5.0)))
     stopping.start()
@@ -177,6 +179,7 @@ def test_a_stop_at_the_frame_end_waits_for_the_frame_under_way_and_no_further(pe
 def test_a_stop_at_the_frame_end_gives_up_on_a_frame_that_never_ends(peer):
     reader = FrameReader(peer.path).start()
     peer.write(frame_bytes(1)[:60])
+    wait_for(lambda: reader.counters.bytes == 60, 5.0, "the frame's first bytes read")
     t0 = time.monotonic()
     assert reader.stop_at_frame_end(0.3) is False
     assert not reader.running and 0.3 <= time.monotonic() - t0 < 5
