@@ -1,7 +1,7 @@
 """A rig as a labgrid place, for real: acquired from another process, booted through its resources, a scenario
 played through it and judged from ground truth, a second client refused while it is held, bad places refused.
 
-One lab (coordinator, bench host, exporter) serves the module's tests on each worker that runs them
+One lab (coordinator, bench host, exporter) serves the module's tests, on the world's worker
 (`tests/lab/conftest.py`). The module is `slow`.
 """
 
@@ -20,11 +20,11 @@ from hil.lab.spec import parse_place
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.run import play
 
-# The place's bring-up, holds and refusals run no safety path: a group of their own, on any worker. The scenario
-# played through the place is a whole cell with its path, so it takes its turn on the world's worker (a second
-# cell beside the scenario world would share two cores with it); the module's lab is then started on both.
-pytestmark = pytest.mark.slow
-LAB, WORLD = pytest.mark.xdist_group("lab"), pytest.mark.xdist_group("world")   # xdist joins a test's groups
+# The lab's bench host is an emulated bench: a UR emulator and six modules, real-time as the scenario world's are.
+# Two such worlds at once take both cores from everything else (a fresh run with the lab's own group beside the
+# world's: the bench's start 89 s, `two_people` 65 s against 20 s), so the whole module takes its turn on the
+# world's worker, one world after the other.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("world")]
 
 #: The shortest scenario of the catalog: a worker comes in through the door and the stop at the bench holds.
 SCENARIO = "door_to_bench"
@@ -38,7 +38,6 @@ def holder(lab) -> str | None:
         session.close(release=False)
 
 
-@LAB
 def test_hil_rig_boot_takes_the_ring_from_the_place_and_gives_it_back(lab):
     done = lab.hil("rig", "boot", "--rig", lab.url, "--json")
     assert done.returncode == 0, done.stderr
@@ -51,7 +50,6 @@ def test_hil_rig_boot_takes_the_ring_from_the_place_and_gives_it_back(lab):
     assert holder(lab) is None, "hil rig boot left the place acquired"
 
 
-@WORLD
 @pytest.mark.long   # 30-45 s: make test boots the ring through the place (above); this plays a scene through it too
 def test_a_scenario_plays_through_the_place_while_a_second_client_is_refused(lab, tmp_path):
     with held_place(lab.url) as rig:
@@ -80,7 +78,6 @@ def test_a_scenario_plays_through_the_place_while_a_second_client_is_refused(lab
     assert holder(lab) is None
 
 
-@LAB
 def test_a_hold_this_run_did_not_take_survives_its_refusal(lab):
     """A person's own `labgrid-client acquire` (same host and user) is refused by `hil rig boot` and left held."""
     lab.client("-p", lab.place, "acquire")
@@ -94,7 +91,6 @@ def test_a_hold_this_run_did_not_take_survives_its_refusal(lab):
     assert holder(lab) is None
 
 
-@LAB
 def test_a_place_without_its_resources_is_refused_naming_the_resource(lab):
     lab.client("-p", "partial", "create")
     lab.client("-p", "partial", "add-match", f"*/{lab.place}/NetworkSerialPort/slot0-cli")
@@ -106,7 +102,6 @@ def test_a_place_without_its_resources_is_refused_naming_the_resource(lab):
     assert lab.client("-p", "partial", "show").stdout.count("acquired: None") == 1
 
 
-@LAB
 def test_no_coordinator_and_no_place_are_one_line_each(lab):
     with socket.socket() as s:
         # bound, never listening, and held for the test: a connection there is refused, and no other test's
