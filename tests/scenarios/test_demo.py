@@ -66,6 +66,7 @@ def test_an_mcap_where_no_folder_can_be_made_is_refused_before_the_run(capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("world")    # a whole world of its own (real-time emulators): one world at a time
 def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_path):
     if not rig.emulated:
         pytest.skip("the demo runs the emulated rig")
