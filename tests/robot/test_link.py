@@ -157,7 +157,9 @@ def test_motion_after_the_last_kick_expired_does_not_feed_the_watchdog(ur_emulat
 
 def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emulator, link):
     wait_for(lambda: running(link), 15.0, "the control script")
-    period_s = 0.5                # sixteen kick intervals: a loaded host's scheduling delay stays far inside it
+    # 33 kick intervals. At 0.5 s a fresh run at load 6 failed it: the test kicked every 30-50 ms, but the link's
+    # child completed none for the last 0.51 s before the watchdog fired (its nice -10 beside real-time worlds)
+    period_s = 1.0
     link.set_watchdog(1.0 / period_s)
     kicks = [time.monotonic()]
 
@@ -181,7 +183,7 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
     kick_for(0.3)
     ur_emulator.safety_inputs(safeguard_a=False, safeguard_b=False)          # the safety I/O module's outputs low
     kicking_until(SafetyMode.SAFEGUARD_STOP, "the Safeguard Stop")
-    kick_for(5 * period_s)                                                  # five watchdog periods, paused
+    kick_for(3 * period_s)                                                  # three watchdog periods, paused
     ur_emulator.safety_inputs(safeguard_a=True, safeguard_b=True)           # automatic reset
     kicking_until(SafetyMode.NORMAL, "the end of the Safeguard Stop")
     # the paused program resumes by itself; a loaded host may show NORMAL in the link's state before it does
@@ -192,8 +194,9 @@ def test_kicks_feed_the_watchdog_of_a_script_paused_by_a_safeguard_stop(ur_emula
     gap_ms = 1000 * max(b - a for a, b in zip(kicks, kicks[1:], strict=False))
     assert running(link) and not [e for e in stopped if e.get("reason") == "watchdog"], (
         f"program stopped: {stopped}; the test's kicks were at most {gap_ms:.0f} ms apart, the watchdog "
-        f"{1000 * period_s:.0f} ms ({machine_load()}); the link's last kicks and other events "
-        f"{[e for e in link.events() if e.kind != 'state'][-15:]}")
+        f"{1000 * period_s:.0f} ms ({machine_load()}); the link's last kicks "
+        f"{[e for e in link.events() if e.kind == 'command' and e.detail.get('name') == 'kick_watchdog'][-5:]}, "
+        f"its other events {[e for e in link.events() if e.kind not in ('state', 'command')][-10:]}")
 
 
 def test_a_script_paused_by_a_safeguard_stop_is_not_replaced_while_the_link_still_holds_an_older_state(
