@@ -136,15 +136,21 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
                 if emulator_events(emulator, "safety", safety_mode=int(SafetyMode.PROTECTIVE_STOP)) or (
                         (s := link.state()) is not None and s.safety_mode == SafetyMode.PROTECTIVE_STOP):
                     return True
-                # or the script ended (its watchdog) as the stop came, before carrying it out: that end braked the
-                # arm (the link notes "script stopped meanwhile")
+                # or the script ended (its watchdog) as the stop came, before carrying it out, or before it came
+                # (the stop then found no script to carry it out, as a real controller's would): that end braked
+                # the arm (the link notes "script stopped meanwhile")
                 arrived = emulator_events(emulator, "command", name="triggerProtectiveStop")[0]["t"]
-                return any(0.0 <= e["t"] - arrived <= 1.0 for e in emulator_events(emulator, "program", action="stopped"))
+                program = emulator_events(emulator, "program")
+                before = [e for e in program if e["t"] <= arrived]
+                return (bool(before) and before[-1]["action"] == "stopped") or \
+                    any(e["action"] == "stopped" and 0.0 <= e["t"] - arrived <= 1.0 for e in program)
 
             wait_for(stopped, 15.0,
                      lambda: f"the robot in its protective stop; the robot at {link.state()}, the link said "
-                             f"{link.events()[-12:]}, the controller logged "
-                             f"{[e for e in emulator_events(emulator) if e.get('event') != 'state'][-12:]}")
+                             f"{link.events()[-12:]}, the controller's program events "
+                             f"{emulator_events(emulator, 'program')[-6:]}, its first protective stop command "
+                             f"{emulator_events(emulator, 'command', name='triggerProtectiveStop')[:1]}, its last "
+                             f"events {[e for e in emulator_events(emulator) if e.get('event') != 'state'][-12:]}")
     else:
         wait_for(lambda: (s := link.state()) is not None and s.speed_fraction == 0.0, 5.0,
                  "the controller reporting the slider at 0")
