@@ -107,7 +107,14 @@ def ring(rig, radar_ports, ur_emulator_factory, ur_series, tmp_path):
             link.close()
 
 
+#: `ring` is a whole cell (a real-time UR emulator, six radars, the path at fifo:80): it takes its turn on the world's
+#: worker, one cell at a time (beside the scenario world's, one fresh run's path test took 182 s, and the world's
+#: link went 100 ms stale: the empty cell stopped for it)
+CELL = pytest.mark.xdist_group("world")
+
+
 @pytest.mark.slow
+@CELL
 def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
     path, scene, walk, link, emulator, log_path = ring
     sup = path.supervisor
@@ -188,6 +195,7 @@ def test_the_path_runs_the_arm_then_stops_it_for_a_person_walking_in(ring):
 
 
 @pytest.mark.slow
+@CELL
 def test_a_dead_host_stops_the_arm_through_the_watchdog(ring):
     path, _, _, link, emulator, _ = ring
     sup = path.supervisor
