@@ -143,7 +143,7 @@ def configurations(draw) -> RadarConfig:
     n_sub = draw(st.integers(1, 3)) if advanced else 1
     tx = draw(st.integers(1, 3))
     tx_masks = [1, 2, 4][:tx]
-    profiles_, chirps, subframe_cfgs, demo = [], [], [], []
+    profiles_, chirps, subframe_cfgs, demo, heatmaps = [], [], [], [], []
     index = 0
     for i in range(n_sub):
         profile = draw(profiles(i))
@@ -162,14 +162,17 @@ def configurations(draw) -> RadarConfig:
         period = _q(chirp_us / 1e3 + 0.5 + draw(st.floats(0.0, 100.0)), 0.25)
         subframe_cfgs.append(SubFrameCfg(i, 0, first, tx, loops, period, 0, 1, 1, period))
         demo.append(draw(demo_settings(firmware, heatmap)))
+        heatmaps.append(heatmap)
     if advanced:
         frame, adv = None, AdvFrameCfg(n_sub, 0, 0, 1, 0.0)
     else:
         s = subframe_cfgs[0]
         frame = FrameCfg(0, tx - 1, s.num_loops, draw(st.integers(0, 100)), s.subframe_period_ms, 1, 0.0)
         adv, subframe_cfgs = None, []
-    if draw(st.booleans()) and n_sub > 1:
-        demo = [demo[0]] * n_sub                # identical settings are written once with subFrameIdx -1
+    # identical settings are written once with subFrameIdx -1; only where each subframe fits the first's heatmap
+    # choice (shared, the first's heatmap made a subframe sized without one overflow L3: a finding of this test)
+    if draw(st.booleans()) and n_sub > 1 and len(set(heatmaps)) == 1:
+        demo = [demo[0]] * n_sub
     baud = draw(st.sampled_from([921600, 115200, 1250000, 3125000]))
     return RadarConfig(
         firmware=firmware, dfe_mode=3 if advanced else 1, channel=ChannelCfg(15, sum(tx_masks), 0),
