@@ -68,8 +68,8 @@ def rss_mb(pid: int | None) -> float | None:
 
 
 def slope_mb_per_min(samples: list[tuple[float, float]]) -> float | None:
-    """Least-squares slope of (monotonic s, MB) samples, MB/min; None with fewer than 3."""
-    if len(samples) < 3:
+    """Least-squares slope of (monotonic s, MB) samples, MB/min; None with fewer than 3 distinct times."""
+    if len({s[0] for s in samples}) < 3:
         return None
     t = np.array([s[0] for s in samples]) / 60.0
     m = np.array([s[1] for s in samples])
@@ -277,12 +277,12 @@ def main() -> int:
             future_window[future] = window.index
             collect(done_only=True)
             now = time.monotonic()
-            while now >= next_sample:
+            if now >= next_sample:                 # once, however many were due while the chunk played
                 for name, pid in pids().items():
                     mb = rss_mb(pid)
                     if mb is not None:
                         samples.setdefault(name, []).append((now, mb))
-                next_sample += args.sample_s
+                next_sample = max(next_sample + args.sample_s, now)
             if now - window.t_start >= args.window_min * 60.0 or now >= end:
                 collect(done_only=False)            # the window's last chunk judged (the world runs on meanwhile)
                 w = window

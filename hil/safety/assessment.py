@@ -202,6 +202,11 @@ class Assessor:
                                  and robot.speed_fraction == 0.0 and arm_mps < STILL_MPS)
         return _Motion(f_now=f_now, v_now=max(arm_mps, f_now * vmax), arm_mps=arm_mps, still=still)
 
+    def lost(self, now: float) -> list[int]:
+        """The slots whose radar has not reported within `lost_after_periods` frame periods (or never)."""
+        after = self.config.radar.lost_after_periods
+        return [s for s, r in self.radars.items() if (t := r.lost_at(after)) is None or now > t]
+
     def _burst(self, radar: RadarReport, now: float) -> int | None:
         """Rejections within the window when they make a burst, else None (expired entries are dropped)."""
         window = self.config.radar.reject_burst_window_s
@@ -214,11 +219,7 @@ class Assessor:
                 called_stop: str | None) -> tuple[str | None, str | None, list[int], dict[str, Any]]:
         """(stop reason, reduce reason, lost slots, burst counts) from the fail-safe rules."""
         cfg = self.config
-        lost = []
-        for slot, radar in self.radars.items():
-            t = radar.lost_at(cfg.radar.lost_after_periods)
-            if t is None or now > t:
-                lost.append(slot)
+        lost = self.lost(now)
         bursts = {str(s): n for s, r in self.radars.items() if (n := self._burst(r, now)) is not None}
         stop: str | None = None
         if called_stop is not None:

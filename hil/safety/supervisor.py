@@ -118,6 +118,7 @@ class Supervisor:
         self._safeguard: str | None = None     # a Safeguard Stop the robot reported, not yet acted on
         self.demanded: str | None = None       # the safe state last demanded on CAN
         self._started = False
+        self._assessed_at: float | None = None      # the last assessment (`_decide`)
 
     @classmethod
     def for_board(cls, board: Board, arm: ArmModel, config: SafetyConfig | None = None) -> Supervisor:
@@ -240,7 +241,23 @@ class Supervisor:
         self._require_started()
         if due is not None and now - due > self.deadline_s:
             self._note_overrun(f"a tick taken up {1000 * (now - due):.0f} ms after it was due")
-        return self._decide(now, "tick", {"robot": _state_inputs(self.robot), "due": due})
+        inputs = {"robot": _state_inputs(self.robot), "due": due}
+        if self._only_the_kick_is_due(now):
+            commands: list[Command] = []
+            self._kick(now, self.assessor.lost(now), commands)
+            inputs["kick_only"] = True
+            return Decision(now, "tick", self.mode, self.speed_fraction, tuple(commands), self.reason, inputs)
+        return self._decide(now, "tick", inputs)
+
+    def _only_the_kick_is_due(self, now: float) -> bool:
+        """Nothing but the watchdog kick has come due since the last assessment: no deadline of `_event_times`
+        passed, no stop called. The last assessment then stands (the next frame's, at most a frame period later,
+        is what T_r's sampling allows for), so the kick needs none of its own: a full one at every kick, three a
+        watchdog period, cost as much as the frames' and made them wait behind it."""
+        last = self._assessed_at
+        if last is None or self._overrun is not None or self._safeguard is not None:
+            return False
+        return not any(last < t <= now for t in self._event_times())
 
     def on_overrun(self, what: str, latency_s: float, now: float) -> Decision:
         """The path handed a decision's commands `latency_s` after its cause (more than the deadline): STOP."""
@@ -260,6 +277,14 @@ class Supervisor:
     def next_deadline(self, now: float) -> float | None:
         """The next time after `now` at which `on_tick` may change something: a radar or the robot going stale, a
         hold ending, the unlock becoming allowed, a rejection burst ending; or the watchdog kick (even if overdue)."""
+        times = self._event_times()
+        if self.timers.last_kick is not None:
+            times.append(max(self.timers.last_kick + self._kick_interval_s, now))
+        future = [t for t in times if t >= now]
+        return min(future) if future else None
+
+    def _event_times(self) -> list[float]:
+        """The times at which an assessment may come out otherwise than the last (all but the kick's)."""
         times: list[float] = []
         lost_after = self.config.radar.lost_after_periods
         for radar in self.radars.values():
@@ -281,10 +306,7 @@ class Supervisor:
             times.append(timers.unlock_sent_at + UNLOCK_RETRY_S)
         if (forget := self.assessor.memory.next_expiry()) is not None:
             times.append(forget)
-        if timers.last_kick is not None:
-            times.append(max(timers.last_kick + self._kick_interval_s, now))
-        future = [t for t in times if t >= now]
-        return min(future) if future else None
+        return times
 
     # what the events keep: the robot states and their poses, the stops they call for ------------------------------
 
@@ -336,6 +358,7 @@ class Supervisor:
         """Assess, take the mode's transition, then add what any mode may owe: the unlock again, the CAN demand,
         the watchdog kick."""
         a = self.assessor.assess(now, self.robot, self._arm_pose(), self.speed_fraction, self._called_stop())
+        self._assessed_at = now
         step = self._transitions[self.mode](a, now, self.timers, self.config, self.speed_fraction)
         self.mode, self.speed_fraction, self.reason = step.mode, step.speed_fraction, step.reason
         commands = list(step.commands)

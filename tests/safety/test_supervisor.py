@@ -281,7 +281,7 @@ def test_a_person_who_vanishes_inside_the_zone_holds_the_stop_until_a_reset():
     # once every radar's last frame has come without them (a frame period), they are remembered, not seen
     kept = [d for d in decisions if gone + FRAME_PERIOD_S < d.t < gone + P.vanish_hold_s and d.event == "frame"]
     assert kept and all(d.inputs["persons"][0]["unseen_s"] > 0 and "person unseen for" in d.reason for d in kept)
-    held = [d for d in decisions if d.t > gone + P.vanish_hold_s + 0.1]
+    held = [d for d in decisions if d.t > gone + P.vanish_hold_s + 0.1 and not d.inputs.get("kick_only")]
     assert held and all(d.inputs["persons"][0].get("held") and "restart interlock" in d.reason for d in held)
     assert held[-1].inputs["interlock"]["held"] and held[-1].inputs["persons"][0]["unseen_s"] > 10.0
     reset_t = driver.t
@@ -481,6 +481,41 @@ def test_the_watchdog_is_kicked_at_least_every_kick_interval_even_without_frames
     gaps = np.diff(kicks)
     assert gaps.max() <= KICK_S + driver.step_s + 1e-9
     assert len(commanded(decisions, CommandKind.KICK_WATCHDOG)) >= 1.0 / (KICK_S + driver.step_s) - 1
+
+
+def test_a_tick_due_for_the_kick_alone_kicks_on_the_last_assessment_and_one_past_a_deadline_assesses():
+    driver = running_driver()
+    approach_and_stand(driver)
+    sup, t = driver.supervisor, driver.t
+    assert sup.mode is Mode.REDUCED
+    sup.timers.last_kick = t - KICK_S - 1e-6              # the kick is due, and nothing else has come due
+    d = sup.on_tick(t, due=t)
+    assert d.inputs.get("kick_only") and [c.kind for c in d.commands] == [CommandKind.KICK_WATCHDOG]
+    assert "persons" not in d.inputs and d.mode is sup.mode and d.speed_fraction == sup.speed_fraction
+    lost_s = CONFIG.radar.lost_after_periods * FRAME_PERIOD_S
+    assert d.commands[0].value <= min(r.arrival for r in sup.radars.values()) + lost_s + 1e-12
+    # a radar's lost deadline passed since the last assessment: the tick assesses (and finds it lost)
+    stale = min(r.arrival for r in sup.radars.values()) + lost_s + 0.001
+    sup.timers.last_kick = stale - KICK_S - 1e-6
+    d = sup.on_tick(stale, due=stale)
+    assert not d.inputs.get("kick_only") and d.inputs["lost"] and d.inputs["persons"]
+    # a stop called for (an overrun not yet acted on) is never left to a kick-only tick
+    driver = running_driver()
+    sup, t = driver.supervisor, driver.t
+    sup.timers.last_kick = t - KICK_S - 1e-6
+    sup._note_overrun("a decision handed over late")
+    d = sup.on_tick(t, due=t)
+    assert not d.inputs.get("kick_only") and d.mode is Mode.STOP and "handed over late" in d.reason
+
+
+def test_a_running_ring_assesses_at_its_frames_and_its_kicks_cost_no_assessment():
+    driver = running_driver()
+    approach_and_stand(driver)
+    decisions = driver.run(1.0)
+    ticks = [d for d in decisions if d.event == "tick"]
+    assert ticks and all(d.inputs.get("kick_only") for d in ticks if not d.inputs.get("lost"))
+    kicks = [t for t, _ in commanded(driver.decisions, CommandKind.KICK_WATCHDOG)]
+    assert np.diff(kicks).max() <= KICK_S + driver.step_s + 1e-9
 
 
 def test_next_deadline_names_the_first_rule_that_can_change_something():
