@@ -13,7 +13,9 @@ Printed per window of `--window-min` minutes: each process's resident memory at 
 over the window (MB/min, least squares of samples every `--sample-s`), the stop latency (frame's last byte ->
 first stop at the UR) and every frame's arrival -> commands handed, p50/p99/max (`hil.quantiles`, within 0.5 %),
 the collector's pauses in the path's process by generation (count, longest), the log bytes written, violations
-against ground truth. At the end: the slopes after `--warmup-min`, and whether every figure held (slope < 0.1
+against ground truth. At the end, per window, a frame's time split in two: waiting to be decided (the decoder held
+it for its ambiguous tail, `hil.radar.reader.LINE_IDLE_S`, or another decision was under way) and deciding; the
+slopes after `--warmup-min`, and whether every figure held (slope < 0.1
 MB/min, longest pause < 2 ms, stop p99 <= 10 ms and every-frame p99 <= 5 ms in every window, no violation, the
 analysis's peak memory within twice its first chunk's).
 
@@ -161,13 +163,18 @@ def analyse(rig_path: str, series: str, config: SafetyConfig, rec: dict[str, Any
     verdict = Judge(board, arm_for_series(series), config, radar_figures(board, config)).judge(recording_)
     stops = first_arrivals(stop_latencies(recording_.decision_log, recording_.frame_log, recording_.ur_log,
                                           recording_.t0, recording_.t_end))
-    every = Quantiles()
+    every, wait, decide = Quantiles(), Quantiles(), Quantiles()
     for r in logs.iter_window(recording_.decision_log, "t", recording_.t0, recording_.t_end):
         if r.get("kind") == "decision" and "latency_s" in r:
             every.add(float(r["latency_s"]) * 1000.0)
+            arrival, decided = r.get("inputs", {}).get("arrival_time"), r.get("decided_at")
+            if isinstance(arrival, (int, float)) and isinstance(decided, (int, float)):
+                wait.add(max(0.0, r["t"] - arrival) * 1000.0)
+                decide.add(max(0.0, decided - r["t"]) * 1000.0)
     return {"scenario": scenario.name, "violations": len(verdict.violations), "passed": verdict.passed,
             "problems": verdict.problems()[:3], "stops_ms": [s.latency_s * 1000.0 for s in stops],
-            "every_ms": every, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+            "every_ms": every, "wait_ms": wait, "decide_ms": decide,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
 # -- the run ----------------------------------------------------------------------------------------------------
@@ -178,6 +185,8 @@ class Window:
     t_start: float
     stop_ms: Quantiles = field(default_factory=Quantiles)
     every_ms: Quantiles = field(default_factory=Quantiles)
+    wait_ms: Quantiles = field(default_factory=Quantiles)      # a frame's last byte -> its decision began
+    decide_ms: Quantiles = field(default_factory=Quantiles)    # the decision itself
     violations: int = 0
     chunks: int = 0
     failed: list[str] = field(default_factory=list)
@@ -249,6 +258,8 @@ def main() -> int:
                 w = windows[i] if i < len(windows) else window
                 w.stop_ms.extend(result["stops_ms"])
                 w.every_ms.merge(result["every_ms"])
+                w.wait_ms.merge(result["wait_ms"])
+                w.decide_ms.merge(result["decide_ms"])
                 w.violations += result["violations"]
                 w.chunks += 1
                 if not result["passed"]:
@@ -323,6 +334,10 @@ def summary(args: argparse.Namespace, windows: list[Window], samples: dict[str, 
         print(f"  window {w.index}: stop p99 {fmt(w.stop_ms.quantile(.99))} ms (n = {w.stop_ms.count}), every "
               f"frame p99 {fmt(w.every_ms.quantile(.99))} ms (n = {w.every_ms.count}), violations {w.violations}, "
               f"{w.chunks} chunks judged" + (f"; not passed: {w.failed[:2]}" if w.failed else ""))
+        print(f"    a frame's time: waiting to be decided p50/p90/p99 {fmt(w.wait_ms.quantile(.5))}/"
+              f"{fmt(w.wait_ms.quantile(.9))}/{fmt(w.wait_ms.quantile(.99))} ms (held for its tail, or behind another "
+              f"decision), deciding {fmt(w.decide_ms.quantile(.5))}/{fmt(w.decide_ms.quantile(.9))}/"
+              f"{fmt(w.decide_ms.quantile(.99))} ms")
     t0 = min((s[0][0] for s in samples.values() if s), default=0.0)
     slopes = {name: slope_mb_per_min([x for x in s if x[0] - t0 >= args.warmup_min * 60.0])
               for name, s in samples.items()}
@@ -356,6 +371,7 @@ def summary(args: argparse.Namespace, windows: list[Window], samples: dict[str, 
     with open(Path(args.out or tempfile.gettempdir()) / "bench_soak.json", "w") as f:
         json.dump({"slopes_mb_per_min": slopes, "checks": checks, "gc_by_generation": by_gen,
                    "windows": [{"stop_p99_ms": w.stop_ms.quantile(.99), "every_p99_ms": w.every_ms.quantile(.99),
+                                "wait_p99_ms": w.wait_ms.quantile(.99), "decide_p99_ms": w.decide_ms.quantile(.99),
                                 "violations": w.violations, "log_bytes": w.log_bytes} for w in windows],
                    "samples": samples}, f, indent=1)
     return 0 if all(checks.values()) else 1

@@ -6,7 +6,8 @@ Format (one JSON object per line, UTF-8):
 - then `{"kind": "decision", "t": s, "event": "start"|"frame"|"robot"|"rejections"|"tick"|"overrun"|"reset", "mode": "NORMAL"|
   "REDUCED"|"STOP", "speed_fraction": f, "commands": [{"kind": ..., "value": ...}], "reason": str, "inputs": {...}}`
   with, for a frame, the frame's points and side info, its wire time, the decoder's rejection count, the latest robot
-  state and (when it was another) the one the frame was stitched with; for a tick, when it was due; arrays (points,
+  state and (when it was another) the one the frame was stitched with; for a tick, when it was due (and
+  `kick_only: true` when only the watchdog kick was due: no assessment, so no persons); arrays (points,
   side info) as `{"dtype": "<f4", "shape": [n, 4], "base64": ...}`, their bytes exactly (a list of rows is read
   too); when the path wrote it, `handed_at` (when it handed the commands to the link), for a frame `decided_at`
   (when the decision was made: `t` to it is the decision, from it to `handed_at` the hand-over) and `latency_s`
