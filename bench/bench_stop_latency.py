@@ -117,7 +117,8 @@ def decision_stats(rec, frames_by_key: dict) -> DecisionStats:
             continue
         if "latency_s" in r:
             out.every_ms.add(r["latency_s"] * 1000)
-        if r["event"] in ("frame", "tick", "overrun") and "overran" in r["reason"] and r["mode"] == "STOP":
+        if (r["event"] in ("frame", "tick", "overrun") and "overran" in r["reason"] and r["mode"] == "STOP"
+                and not r["inputs"].get("kick_only")):
             out.overruns += 1
         if isinstance(r["inputs"].get("t_r"), dict):
             out.t_r_ms.add(r["inputs"]["t_r"]["total_s"] * 1000)

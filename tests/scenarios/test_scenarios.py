@@ -170,7 +170,8 @@ def test_radar_loss_in_the_persons_sector(world, judge):
     assert any("slot 1 lost" in r["reason"] for r in window_decisions(outcome) if r["mode"] == "REDUCED")
     # The person stops the arm, or holds it stopped when a late frame on this busy host stopped it first (a
     # neighbour's frame 64 ms late counted as two adjacent radars lost once): either way seen by slot 1's neighbours.
-    by_person = [r for r in window_decisions(outcome) if r["mode"] == "STOP" and "person at" in r["reason"]]
+    by_person = [r for r in window_decisions(outcome) if r["mode"] == "STOP" and "person at" in r["reason"]
+                 and "persons" in r["inputs"]]                  # assessed: not a tick that only kicked
     assert by_person, ("the neighbours of the lost module saw the person and stopped the arm; the stops: "
                        + "; ".join(m["reason"] for m in v.modes if m["mode"] == "STOP"))
     assert all(p["slot"] != 1 for r in by_person for p in r["inputs"]["persons"])
