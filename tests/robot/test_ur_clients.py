@@ -95,9 +95,12 @@ def test_slider_scales_speedj(ur_emulator, clients, ur_series):
     assert r.getSpeedScaling() == 1.0                        # the slider is not the trajectory scaling
     assert c.speedJ([0.4, 0, 0, 0, 0, 0], 2.0, 0.0)
     wait_for(lambda: abs(r.getActualQd()[0] - 0.2) < 1e-9, 5.0, "qd[0] = 0.4 x 0.5")
-    time.sleep(0.3)
-    cruising = [s for s in states(ur_emulator) if s["qd"][0] == pytest.approx(0.2, abs=1e-12)]
-    assert len(cruising) > 10
+
+    def at_speed():                       # the states logged at the slider's speed (counted, not timed)
+        found = [s for s in states(ur_emulator) if s["qd"][0] == pytest.approx(0.2, abs=1e-12)]
+        return found if len(found) > 10 else None
+
+    cruising = wait_for(at_speed, 5.0, "more than 10 states logged cruising at 0.2 rad/s")
     first, last = cruising[0], cruising[-1]
     assert (last["q"][0] - first["q"][0]) / (last["timestamp"] - first["timestamp"]) == pytest.approx(0.2)
     slider = emulator_events(ur_emulator, "command", name="speed_slider")
