@@ -180,6 +180,10 @@ class _Follower:
     radars ride on the arm whatever happens to the host's link), and the last sample stays readable meanwhile."""
 
     RETRY_S = 0.2
+    #: The rate it asks for. The ring's pose is extrapolated with qd to each chirp's instant (`JointStatePose`), so
+    #: 8 ms between samples costs well under a millimetre; the controller's own 500 Hz would cost the emulated
+    #: controller and this process four times the packets.
+    FREQUENCY_HZ = 125.0
 
     def __init__(self, host: str, port: int) -> None:
         self.host, self.port = host, port
@@ -190,7 +194,8 @@ class _Follower:
         threading.Thread(target=self._keep, name="rtde follower", daemon=True).start()
 
     def _connect(self) -> RtdeSubscriber:
-        return RtdeSubscriber(self.host, port=self.port, fields=("actual_q", "actual_qd")).start()
+        return RtdeSubscriber(self.host, port=self.port, fields=("actual_q", "actual_qd"),
+                             frequency_hz=self.FREQUENCY_HZ).start()
 
     def _keep(self) -> None:
         while not self._closed.wait(self.RETRY_S):

@@ -143,9 +143,10 @@ def test_motion_after_the_last_kick_expired_does_not_feed_the_watchdog(ur_emulat
         f"the program still ran 3 s after the kick expired (machine load {machine_load()})"
     dropped = [c.detail for c in commands(link, "speed_j")[before:] if c.detail.get("note") == "no valid kick"]
     assert dropped and all(d["t_sent"] is None and not d["ok"] for d in dropped)
-    link.kick_watchdog(time.monotonic() + 10.0)                # vouched for again: motion is sent
-
+    # Vouched for again: motion is sent. Each try kicks anew, as a control loop does: at load 10 the link's child
+    # took 4 s over one kick while its stream stalled and reconnected, and a single kick expired before the wait did
     def sent_again() -> list:
+        link.kick_watchdog(time.monotonic() + 10.0)
         link.speed_j([0.05, 0, 0, 0, 0, 0], 5.0)
         return [c for c in commands(link, "speed_j")[before:] if c.detail["ok"]
                 and c.detail["t_enqueued"] > dropped[-1]["t_done"]]

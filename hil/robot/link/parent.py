@@ -220,8 +220,9 @@ class RobotLink:
         now = time.monotonic() if now is None else now
         return state is None or now - state.received_at > self.stale_after_s
 
-    def wait_for_state(self, timeout_s: float = 15.0, fresh: bool = True) -> RobotState:
-        """Block until there is a (fresh) snapshot: for start-up and tests, never for a control loop."""
+    def wait_for_state(self, timeout_s: float = 30.0, fresh: bool = True) -> RobotState:
+        """Block until there is a (fresh) snapshot: for start-up and tests, never for a control loop. The first
+        comes once the child has started, imported ur_rtde and connected: more than 15 s on a host at load 9."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             state = self.state()
