@@ -50,8 +50,10 @@ def test_the_link_reads_the_robot_and_the_capped_slider_scales_its_motion(link, 
     state = link.state()
     assert len(state.q) == 6 and len(state.tcp_pose) == 6
     assert state.safety_mode == SafetyMode.NORMAL
-    assert not link.is_stale()
-    assert link.is_stale(now=state.received_at + 1.0)
+    # fresh at its own arrival, stale once older than stale_after_s (judged at given instants: a busy host may
+    # leave the test more than stale_after_s between two lines, and the fixture waited for a fresh state already)
+    assert not link.is_stale(now=link.state().received_at)
+    assert link.is_stale(now=time.monotonic() + link.stale_after_s + 1.0)
     later = wait_for(lambda: link.state().timestamp > state.timestamp + 0.05 and link.state(), 5.0, "new snapshots")
     assert later.received_at > state.received_at
     wait_for(lambda: running(link), 15.0, "the control script")
