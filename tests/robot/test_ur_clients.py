@@ -11,6 +11,7 @@ import rtde_control
 import rtde_io
 import rtde_receive
 
+from fixtures.plugin import call_failed
 from fixtures.robot import emulator_events
 from fixtures.waits import wait_for
 from hil.robot.kinematics import arm_for_series
@@ -25,7 +26,7 @@ RATE = {"e": 500.0, "cb3": 125.0}
 
 
 @pytest.fixture
-def clients(robot_host):
+def clients(robot_host, request):
     """Factory for ur_rtde clients on the robot under test; disconnects them after the test."""
     made = []
 
@@ -40,8 +41,11 @@ def clients(robot_host):
 
     yield make
     # ur_rtde's destructor disconnects, waiting half a second (without the GIL), and so does an explicit
-    # disconnect() before it: only the destructor, side by side
-    threads = [threading.Thread(target=_disconnect, args=([client],)) for client in made]
+    # disconnect() before it: only the destructor, side by side. A failed test's traceback keeps its clients alive
+    # past this teardown, and a destructor run later, the emulator gone, reconnected inside the destructor and
+    # aborted the worker: those are disconnected explicitly first (a disconnected client does not reconnect)
+    explicit = call_failed(request.node)
+    threads = [threading.Thread(target=_disconnect, args=([client], explicit)) for client in made]
     made.clear()
     for thread in threads:
         thread.start()
@@ -49,9 +53,11 @@ def clients(robot_host):
         thread.join(10.0)
 
 
-def _disconnect(holder):
+def _disconnect(holder, explicit):
     client = holder.pop()
-    del client                            # the last reference: the destructor runs in this thread
+    if explicit:
+        client.disconnect()
+    del client                            # the last reference (unless a traceback holds one): the destructor runs here
 
 
 def states(emulator):
