@@ -8,7 +8,7 @@ A policy is written `fifo:N` (SCHED_FIFO at priority N, 1-99), `nice:N` (normal 
   the path is judged against, and a world does not slow down with its host: at `nice:-5` two worlds on two cores
   (the suite's two workers) sent radar frames p99 34-55 ms and at most 96 ms late, and the path rightly stopped
   for radars lost; at `fifo:70` p99 3 ms, at most 11 ms (16 ms with three worlds beside two CPU hogs). They sleep
-  between frames and control periods (about 15 % of a core each);
+  between frames and control periods, yet in a world of six radars each takes 37-53 % of a core;
 - the robot link's child (ur_rtde): raised among the normal tasks (`nice:-10`), so a CPU-bound job beside it gets
   a small share of the CPU it wants, yet the kernel still shares it. Not real-time: ur_rtde busy-waits while it
   connects, so at a real-time priority above a real-time UR emulator on a 2-core host it can starve the emulator
