@@ -129,14 +129,14 @@ def test_the_environments_safety_file_is_named_as_the_source(tmp_path, capsys, m
     assert doc["sources"]["tracking.v_h_mode"] == f"environment HIL_SCENARIO_SAFETY ({path})"
 
 
-def _peak_bytes(args: list[str], capsys) -> int:
+def _peak_bytes(args: list[str], capsys) -> tuple[int, str]:
+    """The peak memory of one command, and what it printed."""
     tracemalloc.start()
     try:
         assert main(args) == 0
-        return tracemalloc.get_traced_memory()[1]
+        return tracemalloc.get_traced_memory()[1], capsys.readouterr().out
     finally:
         tracemalloc.stop()
-        capsys.readouterr()
 
 
 def test_a_long_log_is_summarised_and_replayed_in_the_memory_of_a_short_one(log_file, tmp_path, capsys):
@@ -145,9 +145,8 @@ def test_a_long_log_is_summarised_and_replayed_in_the_memory_of_a_short_one(log_
     long_log = tmp_path / "long.jsonl"
     long_log.write_text(lines[0] + "".join(lines[1:]) * 8)
     _peak_bytes(["safety", "log", "--json", str(log_file)], capsys)        # imports and caches warmed up
-    short = _peak_bytes(["safety", "log", "--json", "--replay", str(log_file)], capsys)
-    long = _peak_bytes(["safety", "log", "--json", str(long_log)], capsys)
+    short, _ = _peak_bytes(["safety", "log", "--json", "--replay", str(log_file)], capsys)
+    long, out = _peak_bytes(["safety", "log", "--json", str(long_log)], capsys)
     assert long < 1.5 * short, f"peak {long / 1e6:.1f} MB for the long log, {short / 1e6:.1f} MB for the short"
-    assert main(["safety", "log", "--json", str(long_log)]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    doc = json.loads(out)
     assert doc["stop_count"] == 8 and doc["decisions"] == 8 * (len(lines) - 1)
