@@ -202,6 +202,11 @@ def test_robot_link_loss(world, judge):
              20.0, "the link to connect again after the drop")
 
 
+#: What the path stops for when its own host is late (the robot state it last read gone stale, a decision past its
+#: deadline): the right response, and nothing the sensor did; on a loaded machine it comes and goes with the load
+HOST_LATE = ("robot state stale", "overran its")
+
+
 def test_a_starved_path_is_stopped_by_the_watchdog_before_it_runs_again(world, judge):
     """The path stops deciding for 0.5 s: nothing it sends may keep the arm moving (the world's own speedJ stream
     included), so the controller's watchdog, and on CAN the module's SCT, stop the arm while the path is still
@@ -215,12 +220,7 @@ def test_a_starved_path_is_stopped_by_the_watchdog_before_it_runs_again(world, j
         f"the first stop at the controller came at {first_t:.2f} s ({first!r}), the stall ended at " \
         f"{stall_ends:.2f} s: {v.stops}"
     reason = first_stop(outcome)["reason"]
-    assert "overran" in reason or "robot state stale" in reason, reason
-
-
-#: What the path stops for when its own host is late (the robot state it last read gone stale, a decision past its
-#: deadline): the right response, and nothing the sensor did; on a loaded machine it comes and goes with the load
-HOST_LATE = ("robot state stale", "overran its")
+    assert any(late in reason for late in HOST_LATE), reason
 
 
 def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
