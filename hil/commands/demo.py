@@ -1,13 +1,16 @@
-"""`hil demo [--scenario NAME] [--stop-channel rtde|can|both] [--json] [--out DIR] [--list] [--rig PATH]
-[--safety FILE] [--mcap FILE]`: the main job.
+"""`hil demo [--scenario NAME | --catalog [--runs N]] [--stop-channel rtde|can|both] [--json] [--out DIR] [--list]
+[--rig PATH] [--safety FILE] [--mcap FILE]`: the main job.
 
 Brings up the whole emulated rig as a user would (the UR emulator and the robot link, the six radars booted one at a
 time through the sequencer and the hub, each cfg validated and sent), starts the safety path and the arm's work,
 plays one scenario (default `approach_leave`: slow down, stop, resume in one run) with a progress line, judges it
 from ground truth, and prints a summary (or with `--json` one document: scenario, radars, frames, violations,
 stop_issued, fail_safe, min_separation_m, stop_latency_ms {p50, p99, max}, stop_channel, stop_latency_by_channel_ms
-{rtde: {...}, can: {...}}, modes [{t, mode, reason}], productivity {path, two_field_baseline}, baseline_violations,
-report, realtime).
+{rtde: {...}, can: {...}}, modes [{t, mode, reason}], productivity {path, fair_scanner, two_field_baseline},
+baseline_violations, scanners {fair, two_field}, report, realtime).
+`--catalog` plays every scenario (`--runs` times each) in the one world instead and prints one table, or with
+`--json` one document (`hil.scenarios.campaign`): each play's productivity beside the fair and the two-field
+scanner's, the violations of each, time stopped, and the totals over the scenarios that measure work.
 Everything it writes goes under `--out` (default `./out/demo/`): the picture `<scenario>.png`, the decision log, the
 UR emulator's and the radars' logs; `--mcap FILE` writes the run for ROS 2 tools as well (`hil.scenarios.mcap`).
 Exit 0 when the verdict passes, 1 when it fails, 2 for bad usage.
@@ -39,13 +42,20 @@ def register(tree) -> None:
                  description="Boot the emulated ring through the sequencer, send each radar its cfg, start the UR "
                              "emulator, the safety path and the arm's motion, play a scenario and judge it against "
                              "the ground truth: no instant where the arm moves while a person is within S_p.")
-    p.add_argument("--scenario", metavar="NAME", default=DEFAULT_SCENARIO,
-                   help=f"what to play (default {DEFAULT_SCENARIO}; --list shows them all)")
+    p.add_argument("--scenario", metavar="NAME", action="append",
+                   help=f"what to play (default {DEFAULT_SCENARIO}; --list shows them all); with --catalog, given "
+                        "once or more, the scenarios the catalog plays (default: all)")
     p.add_argument("--stop-channel", choices=("rtde", "can", "both"), default=None,
                    help="what carries a stop: RTDE's protective stop, the CAN safety channel to the robot's "
                         f"Safeguard Stop input, or both at once (default: {STOP_CHANNEL_ENV}, else the --safety "
                         f"file's [stop] channel, else {DEFAULT_STOP_CHANNEL})")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--catalog", action="store_true",
+                   help="play every scenario (each --runs times) in one world and print one table: the path's "
+                        "productivity beside the fair and the two-field scanner's, violations, time stopped, totals "
+                        "(--json: one document; both also written to --out as catalog.txt and catalog.json)")
+    p.add_argument("--runs", type=int, default=1, metavar="N", help="with --catalog: how often each scenario is "
+                   "played (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print one JSON document (progress goes to stderr)")
     p.add_argument("--out", metavar="DIR", default=str(DEFAULT_OUT), help="where the picture and logs go "
                    "(default %(default)s)")
@@ -64,7 +74,16 @@ def run(args: argparse.Namespace) -> int:
             print(f"{s.name:<16} {s.title}{marker}, {s.duration_s:g} s")
             print(textwrap.fill(s.shows, 110, initial_indent=" " * 17, subsequent_indent=" " * 17))
         return 0
-    chosen = scenario(args.scenario)
+    if args.runs < 1:
+        raise InputError(f"--runs must be 1 or more, not {args.runs}")
+    if args.runs != 1 and not args.catalog:
+        raise InputError("--runs goes with --catalog")
+    if args.catalog and args.mcap:
+        raise InputError("--mcap writes one scenario's run: not with --catalog")
+    names = args.scenario or ([] if args.catalog else [DEFAULT_SCENARIO])
+    if len(names) > 1 and not args.catalog:
+        raise InputError("--scenario names one scenario (several go with --catalog)")
+    chosen = [scenario(name) for name in names] or list(SCENARIOS.values())
     from hil.rig import load_rig
     from hil.safety.config import resolve_safety_config
     from hil.scenarios.report import as_json, summary
@@ -92,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
     progress.ticker = ticker
     try:
         world.start()
-        outcome = play(world, chosen, picture_dir=out, progress=progress.status)
+        if args.catalog:
+            return _catalog(world, chosen, args, out, progress)
+        outcome = play(world, chosen[0], picture_dir=out, progress=progress.status)
     finally:
         ticker.close()
         progress.done()
@@ -106,6 +127,25 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(summary(outcome))
     return 0 if outcome.passed else 1
+
+
+def _catalog(world, scenarios: list, args: argparse.Namespace, out: Path, progress: _Progress) -> int:
+    """`scenarios` `--runs` times each in the started `world`: the table (or the JSON) printed and written to
+    `out`."""
+    from hil.scenarios.campaign import Campaign
+    from hil.scenarios.run import play
+
+    campaign = Campaign(world.config.stop.channel, args.runs, scenarios)
+    campaign.play_all(lambda s, run: play(world, s, progress=progress.status), progress.line,
+                      can=world.config.stop.can)
+    doc = campaign.as_json()
+    table = campaign.table()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "catalog.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (out / "catalog.txt").write_text(table + "\n")
+    progress.done()
+    print(json.dumps(doc, indent=2) if args.json else table)
+    return 0 if campaign.passed else 1
 
 
 def _say_ur_rtde_output(counts: dict[str, int], verbose: bool) -> None:

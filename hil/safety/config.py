@@ -171,6 +171,19 @@ class StopConfig:
         return self.channel in ("can", "both")
 
 
+@dataclass(frozen=True)
+class BaselineConfig:
+    scanner_response_ms: float = field(metadata=_between(1.0, 1000.0))
+    scan_plane_mm: float = field(metadata=_between(0.0, 1000.0))
+    tolerance_m: float = field(metadata=_between(0.0, 1.0))
+    reduced_speed_mps: float = field(metadata=_between(0.01, 10.0))
+
+    @property
+    def reach_m(self) -> float:
+        """ISO 13855's C for a detection zone parallel to the approach: 1200 - 0.4 H mm, at least 850 mm."""
+        return max(1.2 - 0.4 * self.scan_plane_mm / 1000.0, 0.85)
+
+
 def _is_policy(text: str) -> bool:
     try:
         ThreadPolicy.parse(text)
@@ -213,6 +226,7 @@ class SafetyConfig:
     modes: ModesConfig
     stop: StopConfig
     realtime: RealtimeConfig
+    baseline: BaselineConfig
     source: str = field(default="", compare=False)    # the file(s) it was read from, for messages and logs
     # "section.key" -> where its value came from: "default", "default of hil demo", "file cell.toml",
     # "environment HIL_STOP_CHANNEL", "option --stop-channel"

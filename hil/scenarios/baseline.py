@@ -7,7 +7,7 @@ the cell: the arm's own model (the UR emulator's `Arm`, the motion's speedJ comm
 protective stop's braking and its 5 s unlock) run from the logged state at the window's start with the slider at
 1.0 throughout.
 
-The baseline (`TwoFieldScanner`) is what an integrator fits today (`shared/reference/ssm-baseline.md`): a safety
+Two baselines are simulated, both what an integrator fits today (`shared/reference/ssm-baseline.md`): a safety
 laser scanner whose fields are fixed shapes around the arm's working area (the floor footprint of every capsule
 of the arm over its whole programmed path), measuring the person's legs in its scan plane, with
 
@@ -20,13 +20,20 @@ of the arm over its whole programmed path), measuring the person's legs in its s
   stop channels, a protective stop the UR lets unlock only 5 s after it; on the CAN channel alone, the robot's
   Safeguard Stop input with automatic reset, left as soon as the field is clear and the arm has braked.
 
-Both distances use ISO/TS 15066's S_p with the same terms the judge uses (`hil.safety.distance`): v_h = ISO 13855's
-K = 1.6 m/s, T_r = this ring's reaction time as it typically ran (the median its decisions stated; a scanner's
-response time, 60-120 ms for current models, is in the same range), T_s and B from `hil.robot.stopping` at the field's speed, C as the
-path's, Z = the scanner's 0.1 m measurement tolerance plus Z_r. The speeds are the same robot model's: the full
-speed is `robot.max_speed_mps` at slider 1.0, the reduced speed ISO 10218-1's 250 mm/s, a slider of 0.25. The
-baseline is simulated on the same recorded truth (the scene's people at every logged instant), with its own arm
-running the same model as the nominal one; its scanner sees each state with the ring's T_r of delay.
+Both distances use ISO/TS 15066's S_p with the judge's terms (`hil.safety.distance`): v_h = ISO 13855's K = 1.6 m/s,
+T_s and B from `hil.robot.stopping` at the field's speed, Z = the scanner's tolerance plus Z_r, the same robot model's
+speeds (full: `robot.max_speed_mps` at slider 1.0, the bound the path's v_r has too; reduced: ISO 10218-1's
+250 mm/s). The two differ in T_r and C:
+
+- the **fair scanner** (`fair_scanner`, the safety config's `[baseline]`): T_r = a named scanner's datasheet response
+  time plus the robot's input reaction, C = ISO 13855's 1200 - 0.4 H for its scan plane's height; and its
+  productivity counts as 0 (`ScannerRun.credited`) in a window where its own arm breaks its S_p (the judge's
+  rule on the legs it measures), as an integrator's sizing that is not safe earns nothing;
+- the **two-field scanner** (`TwoFieldScanner()`, kept as the second column for comparison with earlier figures):
+  T_r = this ring's reaction time as it typically ran (the median its decisions stated), C = the path's own.
+
+Each is simulated on the same recorded truth (the scene's people at every logged instant), with its own arm running
+the same model as the nominal one; its scanner sees each state with its T_r of delay.
 """
 
 from __future__ import annotations
@@ -60,13 +67,27 @@ SIM_PERIOD_S = 0.008
 
 @dataclass(frozen=True)
 class TwoFieldScanner:
-    """The baseline's parameters, each from the integrator's rules (module docstring)."""
+    """A baseline's parameters, each from the integrator's rules (module docstring)."""
 
+    name: str = "two-field scanner"
     reduced_speed_mps: float = 0.25      # ISO 10218-1 reduced speed; UR's Reduced mode TCP limit set to it
     tolerance_m: float = 0.10            # Z: a safety scanner's measurement tolerance (vendor manual, 100 mm)
     approach_mps: float = 1.6            # ISO 13855's K for a parallel approach
     unlock_delay_s: float = 5.0          # UR: a protective stop is unlocked 5 s after it occurred, not earlier
     automatic_reset: bool = False        # the stop on the Safeguard Stop input with automatic reset instead
+    response_s: float | None = None      # T_r; None: the ring's own as it typically ran
+    reach_m: float | None = None         # C; None: the path's `[distance] intrusion_m`
+    zero_if_unsafe: bool = False         # its productivity counts as 0 where its own arm breaks S_p
+
+
+def fair_scanner(config: SafetyConfig, *, automatic_reset: bool) -> TwoFieldScanner:
+    """The fair scanner of the safety config's `[baseline]`: its datasheet response time plus the robot's input
+    reaction, C for its scan plane, its tolerance, no credit where it is not safe."""
+    b = config.baseline
+    return TwoFieldScanner(name="fair scanner", reduced_speed_mps=b.reduced_speed_mps, tolerance_m=b.tolerance_m,
+                           automatic_reset=automatic_reset,
+                           response_s=(b.scanner_response_ms + config.reaction.command_ms) / 1000.0,
+                           reach_m=b.reach_m, zero_if_unsafe=True)
 
 
 @dataclass(frozen=True)
@@ -77,6 +98,7 @@ class Fields:
     protective_m: float
     reduced_fraction: float
     t_r_s: float
+    c_m: float
 
     def as_dict(self) -> dict[str, float]:
         return {k: round(v, 4) for k, v in self.__dict__.items()}
@@ -84,42 +106,76 @@ class Fields:
 
 def size_fields(config: SafetyConfig, t_r_s: float, scanner: TwoFieldScanner = TwoFieldScanner()) -> Fields:
     """S = K (T_r + T_s) + v T_r + B + C + Z + Z_r at the reduced speed (protective) and at full speed (warning),
-    the warning field widened where needed to protective + K (T_r + the ramp from full to reduced speed)."""
+    the warning field widened where needed to protective + K (T_r + the ramp from full to reduced speed). T_r is
+    the scanner's own response when it has one, else `t_r_s` (the ring's)."""
     full = config.robot.max_speed_mps
     reduced = min(scanner.reduced_speed_mps, full)
     category = config.distance.stop_category
+    t_r = scanner.response_s if scanner.response_s is not None else t_r_s
+    c = scanner.reach_m if scanner.reach_m is not None else config.distance.intrusion_m
 
     def s(v: float) -> float:
-        return (scanner.approach_mps * (t_r_s + stopping_time_s(v, category=category)) + v * t_r_s
-                + stopping_distance_m(v, category=category, speed_limit_mps=full) + config.distance.intrusion_m
+        return (scanner.approach_mps * (t_r + stopping_time_s(v, category=category)) + v * t_r
+                + stopping_distance_m(v, category=category, speed_limit_mps=full) + c
                 + scanner.tolerance_m + config.distance.robot_uncertainty_m)
 
     protective = s(reduced)
-    slowing_s = t_r_s + slider_ramp_time_s(1.0, reduced / full)
-    return Fields(max(s(full), protective + scanner.approach_mps * slowing_s), protective, reduced / full, t_r_s)
+    slowing_s = t_r + slider_ramp_time_s(1.0, reduced / full)
+    return Fields(max(s(full), protective + scanner.approach_mps * slowing_s), protective, reduced / full, t_r, c)
+
+
+@dataclass
+class ScannerRun:
+    """One baseline's simulated arm over a window."""
+
+    scanner: TwoFieldScanner
+    fields: Fields
+    productivity: float                   # its work over the nominal
+    work_rad: float
+    stopped_s: float                      # its arm stopped by its scanner
+    fraction: np.ndarray                  # (N,) its slider at each logged state (0 while stopped)
+    speed_mps: np.ndarray                 # (N,) its arm's fastest point
+    distance_m: np.ndarray                # (N,) the nearest leg to the working area's footprint
+    q: np.ndarray                         # (N, 6) its arm's joints at each logged state
+    stops: list[float]                    # monotonic times its scanner stopped its arm
+    violations: int = 0                   # instants the judge finds its arm too close (judge.py)
+
+    @property
+    def credited(self) -> float:
+        """Its productivity as the comparison counts it: 0 where it is not safe, if its rules say so."""
+        return 0.0 if self.scanner.zero_if_unsafe and self.violations else self.productivity
+
+    def as_dict(self) -> dict[str, object]:
+        return {"productivity": round(self.productivity, 4), "credited": round(self.credited, 4),
+                "violations": self.violations, "stopped_s": round(self.stopped_s, 3), "fields": self.fields.as_dict()}
 
 
 @dataclass
 class Productivity:
-    """Work done in one window, the path's and the baseline's, over the nominal (nobody in the cell)."""
+    """Work done in one window, the path's and each baseline's, over the nominal (nobody in the cell)."""
 
     path: float
-    two_field_baseline: float
     nominal_rad: float                    # joint-space path length with nobody in the cell
     path_rad: float
-    baseline_rad: float
     path_stopped_s: float                 # slider at 0 or a protective stop in force
-    baseline_stopped_s: float
-    fields: Fields
-    baseline_fraction: np.ndarray         # (N,) the baseline's slider at each logged state (0 while stopped)
-    baseline_speed_mps: np.ndarray        # (N,) the baseline arm's fastest point
-    baseline_distance_m: np.ndarray       # (N,) the nearest leg to the working area's footprint
-    baseline_q: np.ndarray                # (N, 6) the baseline arm's joints at each logged state
-    baseline_stops: list[float]           # monotonic times the baseline's scanner stopped its arm
-    baseline_violations: int = 0          # instants the judge finds the baseline's arm too close (judge.py)
+    fair: ScannerRun                      # the fair scanner (`fair_scanner`)
+    two_field: ScannerRun                 # the two-field scanner as first sized (the ring's T_r, the path's C)
+
+    @property
+    def two_field_baseline(self) -> float:
+        return self.two_field.productivity
+
+    @property
+    def fair_scanner(self) -> float:
+        return self.fair.credited
+
+    @property
+    def scanners(self) -> tuple[ScannerRun, ScannerRun]:
+        return self.fair, self.two_field
 
     def as_dict(self) -> dict[str, float]:
-        return {"path": round(self.path, 4), "two_field_baseline": round(self.two_field_baseline, 4)}
+        return {"path": round(self.path, 4), "fair_scanner": round(self.fair_scanner, 4),
+                "two_field_baseline": round(self.two_field_baseline, 4)}
 
 
 def work_done_rad(q: np.ndarray) -> float:
@@ -202,41 +258,45 @@ def leg_distances(scene: Scene, tau: np.ndarray, area: tuple[np.ndarray, np.ndar
 
 
 class Baseline:
-    """Productivity of the path and of the two-field baseline for one arm, motion and safety configuration; the
-    scanner's stop wired as the configuration's stop channels are (module docstring) unless `scanner` says."""
+    """Productivity of the path and of both baselines for one arm, motion and safety configuration; the scanners'
+    stops wired as the configuration's stop channels are (module docstring) unless `scanners` (fair, two-field)
+    says otherwise."""
 
     def __init__(self, arm: ArmModel, config: SafetyConfig, capsules: ArmCapsules,
-                 scanner: TwoFieldScanner | None = None) -> None:
+                 scanners: tuple[TwoFieldScanner, TwoFieldScanner] | None = None) -> None:
         self.arm = arm
         self.config = config
         self.capsules = capsules
-        self.scanner = scanner if scanner is not None else TwoFieldScanner(automatic_reset=not config.stop.rtde)
+        automatic = not config.stop.rtde
+        self.scanners = scanners if scanners is not None else (
+            fair_scanner(config, automatic_reset=automatic), TwoFieldScanner(automatic_reset=automatic))
         self.ends = waypoints(arm)
         self.area = footprint(capsules, self.ends)
 
     def measure(self, states: logs.ArmStates, scene: Scene, t0: float, t_r_s: float,
                 speeds: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Productivity:
-        """Productivity over the logged `states` (window starting at monotonic `t0`); `speeds(q, timestamps)` gives
-        the fastest capsule point's speed of a joint trajectory (the judge's)."""
-        fields = size_fields(self.config, t_r_s, self.scanner)
+        """Productivity over the logged `states` (window starting at monotonic `t0`); `t_r_s` the ring's typical
+        T_r; `speeds(q, timestamps)` gives the fastest capsule point's speed of a joint trajectory (the judge's)."""
         q0 = states.q[0]
         qd0 = states.qd[0] if states.qd is not None else np.zeros(6)
         nominal_q, _ = simulate(self.arm, self.ends, q0, qd0, states.timestamp)
-        distance = leg_distances(scene, states.t - t0, self.area)
-        seen = leg_distances(scene, states.t - t0 - t_r_s, self.area)      # what the scanner has acted on by then
-        controller = _ScannerControl(fields, seen, states.t, self.scanner)
-        base_q, base_slider = simulate(self.arm, self.ends, q0, qd0, states.timestamp, controller)
         nominal = work_done_rad(nominal_q)
-        done, base = work_done_rad(states.q), work_done_rad(base_q)
+        distance = leg_distances(scene, states.t - t0, self.area)
         dt = np.diff(states.timestamp)
-        base_stopped = float(dt[base_slider[:-1] <= 1e-9].sum()) if len(dt) else 0.0
-        return Productivity(
-            path=done / nominal if nominal > 0 else math.nan,
-            two_field_baseline=base / nominal if nominal > 0 else math.nan,
-            nominal_rad=nominal, path_rad=done, baseline_rad=base, path_stopped_s=stopped_s(states),
-            baseline_stopped_s=base_stopped, fields=fields, baseline_fraction=base_slider,
-            baseline_speed_mps=speeds(base_q, states.timestamp), baseline_distance_m=distance, baseline_q=base_q,
-            baseline_stops=controller.stops)
+        runs = []
+        for scanner in self.scanners:
+            fields = size_fields(self.config, t_r_s, scanner)
+            seen = leg_distances(scene, states.t - t0 - fields.t_r_s, self.area)   # what it has acted on by then
+            controller = _ScannerControl(fields, seen, states.t, scanner)
+            q, slider = simulate(self.arm, self.ends, q0, qd0, states.timestamp, controller)
+            work = work_done_rad(q)
+            runs.append(ScannerRun(
+                scanner, fields, work / nominal if nominal > 0 else math.nan, work,
+                float(dt[slider[:-1] <= 1e-9].sum()) if len(dt) else 0.0, slider, speeds(q, states.timestamp),
+                distance, q, controller.stops))
+        done = work_done_rad(states.q)
+        return Productivity(path=done / nominal if nominal > 0 else math.nan, nominal_rad=nominal, path_rad=done,
+                            path_stopped_s=stopped_s(states), fair=runs[0], two_field=runs[1])
 
 
 class _ScannerControl:

@@ -31,9 +31,9 @@ A violation is a logged state where the arm's fastest point moves faster than 0.
 separation is below that instant's S_p. Fault deadlines are judged on the same logs: from the injection to the safe state's
 command arriving (a stop, or for a covered radar loss a slider at most the degraded cap), and to standstill.
 
-The verdict also carries the window's productivity, the path's and the two-field scanner baseline's, both from
-ground truth (`hil.scenarios.baseline`), and the baseline's own violations: its simulated arm judged by the same
-rule against the legs its scanner measures.
+The verdict also carries the window's productivity, the path's and each scanner baseline's (the fair scanner and the
+older two-field one), all from ground truth (`hil.scenarios.baseline`), and each baseline's own violations: its
+simulated arm judged by the same rule against the legs its scanner measures, with its own T_r, C and Z.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ from hil.safety.distance import (
 )
 from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
-from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity
+from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity, ScannerRun
 from hil.scenarios.geometry import segment_pair_distances
 from hil.scenarios.world import Recording
 from hil.scenes.scene import Scene
@@ -230,20 +230,20 @@ class Judge:
         faults = [self._fault_outcome(f, rec, stops, timeline, states) for f in rec.faults]
         typical_t_r = self.typical_reaction_s(records, rec.t0)
         productivity = self.baseline.measure(states, rec.scene, rec.t0, typical_t_r, self.arm_speeds)
-        productivity.baseline_violations = len(self.baseline_violations(states, productivity, rec, typical_t_r))
+        for run in productivity.scanners:
+            run.violations = len(self.baseline_violations(states, run, rec))
         return Verdict(states=len(states), violations=violations, min_separation_m=min_sep, s_p_at_min_m=sp_at_min,
                        stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline,
                        productivity=productivity, **common)
 
-    def baseline_violations(self, states: logs.ArmStates, p: Productivity, rec: Recording,
-                            t_r_s: float) -> list[Violation]:
-        """The baseline's own arm judged by the same truth and S_p: the legs its scanner measures (C holds the reach
-        beyond them, as it does in the fields' sizing), its Z the scanner's tolerance, its T_r the one it acted
-        with, its stops' arrivals its own. A scanner sized for ISO 13855's K is not safe for a person faster than
-        that; this says where."""
-        base = logs.ArmStates(states.t, states.timestamp, p.baseline_q, states.safety_mode, p.baseline_fraction)
-        _, violations = self._instants(base, rec.scene, rec.t0, t_r_s, p.baseline_stops,
-                                       z_d_m=self.baseline.scanner.tolerance_m, parts=LEG_PARTS)
+    def baseline_violations(self, states: logs.ArmStates, run: ScannerRun, rec: Recording) -> list[Violation]:
+        """A baseline's own arm judged by the same truth and S_p: the legs its scanner measures (its C holds the
+        reach beyond them, as it does in the fields' sizing), its Z the scanner's tolerance, its T_r the one it
+        acted with, its stops' arrivals its own. A scanner sized for ISO 13855's K is not safe for a person faster
+        than that; this says where."""
+        base = logs.ArmStates(states.t, states.timestamp, run.q, states.safety_mode, run.fraction)
+        _, violations = self._instants(base, rec.scene, rec.t0, run.fields.t_r_s, run.stops,
+                                       z_d_m=run.scanner.tolerance_m, c_m=run.fields.c_m, parts=LEG_PARTS)
         return violations
 
     def arm_speeds(self, q: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
@@ -268,9 +268,11 @@ class Judge:
         return float(np.median(stated)) if stated else self.reaction_budget_s([])
 
     def _instants(self, states: logs.ArmStates, scene: Scene, t0: float, t_r: float, arrivals: list[float], *,
-                  z_d_m: float | None = None, parts: tuple[int, ...] | None = None) -> tuple[Timeline, list[Violation]]:
+                  z_d_m: float | None = None, c_m: float | None = None,
+                  parts: tuple[int, ...] | None = None) -> tuple[Timeline, list[Violation]]:
         """Truth and S_p at every logged state, vectorised over states (and over body parts x arm capsules);
-        `z_d_m` in place of the radar's Z_d, `parts` the body parts a sensor measures (all when None)."""
+        `z_d_m` in place of the radar's Z_d, `c_m` of the path's C, `parts` the body parts a sensor measures (all
+        when None)."""
         n = len(states)
         start, end, frames = self.capsules.along(states.q)          # (N, M, 3) twice, (N, 7, 4, 4)
         radius = self.capsules.radius                               # (M,)
@@ -315,7 +317,7 @@ class Judge:
             z_d = z_d_m if z_d_m is not None else self._z_d_m(modules[k], nearest[k])
             s_p[k] = self.protective_distance_m(approach[k], sep[k], speed[k], z_d, t_r, states.t[k], arrivals,
                                                 speed_at=lambda t: _speed_at(states.t, speed, t),
-                                                resumed_at=resumes.get)
+                                                resumed_at=resumes.get, c_m=c_m)
         names = self.capsules.names
         bad = np.flatnonzero((speed > MOVING_MPS) & np.isfinite(sep) & (sep < np.nan_to_num(s_p, nan=-np.inf)))
         violations = [Violation(float(tau[k]), float(sep[k]), float(s_p[k]), float(speed[k]), names[link[k]])
@@ -332,9 +334,11 @@ class Judge:
 
     def protective_distance_m(self, approach_mps: float, separation_m: float, speed_mps: float, z_d_m: float,
                               t_r_s: float, t: float, arrivals: list[float], *, speed_at,
-                              resumed_at: Callable[[float], float | None] | None = None) -> float:
+                              resumed_at: Callable[[float], float | None] | None = None,
+                              c_m: float | None = None) -> float:
         """S_p owed at monotonic time `t` with the arm at `speed_mps`, given the stops' arrival times and, for each,
-        when the arm moved again after it (`resumed_at(arrival)`, None: it did not)."""
+        when the arm moved again after it (`resumed_at(arrival)`, None: it did not); `c_m` in place of the path's
+        C."""
         cfg = self.config
         category = cfg.distance.stop_category
         v_h = human_speed_mps(approach_mps, separation_m, cfg)
@@ -348,8 +352,8 @@ class Judge:
             t_r = min(t_r_s, min(ahead)) if ahead else t_r_s
             t_s = stopping_time_s(speed_mps, category=category)
         b = stopping_distance_m(speed_mps, category=category, speed_limit_mps=cfg.robot.max_speed_mps)
-        return (v_h * (t_r + t_s) + speed_mps * t_r + b + cfg.distance.intrusion_m + z_d_m
-                + cfg.distance.robot_uncertainty_m)
+        c = cfg.distance.intrusion_m if c_m is None else c_m
+        return v_h * (t_r + t_s) + speed_mps * t_r + b + c + z_d_m + cfg.distance.robot_uncertainty_m
 
     def _fault_outcome(self, injected, rec: Recording, stops: list[tuple[float, str]],
                        timeline: Timeline, states: logs.ArmStates) -> FaultOutcome:

@@ -63,10 +63,12 @@ class Outcome:
 def as_json(outcome: Outcome) -> dict[str, Any]:
     """The report's shape: scenario, radars, frames per slot, violations, stop_issued, fail_safe, min_separation_m,
     stop_latency_ms {p50, p99, max} (each stop's first arrival), stop_channel, stop_latency_by_channel_ms {rtde: {p50,
-    p99, max, n}, can: {...}}, modes [{t, mode, reason}] (scene seconds), productivity {path,
-    two_field_baseline} (work done over the same window with nobody in the cell), baseline_violations (the
-    baseline's own arm judged by the same rule) and the picture's path."""
+    p99, max, n}, can: {...}}, modes [{t, mode, reason}] (scene seconds), productivity {path, fair_scanner,
+    two_field_baseline} (work done over the same window with nobody in the cell; the fair scanner's 0 where its own
+    arm broke S_p), baseline_violations (the two-field scanner's own arm judged by the same rule), scanners {fair,
+    two_field: {productivity, credited, violations, stopped_s, fields}} and the picture's path."""
     v, rec = outcome.verdict, outcome.recording
+    p = v.productivity
     latency = outcome.latency_ms()
     return {
         "scenario": rec.scenario.name,
@@ -80,9 +82,10 @@ def as_json(outcome: Outcome) -> dict[str, Any]:
         "stop_channel": outcome.stop_channel,
         "stop_latency_by_channel_ms": outcome.latency_by_channel_ms(),
         "modes": [{"t": m["t"], "mode": m["mode"], "reason": m["reason"]} for m in v.modes],
-        "productivity": (v.productivity.as_dict() if v.productivity is not None
-                         else {"path": None, "two_field_baseline": None}),
-        "baseline_violations": v.productivity.baseline_violations if v.productivity is not None else None,
+        "productivity": (p.as_dict() if p is not None
+                         else {"path": None, "fair_scanner": None, "two_field_baseline": None}),
+        "baseline_violations": p.two_field.violations if p is not None else None,
+        "scanners": ({"fair": p.fair.as_dict(), "two_field": p.two_field.as_dict()} if p is not None else None),
         "report": None if outcome.picture is None else str(outcome.picture),
         "realtime": outcome.realtime,
     }
@@ -131,11 +134,15 @@ def summary(outcome: Outcome) -> str:
     p = v.productivity
     if p is not None:
         out.append(f"productivity (work done over the same window with nobody in the cell): path {p.path:.2f}, "
-                   f"two-field scanner {p.two_field_baseline:.2f} ({p.baseline_violations} violation(s) of its own "
-                   "by the same judge)")
-        out.append(f"  scanner fields from the working area: warning {p.fields.warning_m:.2f} m (slider "
-                   f"{p.fields.reduced_fraction:g}), protective {p.fields.protective_m:.2f} m; time stopped: path "
-                   f"{p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
+                   f"fair scanner {p.fair_scanner:.2f}, two-field scanner {p.two_field_baseline:.2f}; path stopped "
+                   f"{p.path_stopped_s:.1f} s")
+        for run in p.scanners:
+            fields = run.fields
+            unsafe = " (counted as 0)" if run.credited != run.productivity else ""
+            out.append(f"  {run.scanner.name}: {run.productivity:.2f}{unsafe}, {run.violations} violation(s) of its "
+                       f"own by the same judge; fields from the working area: warning {fields.warning_m:.2f} m "
+                       f"(slider {fields.reduced_fraction:g}), protective {fields.protective_m:.2f} m (T_r "
+                       f"{fields.t_r_s * 1000:.0f} ms, C {fields.c_m:.2f} m); stopped {run.stopped_s:.1f} s")
     for f in v.faults:
         reached = "never" if f.latency_s is None else f"{f.latency_s * 1000:.0f} ms"
         still = "" if f.still_t is None else f", arm still {(f.still_t - f.injected_t) * 1000:.0f} ms after it"
@@ -211,13 +218,11 @@ def _separation_and_speed(ax: Axes, ax_speed: Axes, v: Verdict) -> None:
     ax_speed.plot(tl.t, tl.speed_fraction, color="#333333", lw=1.2, label="slider")
     ax_speed.plot(tl.t, tl.arm_speed_mps, color="#2f8f2f", lw=1.0, label="arm speed [m/s]")
     p = v.productivity
-    if p is not None and len(p.baseline_fraction) == len(tl.t):
-        ax_speed.plot(tl.t, p.baseline_fraction, color="#d07000", lw=1.0, ls="--",
-                      label="two-field scanner: slider")
-        ax_speed.plot(tl.t, p.baseline_speed_mps, color="#d07000", lw=0.8, alpha=0.7,
-                      label="two-field scanner: arm speed")
-        ax_speed.set_title(f"productivity: path {p.path:.2f}, two-field scanner {p.two_field_baseline:.2f}",
-                           fontsize=9)
+    if p is not None and len(p.fair.fraction) == len(tl.t):
+        ax_speed.plot(tl.t, p.fair.fraction, color="#d07000", lw=1.0, ls="--", label="fair scanner: slider")
+        ax_speed.plot(tl.t, p.fair.speed_mps, color="#d07000", lw=0.8, alpha=0.7, label="fair scanner: arm speed")
+        ax_speed.set_title(f"productivity: path {p.path:.2f}, fair scanner {p.fair_scanner:.2f}, two-field scanner "
+                           f"{p.two_field_baseline:.2f}", fontsize=9)
 
 
 def _time_labels(ax: Axes, ax_speed: Axes, v: Verdict, rec: Recording) -> None:

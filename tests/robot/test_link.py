@@ -358,8 +358,9 @@ def test_a_hung_child_is_replaced(ur_emulator, robot_host):
         wait_for(lambda: link.child_pid not in (old, None), 10.0, "the hung child to be replaced")
         wait_for(lambda: not link.is_stale(), 30.0,
                  lambda: f"fresh state from the new child; the link said {link.events()}")
-        reasons = [e.detail["reason"] for e in link.events() if e.kind == "child_restarted"]
-        assert any("stopped beating" in r for r in reasons), f"replaced for {reasons}; the link said {link.events()}"
+        reasons = [e.detail["reason"] for e in link.events() if e.kind == "child_restarted" and e.detail["pid"] == old]
+        assert len(reasons) == 1 and "stopped beating" in reasons[0], \
+            f"child {old} replaced for {reasons}; the link said {link.events()}"
 
 
 def test_a_fresh_child_has_its_start_to_beat_and_a_started_one_its_hang_limit():

@@ -89,11 +89,11 @@ def test_a_whole_demo_run_prints_the_issues_json_and_draws_its_picture(rig, tmp_
         assert done.returncode == 1 and modes[-1] == "STOP"
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
                          "min_separation_m", "stop_latency_ms", "stop_channel", "stop_latency_by_channel_ms", "modes",
-                         "productivity", "baseline_violations", "report", "realtime"]
+                         "productivity", "baseline_violations", "scanners", "report", "realtime"]
     assert doc["stop_channel"] == "both" and set(doc["stop_latency_by_channel_ms"]) == {"rtde", "can"}
     assert doc["scenario"] == "radar_loss" and doc["radars"] == 6 and doc["violations"] == 0
     assert doc["fail_safe"]          # the stop: a protective stop, or the speed scaled to 0 while its ramp keeps S_p
-    assert set(doc["productivity"]) == {"path", "two_field_baseline"}
+    assert set(doc["productivity"]) == {"path", "fair_scanner", "two_field_baseline"}
     assert Path(doc["report"]).read_bytes()[:4] == b"\x89PNG"
     assert "slot 5 (hub port 6): ok" in done.stderr and "validated, sent, sensor started" in done.stderr
     for log in ("decisions.jsonl", "ur_emulator.jsonl", "radar_frames.jsonl", "can.log"):

@@ -16,7 +16,7 @@ from hil.robot.kinematics import UR10E
 from hil.robot.stopping import stopping_time_s
 from hil.safety.config import load_safety_config
 from hil.safety.distance import DistanceModel, radar_figures
-from hil.scenarios.baseline import simulate, size_fields, work_done_rad
+from hil.scenarios.baseline import fair_scanner, simulate, size_fields, work_done_rad
 from hil.scenarios.catalog import SCENARIOS, Fault
 from hil.scenarios.geometry import segment_pair_distances
 from hil.scenarios.judge import (
@@ -334,7 +334,8 @@ def test_an_arm_working_as_with_nobody_in_the_cell_is_fully_productive(tmp_path)
     decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
     p = JUDGE.judge(standing_at(tmp_path, None)).productivity
     assert p.path == pytest.approx(1.0, abs=1e-9) and p.two_field_baseline == pytest.approx(1.0, abs=1e-9)
-    assert p.nominal_rad > 4.0 * 0.3 and p.path_stopped_s == 0.0 and p.baseline_stopped_s == 0.0
+    assert p.nominal_rad > 4.0 * 0.3 and p.path_stopped_s == 0.0 and p.two_field.stopped_s == 0.0
+    assert p.fair_scanner == pytest.approx(1.0, abs=1e-9) and p.fair.violations == 0
 
 
 def test_work_stops_counting_when_the_arm_stands_still(tmp_path):
@@ -361,10 +362,10 @@ def test_the_baseline_slows_in_its_warning_field_and_stops_in_its_protective_fie
     far = JUDGE.judge(standing_at(tmp_path, f.warning_m + 0.3, 6.0)).productivity
     assert far.two_field_baseline == pytest.approx(1.0, abs=1e-9)
     warned = JUDGE.judge(standing_at(tmp_path, (f.warning_m + f.protective_m) / 2, 6.0)).productivity
-    assert 0.25 < warned.two_field_baseline < 0.32 and warned.baseline_stopped_s == 0.0
-    assert np.all(warned.baseline_fraction[1:] == pytest.approx(0.25))
+    assert 0.25 < warned.two_field_baseline < 0.32 and warned.two_field.stopped_s == 0.0
+    assert np.all(warned.two_field.fraction[1:] == pytest.approx(0.25))
     stopped = JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 6.0)).productivity
-    assert stopped.two_field_baseline < 0.05 and stopped.baseline_stopped_s > 5.9
+    assert stopped.two_field_baseline < 0.05 and stopped.two_field.stopped_s > 5.9
     assert stopped.path == pytest.approx(1.0, abs=1e-9)        # the arm in the log kept working
 
 
@@ -374,7 +375,7 @@ def test_the_baselines_protective_stop_costs_the_unlock_delay(tmp_path):
     f = size_fields(CONFIG, JUDGE.reaction_budget_s([]))
     p = JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity
     # stopped at once, the person gone by 1 s, the unlock only 5 s after the stop: then back to work
-    assert 5.0 - 0.1 < p.baseline_stopped_s < 5.0 + 0.3
+    assert 5.0 - 0.1 < p.two_field.stopped_s < 5.0 + 0.3
     assert 0.3 < p.two_field_baseline < 0.45
 
 
@@ -387,10 +388,10 @@ def test_on_the_can_channel_alone_the_baselines_stop_resets_as_soon_as_the_field
     f = size_fields(can, judge.reaction_budget_s([]))
     p = judge.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity
     # stopped at once, the shanks out of the protective field about 0.2 s after the walk-off, seen T_r later
-    assert 0.5 < p.baseline_stopped_s < 1.2
+    assert 0.5 < p.two_field.stopped_s < 1.2
     assert p.two_field_baseline > 0.75
     assert JUDGE.judge(standing_at(tmp_path, f.protective_m - 0.3, 8.0, walk_off_at=0.5)).productivity \
-        .baseline_stopped_s > 4.9                                   # the same walk, stops on RTDE: the unlock
+        .two_field.stopped_s > 4.9                                   # the same walk, stops on RTDE: the unlock
 
 
 def walking_in(tmp_path, speed_mps: float, duration_s: float = 6.0):
@@ -407,6 +408,42 @@ def test_the_baselines_own_arm_is_judged_by_the_same_truth(tmp_path):
     decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
     walker = JUDGE.judge(walking_in(tmp_path, 1.2)).productivity
     runner = JUDGE.judge(walking_in(tmp_path, 3.0)).productivity
-    assert walker.baseline_stops and runner.baseline_stops
-    assert walker.baseline_violations == 0
-    assert runner.baseline_violations > 0
+    assert walker.two_field.stops and runner.two_field.stops
+    assert walker.two_field.violations == 0
+    assert runner.two_field.violations > 0
+
+
+def test_the_fair_scanners_fields_are_sized_with_its_own_response_time_and_reach_by_hand():
+    """T_r = the datasheet's 62 ms + the robot's 8 ms input reaction, C = 1200 - 0.4 x 300 mm = 1.08 m."""
+    fair = fair_scanner(CONFIG, automatic_reset=False)
+    assert fair.response_s == pytest.approx(0.070) and fair.reach_m == pytest.approx(1.08)
+    f = size_fields(CONFIG, 0.5, fair)                     # the ring's T_r does not enter
+    # T_s(0.25 m/s) = 0.524 s, B(0.25 m/s) = 0.115375 m (the two-field test above)
+    assert f.protective_m == pytest.approx(1.6 * (0.070 + 0.524) + 0.25 * 0.070 + 0.115375 + 1.08 + 0.1 + 0.05)
+    assert f.warning_m == pytest.approx(max(1.6 * (0.070 + 0.524) + 1.0 * 0.070 + 0.274 + 1.08 + 0.15,
+                                            f.protective_m + 1.6 * (0.070 + 0.375)), abs=1e-3)
+    assert (f.t_r_s, f.c_m) == (pytest.approx(0.070), pytest.approx(1.08))
+
+
+@pytest.mark.parametrize(("plane_mm", "reach_m"), [(0.0, 1.2), (300.0, 1.08), (875.0, 0.85), (1000.0, 0.85)])
+def test_the_fair_scanners_reach_follows_its_scan_plane_and_never_falls_below_850_mm(plane_mm, reach_m):
+    assert replace(CONFIG.baseline, scan_plane_mm=plane_mm).reach_m == pytest.approx(reach_m)
+
+
+def test_a_slower_scanner_in_the_safety_config_gets_larger_fields(tmp_path):
+    (tmp_path / "slow.toml").write_text("[baseline]\nscanner_response_ms = 120.0\n")
+    slow = load_safety_config(tmp_path / "slow.toml")
+    quick, late = (size_fields(c, 0.2, fair_scanner(c, automatic_reset=False)) for c in (CONFIG, slow))
+    assert late.protective_m - quick.protective_m == pytest.approx((1.6 + 0.25) * 0.058)
+
+
+def test_the_fair_scanner_earns_nothing_where_its_own_arm_breaks_s_p(tmp_path):
+    """A runner at 3 m/s is faster than the K its fields assume: its arm is judged too close, and its work counts as 0
+    (kept as it was, and said); a walker's does not."""
+    worked_log(tmp_path / "ur.jsonl", 6.0)
+    decision_log(tmp_path / "decisions.jsonl", [(-0.5, "NORMAL", "clear")])
+    walker = JUDGE.judge(walking_in(tmp_path, 1.2)).productivity
+    runner = JUDGE.judge(walking_in(tmp_path, 3.0)).productivity
+    assert walker.fair.stops and walker.fair.violations == 0 and walker.fair_scanner == walker.fair.productivity > 0
+    assert runner.fair.violations > 0 and runner.fair.productivity > 0 and runner.fair_scanner == 0.0
+    assert runner.as_dict()["fair_scanner"] == 0.0 and runner.fair.as_dict()["credited"] == 0.0

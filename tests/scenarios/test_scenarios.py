@@ -17,6 +17,7 @@ import pytest
 from fixtures.waits import machine_load, wait_for
 from hil.safety.config import safety_config_from_text
 from hil.scenarios import logs
+from hil.scenarios.campaign import Play
 from hil.scenarios.catalog import SCENARIOS
 from hil.scenarios.ghosts import ghost_figures
 from hil.scenarios.judge import MOVING_MPS
@@ -72,9 +73,10 @@ def played(world, judge, name: str, **options) -> Outcome:
     p = v.productivity
     # The nominal run (nobody in the cell) is simulated from the logged start state; the emulated arm, whose
     # controller periods jitter with the machine, may do a little more work than that simulation (1.009 seen).
-    assert p is not None and 0.0 <= p.path <= 1.0 + NOMINAL_TOLERANCE and 0.0 <= p.two_field_baseline <= 1.0 + 1e-6
-    PRODUCTIVITY.append((name, p.path, p.two_field_baseline, v.min_separation_m, v.s_p_at_min_m, p.path_stopped_s,
-                         p.baseline_stopped_s))
+    assert p is not None and 0.0 <= p.path <= 1.0 + NOMINAL_TOLERANCE
+    assert all(0.0 <= run.credited <= run.productivity <= 1.0 + 1e-6 for run in p.scanners)
+    PRODUCTIVITY.append((name, p.path, p.fair_scanner, p.two_field_baseline, v.min_separation_m, v.s_p_at_min_m,
+                         p.path_stopped_s, p.fair.stopped_s))
     return outcome
 
 
@@ -108,7 +110,7 @@ def test_approach_and_leave(world, judge):
     doc = json.loads(json.dumps(as_json(outcome)))
     assert list(doc) == ["scenario", "radars", "frames", "violations", "stop_issued", "fail_safe",
                          "min_separation_m", "stop_latency_ms", "stop_channel", "stop_latency_by_channel_ms", "modes",
-                         "productivity", "baseline_violations", "report", "realtime"]
+                         "productivity", "baseline_violations", "scanners", "report", "realtime"]
     assert doc["stop_channel"] == world.config.stop.channel
     assert doc["scenario"] == "approach_leave" and doc["radars"] == 6 and doc["violations"] == 0
     assert set(doc["frames"]) == {str(s) for s in range(6)} and min(doc["frames"].values()) > 50
@@ -116,8 +118,16 @@ def test_approach_and_leave(world, judge):
     assert 0 < doc["min_separation_m"] < 2.0
     assert set(doc["stop_latency_ms"]) == {"p50", "p99", "max"}
     assert all(set(m) == {"t", "mode", "reason"} for m in doc["modes"])
-    assert set(doc["productivity"]) == {"path", "two_field_baseline"}     # printed; docs/measurements/ssm-productivity.md
-    assert doc["baseline_violations"] == outcome.verdict.productivity.baseline_violations >= 0
+    # printed; docs/measurements/ssm-productivity.md
+    assert set(doc["productivity"]) == {"path", "fair_scanner", "two_field_baseline"}
+    p = outcome.verdict.productivity
+    assert doc["baseline_violations"] == p.two_field.violations >= 0
+    assert {k: d["violations"] for k, d in doc["scanners"].items()} == {"fair": p.fair.violations,
+                                                                         "two_field": p.two_field.violations}
+    assert doc["scanners"]["fair"]["fields"]["c_m"] == pytest.approx(1.08)
+    row = Play.of(outcome, 1)                              # its row in `hil demo --catalog`
+    assert (row.path, row.fair_scanner, row.two_field_baseline) == (p.path, p.fair_scanner, p.two_field_baseline)
+    assert row.passed and row.violations == 0
     assert doc["report"] is None                           # no picture asked for
 
 
@@ -243,8 +253,8 @@ def test_nobody_in_the_cell_never_slows_or_stops_the_arm(world, judge):
 def test_a_working_cell(world, judge, name):
     outcome = played(world, judge, name)
     p = outcome.verdict.productivity
-    print(f"{name}: productivity path {p.path:.3f}, two-field scanner {p.two_field_baseline:.3f}; "
-          f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s")
+    print(f"{name}: productivity path {p.path:.3f}, fair scanner {p.fair_scanner:.3f}, two-field scanner "
+          f"{p.two_field_baseline:.3f}; stopped path {p.path_stopped_s:.1f} s, fair scanner {p.fair.stopped_s:.1f} s")
 
 
 #: The restart scenes beyond the shortest cost the world group more than make test can afford (each ~10-20 s with
@@ -286,8 +296,8 @@ def test_a_person_lost_near_the_arm_is_held_until_evidence_clears_them(world, ju
                for c in r["inputs"].get("interlock", {}).get("cleared", []) if c["cleared_at"] >= rec.t0}
     p = v.productivity
     print(f"{name}: violations strict {len(v.violations)}, lenient judge {_lenient_violations(judge, rec)}; "
-          f"stopped path {p.path_stopped_s:.1f} s, scanner {p.baseline_stopped_s:.1f} s; productivity path "
-          f"{p.path:.3f}, scanner {p.two_field_baseline:.3f}; held in {len(held)} decisions from "
+          f"stopped path {p.path_stopped_s:.1f} s, fair scanner {p.fair.stopped_s:.1f} s; productivity path "
+          f"{p.path:.3f}, fair scanner {p.fair_scanner:.3f}; held in {len(held)} decisions from "
           f"{(held[0]['t'] - rec.t0) if held else float('nan'):.2f} s; cleared: "
           + (", ".join(f"{evidence} at {at - rec.t0:.2f} s (lost at {lost - rec.t0:.2f} s)"
                        for lost, evidence, at in sorted(cleared)) or "not in the window"))
@@ -323,7 +333,7 @@ def test_the_judge_finds_the_violations_of_a_blinded_path(world, judge):
         print(f"\nstop latency over the scenario stops: p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms, "
               f"max {latency['max']:.1f} ms ({latency['n']} stops)")
     assert math.isfinite(v.min_separation_m)
-    print("\nscenario           path  scanner  min sep  S_p there  stopped: path  scanner")
+    print("\nscenario           path  fair scanner  two-field  min sep  S_p there  stopped: path  fair scanner")
     for row in PRODUCTIVITY:
-        print(f"{row[0]:<17} {row[1]:5.2f}  {row[2]:7.2f}  {row[3]:6.2f} m  {row[4]:7.2f} m  {row[5]:11.1f} s  "
-              f"{row[6]:5.1f} s")
+        print(f"{row[0]:<17} {row[1]:5.2f}  {row[2]:12.2f}  {row[3]:9.2f}  {row[4]:6.2f} m  {row[5]:7.2f} m  "
+              f"{row[6]:11.1f} s  {row[7]:10.1f} s")

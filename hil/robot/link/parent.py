@@ -184,7 +184,8 @@ class RobotLink:
                 for ident in [i for i, command in self._unsent.items() if command.name in _NOT_REPLAYED]:
                     del self._unsent[ident]
             # reported before the new child exists: whoever sees its pid also sees why it came
-            self._events.append(LinkEvent(time.monotonic(), "child_restarted", {"reason": reason}))
+            self._events.append(LinkEvent(time.monotonic(), "child_restarted",
+                                          {"reason": reason, "pid": generation.process.pid}))
             self._spawn()
             _release(generation)
 

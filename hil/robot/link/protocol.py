@@ -66,8 +66,8 @@ class RobotState:
 @dataclass(frozen=True)
 class LinkEvent:
     """What the child reported: `kind` is started, connected, connect_failed, disconnected, reconnected,
-    script_restarted, command, error, child_restarted or closed (its `exitcode`: negative when the child had to be
-    killed); `detail` says the rest."""
+    script_restarted, command, error, child_restarted (the replaced child's `pid` and the `reason`) or closed (its
+    `exitcode`: negative when the child had to be killed); `detail` says the rest."""
 
     t: float                            # host time.monotonic()
     kind: str
