@@ -73,6 +73,8 @@ class TrackingConfig:
     velocity_sigmas: float = field(metadata=_between(0.0, 10.0))
     measurement_noise_m: float = field(metadata=_between(0.001, 5.0))
     acceleration_noise_m2ps3: float = field(metadata=_between(0.001, 100.0))
+    doppler: bool = field(metadata=_rule(lambda v: isinstance(v, bool), "true or false"))
+    doppler_noise_mps: float = field(metadata=_between(0.001, 5.0))
     gate_m: float = field(metadata=_between(0.01, 10.0))
     min_updates: int = field(metadata=_rule(lambda v: 1 <= v <= 1000, "in 1..1000"))
     forget_s: float = field(metadata=_between(0.0, 60.0))

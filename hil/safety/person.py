@@ -9,8 +9,11 @@ clusters left are joined where they overlap seen from above (the same radius on 
 and torso), and each of those is a person: its separation is its nearest point's distance to the nearest capsule
 surface, and its approach speed the fastest approach among its points, measured as the radar measures it: along
 the line of sight from the module that saw the point, with the ring's own motion removed (`PointCloud.radial_mps`,
-+ away), so a point approaching the module has a positive approach speed and a receding one counts as 0. The work
-is numpy and scipy over all points at once; Python loops only over the few clusters that survive.
++ away), so a point approaching the module has a positive approach speed and a receding one counts as 0. Each
+person also carries one Doppler look per module that saw it (`DopplerLook`): the mean line of sight and mean radial
+speed of that module's points of the body, a swinging limb's points left out, which the tracker takes as a
+measurement of the body's velocity along that line. The work is numpy and scipy over all points at once; Python
+loops only over the few clusters that survive.
 """
 
 from __future__ import annotations
@@ -24,6 +27,37 @@ from scipy.spatial import cKDTree
 from hil.safety.config import PersonConfig, RadarConfig
 from hil.safety.separation import ArmPose
 from hil.safety.stitch import PointCloud
+
+#: A module's points of a body count toward its Doppler look when their radial speed lies within this of the
+#: median of those points: the torso and the thighs move with the body, a swinging forearm or shank at +-1-3 m/s
+#: does not (the real sensor's spread inside a walking person is 0.13-0.14 m/s from p10 to p90).
+DOPPLER_INLIER_MPS = 0.5
+#: A look from fewer points than this is not taken (a stray's or a limb's).
+DOPPLER_LOOK_POINTS = 3
+
+
+@dataclass(frozen=True)
+class DopplerLook:
+    """What one module's Doppler says of a body: its speed along that module's (mean) line of sight."""
+
+    slot: int
+    los_xy: np.ndarray            # (2,) the mean line of sight's floor-plane part (module to body, base frame)
+    radial_mps: float             # the mean radial speed of the inlying points, + away from the module
+    points: int
+
+
+def doppler_looks(slot: np.ndarray, los: np.ndarray, radial: np.ndarray) -> tuple[DopplerLook, ...]:
+    """One look per module among one body's points (their slots, lines of sight (N, 3), radial speeds)."""
+    looks = []
+    for s in np.unique(slot):
+        mine = slot == s
+        r = radial[mine]
+        inlying = np.abs(r - np.median(r)) <= DOPPLER_INLIER_MPS
+        if int(inlying.sum()) < DOPPLER_LOOK_POINTS:
+            continue
+        looks.append(DopplerLook(int(s), los[mine][inlying, :2].mean(axis=0), float(r[inlying].mean()),
+                                 int(inlying.sum())))
+    return tuple(looks)
 
 
 @dataclass(frozen=True)
@@ -44,6 +78,7 @@ class Person:
     held: bool = False            # held by the restart interlock (`hil.safety.interlock`): lost, not cleared
     # (slot, points) for each slot whose points make it up (which frames saw it: `PersonMemory`'s confirmation)
     slot_points: tuple[tuple[int, int], ...] = ()
+    doppler: tuple[DopplerLook, ...] = ()   # one per module that saw the body (`doppler_looks`)
 
     def summary(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -125,6 +160,7 @@ class PersonDetector:
         by_label = np.argsort(labels, kind="stable")
         closing = np.split(-cloud.radial_mps[idx[by_label]], np.cumsum(members)[:-1])
         seen_by = np.split(cloud.slot[idx[by_label]], np.cumsum(members)[:-1])
+        sight = np.split(cloud.los[idx[by_label]], np.cumsum(members)[:-1])
         for row, c in zip(firsts, clusters, strict=True):
             point = idx[row]
             persons.append(Person(
@@ -140,6 +176,7 @@ class PersonDetector:
                 median_approach_mps=float(max(0.0, np.median(closing[c]))),
                 slot_points=tuple((int(v), int(n)) for v, n in zip(*np.unique(seen_by[c], return_counts=True),
                                                                   strict=True)),
+                doppler=doppler_looks(seen_by[c], sight[c], -closing[c]),
             ))
         persons.sort(key=lambda p: p.separation_m)
         return Detection(tuple(persons), **counts)

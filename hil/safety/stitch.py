@@ -31,13 +31,15 @@ class PointCloud:
     snr_db: np.ndarray         # (N,) side info SNR [dB]; NaN when the frame carried no side info
     range_m: np.ndarray        # (N,) distance from the module that saw it
     slot: np.ndarray           # (N,) int: the slot that saw it
+    los: np.ndarray            # (N, 3) unit line of sight from that module to the point (base frame)
 
     def __len__(self) -> int:
         return len(self.xyz)
 
     @staticmethod
     def empty() -> PointCloud:
-        return PointCloud(np.empty((0, 3)), np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.int16))
+        return PointCloud(np.empty((0, 3)), np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=np.int16),
+                          np.empty((0, 3)))
 
     @staticmethod
     def concat(clouds: list[PointCloud]) -> PointCloud:
@@ -46,7 +48,7 @@ class PointCloud:
         if len(clouds) == 1:
             return clouds[0]
         return PointCloud(*(np.concatenate([getattr(c, name) for c in clouds]) for name in
-                            ("xyz", "radial_mps", "snr_db", "range_m", "slot")))
+                            ("xyz", "radial_mps", "snr_db", "range_m", "slot", "los")))
 
 
 class Stitcher:
@@ -77,4 +79,4 @@ class Stitcher:
             snr = np.asarray(side[:, 0], dtype=float) * 0.1
         else:
             snr = np.full(len(pts), np.nan)
-        return PointCloud(xyz, radial, snr, range_m, np.full(len(pts), slot, dtype=np.int16))
+        return PointCloud(xyz, radial, snr, range_m, np.full(len(pts), slot, dtype=np.int16), line_of_sight)

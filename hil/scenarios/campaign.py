@@ -2,7 +2,8 @@
 
 Each play gives the path's productivity beside both baselines' (`hil.scenarios.baseline`: the fair scanner, counted
 as 0 where its own arm broke S_p, and the older two-field scanner), the violations of each, the time each arm stood
-stopped and the verdict. The totals are over the scenarios that measure a cell's work: a person in the cell and no
+stopped, the tracker's directed velocity against truth (`hil.scenarios.track_truth`: RMSE, and how often its
+stated sigmas covered the error) and the verdict. The totals are over the scenarios that measure a cell's work: a person in the cell and no
 injected fault (a fault's safe state costs the path work that no scanner is asked to give; an empty cell is 1.0 for
 everyone). Per run: each total and the path's ratio to each baseline; over the runs: the smallest ratio, and per
 scenario the path's worst shortfall against the fair scanner. A scenario the world cannot play on its stop channel
@@ -37,6 +38,10 @@ class Play:
     two_field_violations: int
     path_stopped_s: float
     fair_stopped_s: float
+    problems: tuple[str, ...] = ()   # why the verdict failed (`Verdict.problems`)
+    track_rmse_mps: float = math.nan          # the tracker's directed velocity against truth (`track_truth`)
+    track_coverage: float = math.nan
+    track_estimates: int = 0
 
     @classmethod
     def of(cls, outcome: Outcome, run: int) -> Play:
@@ -48,7 +53,11 @@ class Play:
             path=p.path if p else nan, fair_scanner=p.fair_scanner if p else nan,
             fair_scanner_work=p.fair.productivity if p else nan, two_field_baseline=p.two_field_baseline if p else nan,
             fair_violations=p.fair.violations if p else 0, two_field_violations=p.two_field.violations if p else 0,
-            path_stopped_s=p.path_stopped_s if p else nan, fair_stopped_s=p.fair.stopped_s if p else nan)
+            path_stopped_s=p.path_stopped_s if p else nan, fair_stopped_s=p.fair.stopped_s if p else nan,
+            problems=() if v.passed else tuple(v.problems()),
+            track_rmse_mps=v.tracking.directed_rmse_mps if v.tracking else nan,
+            track_coverage=v.tracking.coverage if v.tracking else nan,
+            track_estimates=v.tracking.estimates if v.tracking else 0)
 
 
 def measures_work(scenario: Scenario) -> bool:
@@ -141,7 +150,7 @@ class Campaign:
         """The readable table: a row per scenario (each run's figures, comma-separated), then the totals."""
         counted = set(self.counted())
         head = ("scenario", "counted", "path", "fair scanner", "two-field", "worst path - fair", "violations",
-                "fair's violations", "stopped path / fair s")
+                "fair's violations", "stopped path / fair s", "track v RMSE / cover")
         rows = [head]
         for s in self.scenarios:
             plays = self.of(s.name)
@@ -152,7 +161,8 @@ class Campaign:
                          _runs(p.two_field_baseline for p in plays),
                          _signed(-self.worst_shortfall(s.name)) if s.name in counted else "",
                          str(sum(p.violations for p in plays)), str(sum(p.fair_violations for p in plays)),
-                         f"{_mean(p.path_stopped_s for p in plays):.1f} / {_mean(p.fair_stopped_s for p in plays):.1f}"))
+                         f"{_mean(p.path_stopped_s for p in plays):.1f} / {_mean(p.fair_stopped_s for p in plays):.1f}",
+                         _track(plays)))
         widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
         lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -162,6 +172,9 @@ class Campaign:
                          f"(x{t['ratio_two_field']})")
         for name, why in self.skipped.items():
             lines.append(f"skipped {name}: {why}")
+        for p in self.plays:
+            if not p.passed:
+                lines.append(f"FAIL run {p.run} {p.scenario}: " + "; ".join(p.problems))
         lines.append(f"stop channel {self.channel}, {self.runs} run(s), {len(self.plays)} plays, "
                      f"{sum(p.violations for p in self.plays)} violation(s) of the path: "
                      + ("PASS" if self.passed else "FAIL (" + ", ".join(
@@ -170,10 +183,21 @@ class Campaign:
         return "\n".join(lines)
 
 
+def _track(plays: list[Play]) -> str:
+    """The tracker's figures over the plays, each estimate weighted alike ("" when nothing was tracked)."""
+    n = sum(p.track_estimates for p in plays)
+    if not n:
+        return ""
+    ms = sum(p.track_rmse_mps ** 2 * p.track_estimates for p in plays if p.track_estimates) / n
+    cover = sum(p.track_coverage * p.track_estimates for p in plays if p.track_estimates) / n
+    return f"{math.sqrt(ms):.2f} / {cover:.0%}"
+
+
 def _line(p: Play) -> str:
-    verdict = "pass" if p.passed else "FAIL"
+    verdict = "pass" if p.passed else "FAIL: " + "; ".join(p.problems)
+    track = f"; track v RMSE {_track([p])}" if p.track_estimates else ""
     return (f"path {p.path:.2f}, fair scanner {_fair(p)}, two-field {p.two_field_baseline:.2f}; "
-            f"{p.violations} violation(s), {verdict}")
+            f"{p.violations} violation(s){track}, {verdict}")
 
 
 def _fair(p: Play) -> str:
@@ -202,5 +226,9 @@ def _rounded(x: float) -> float | None:
 
 
 def _play_json(p: Play) -> dict[str, Any]:
-    return {k: (round(v, 4) if isinstance(v, float) and math.isfinite(v) else
-                (None if isinstance(v, float) else v)) for k, v in asdict(p).items() if k != "scenario"}
+    def plain(v: Any) -> Any:
+        if isinstance(v, float):
+            return round(v, 4) if math.isfinite(v) else None
+        return list(v) if isinstance(v, tuple) else v
+
+    return {k: plain(v) for k, v in asdict(p).items() if k != "scenario"}

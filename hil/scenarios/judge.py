@@ -33,7 +33,9 @@ command arriving (a stop, or for a covered radar loss a slider at most the degra
 
 The verdict also carries the window's productivity, the path's and each scanner baseline's (the fair scanner and the
 older two-field one), all from ground truth (`hil.scenarios.baseline`), and each baseline's own violations: its
-simulated arm judged by the same rule against the legs its scanner measures, with its own T_r, C and Z.
+simulated arm judged by the same rule against the legs its scanner measures, with its own T_r, C and Z; and the
+tracker's velocity against the scene's (`hil.scenarios.track_truth`: RMSE, and how often the stated sigmas cover the
+error).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ from hil.safety.separation import ArmCapsules
 from hil.scenarios import logs
 from hil.scenarios.baseline import LEG_PARTS, Baseline, Productivity, ScannerRun
 from hil.scenarios.geometry import segment_pair_distances
+from hil.scenarios.track_truth import TrackFigures, track_figures
 from hil.scenarios.world import Recording
 from hil.scenes.scene import Scene
 
@@ -152,7 +155,8 @@ class Verdict:
     timeline: Timeline | None = None
     stop_issued: bool = False                  # the path commanded a stop (protective, or STOP on CAN) beyond the
                                                # slider's ramp to 0 in the window
-    productivity: Productivity | None = None   # the path's work and the two-field baseline's (`baseline.py`)
+    productivity: Productivity | None = None   # the path's work and the baselines' (`baseline.py`)
+    tracking: TrackFigures | None = None       # the tracker's velocity against truth (`track_truth.py`)
 
     @property
     def fail_safe(self) -> bool:
@@ -232,9 +236,11 @@ class Judge:
         productivity = self.baseline.measure(states, rec.scene, rec.t0, typical_t_r, self.arm_speeds)
         for run in productivity.scanners:
             run.violations = len(self.baseline_violations(states, run, rec))
+        tracking = track_figures([r for r in records if r["t"] >= rec.t0], rec.scene, rec.t0,
+                                 self.config.tracking.velocity_sigmas)
         return Verdict(states=len(states), violations=violations, min_separation_m=min_sep, s_p_at_min_m=sp_at_min,
                        stops=[(t - rec.t0, what) for t, what in stops], faults=faults, timeline=timeline,
-                       productivity=productivity, **common)
+                       productivity=productivity, tracking=tracking, **common)
 
     def baseline_violations(self, states: logs.ArmStates, run: ScannerRun, rec: Recording) -> list[Violation]:
         """A baseline's own arm judged by the same truth and S_p: the legs its scanner measures (its C holds the

@@ -25,7 +25,13 @@ def cloud(xyz, radial=0.0, snr=20.0, rng=2.0, slot=0):
     xyz = np.atleast_2d(np.asarray(xyz, float))
     n = len(xyz)
     full = lambda v: np.broadcast_to(np.asarray(v, float), (n,)).copy()
-    return PointCloud(xyz, full(radial), full(snr), full(rng), np.full(n, slot, dtype=np.int16))
+    return PointCloud(xyz, full(radial), full(snr), full(rng), np.full(n, slot, dtype=np.int16), line_of_sight(xyz))
+
+
+def line_of_sight(xyz: np.ndarray, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Unit lines of sight from a module at `origin` to the points."""
+    d = np.asarray(xyz, float) - origin
+    return d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
 
 
 def blob(center, n=9, spread=0.1):
@@ -241,7 +247,7 @@ _points = st.integers(0, 60).flatmap(lambda n: st.tuples(
 @given(_points)
 def test_every_point_is_accounted_for_and_persons_are_outside_the_arm(data):
     xyz, radial, snr, rng = data
-    det = DETECTOR.detect(PointCloud(xyz, radial, snr, rng, np.zeros(len(xyz), np.int16)), POSE)
+    det = DETECTOR.detect(PointCloud(xyz, radial, snr, rng, np.zeros(len(xyz), np.int16), line_of_sight(xyz)), POSE)
     c = det.counts()
     assert c["snr"] + c["speed"] + c["range"] + c["arm"] + c["clutter"] + sum(p.points for p in det.persons) \
         == c["in"] == len(xyz)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from hil.robot.kinematics import UR10E
 from hil.safety.config import load_safety_config
-from hil.safety.person import Person
+from hil.safety.person import DopplerLook, Person
 from hil.safety.separation import ArmCapsules
 from hil.safety.tracking import Tracker
 from hil.scenarios.motion import home
@@ -87,3 +89,67 @@ def test_the_velocity_uncertainty_grows_with_time_not_with_the_number_of_updates
             est = tracker.update(t, (person(5.0 - 1.3 * t),), POSE, measured=True)[0]
         sigmas.append(est.velocity_sigma_mps)
     assert sigmas[1] == pytest.approx(sigmas[0], abs=0.1) and sigmas[1] < 0.6
+
+
+def looking(x: float, y: float, v: np.ndarray, rng, *, module=(0.0, 0.0), noise_mps: float = 0.1,
+            points: int = 12) -> Person:
+    """A person at (x, y) whose Doppler a module at `module` measures: r = u . v plus noise, u the line of sight."""
+    u = np.array([x - module[0], y - module[1]])
+    u /= np.linalg.norm(u)
+    look = DopplerLook(0, u, float(u @ v + rng.normal(0, noise_mps)), points)
+    return replace(person(x, y, points=points), doppler=(look,))
+
+
+def doppler_walk(config, v, *, seconds: float = 3.0, rate_hz: float = 15.0, start=(5.0, 0.0), seed: int = 2,
+                 centroid_noise_m: float = 0.15):
+    """A walk at velocity `v` seen at the ring's 15 frames/s, its centroid as noisy as a sparse cluster's."""
+    rng = np.random.default_rng(seed)
+    tracker, est = Tracker(config), None
+    v = np.asarray(v, float)
+    for k in range(int(seconds * rate_hz)):
+        t = k / rate_hz
+        x, y = np.asarray(start) + v * t
+        seen = looking(x + rng.normal(0, centroid_noise_m), y + rng.normal(0, centroid_noise_m), v, rng)
+        est = tracker.update(t, (seen,), POSE, measured=True)[0]
+    return est, tracker
+
+
+def test_the_doppler_brings_the_approachs_uncertainty_down_to_what_the_radar_measures():
+    without = replace(CONFIG, tracking=replace(CONFIG.tracking, doppler=False)).tracking
+    alone, _ = doppler_walk(without, (-1.3, 0.0))
+    aided, tracker = doppler_walk(CONFIG.tracking, (-1.3, 0.0))
+    assert alone.velocity_sigma_mps > 0.25                  # the centroid alone: the issue's 0.27 m/s
+    assert aided.velocity_sigma_mps < 0.15 and aided.directed_mps == pytest.approx(1.3, abs=0.15)
+    assert aided.approach_mps < alone.approach_mps
+    assert tracker.tracks[0].doppler_looks == 45 - 1 and tracker.tracks[0].doppler_rejected == 0
+    assert aided.summary()["doppler"] == [44, 0] and aided.summary()["toward"][0] < -0.9
+
+
+def test_a_pass_across_the_line_of_sight_keeps_its_speed_from_the_centroid():
+    """A module straight behind the arm sees a walker crossing at 3 m with no radial speed: the Doppler pins the
+    radial velocity near 0, the crossing speed still comes from the centroid."""
+    est, _ = doppler_walk(CONFIG.tracking, (0.0, 1.2), start=(3.0, -1.8))
+    assert est.velocity[1] == pytest.approx(1.2, abs=0.3) and abs(est.velocity[0]) < 0.3
+
+
+def test_a_doppler_look_that_contradicts_the_track_is_left_out_and_counted():
+    rng = np.random.default_rng(3)
+    tracker = Tracker(CONFIG.tracking)
+    doppler_walk(CONFIG.tracking, (-1.0, 0.0))
+    _, tracker = doppler_walk(CONFIG.tracking, (-1.0, 0.0))
+    t = 3.0
+    x = 5.0 - 1.0 * t
+    stray = looking(x, 0.0, np.array([4.0, 0.0]), rng, noise_mps=0.0)     # 4 m/s away: someone else's points
+    est = tracker.update(t, (stray,), POSE, measured=True)[0]
+    assert tracker.tracks[0].doppler_rejected == 1 and est.directed_mps == pytest.approx(1.0, abs=0.2)
+
+
+def test_the_filter_stays_a_covariance_whatever_it_is_fed():
+    rng = np.random.default_rng(4)
+    tracker = Tracker(CONFIG.tracking)
+    for k in range(200):
+        x, y = rng.uniform(1.0, 6.0), rng.uniform(-0.5, 0.5)
+        tracker.update(k / 15, (looking(x, y, rng.normal(0, 3, 2), rng, noise_mps=1.0),), POSE, measured=True)
+    for track in tracker.tracks:
+        cov = np.array(track.cov)
+        assert np.allclose(cov, cov.T) and np.linalg.eigvalsh(cov).min() > 0

@@ -15,7 +15,8 @@ def play(name: str, run: int, path: float, fair: float, *, fair_violations: int 
          two_field: float = 0.5) -> Play:
     return Play(scenario=name, run=run, passed=not violations, violations=violations, path=path,
                 fair_scanner=0.0 if fair_violations else fair, fair_scanner_work=fair, two_field_baseline=two_field,
-                fair_violations=fair_violations, two_field_violations=0, path_stopped_s=1.0, fair_stopped_s=2.0)
+                fair_violations=fair_violations, two_field_violations=0, path_stopped_s=1.0, fair_stopped_s=2.0,
+                problems=(f"{violations} violation(s)",) if violations else ())
 
 
 def campaign(*plays: Play, names=("approach_leave", "fast_approach", "radar_loss"), runs: int = 2) -> Campaign:
@@ -74,6 +75,7 @@ def test_a_violation_fails_the_campaign_and_names_the_scenario():
     c = campaign(play("approach_leave", 1, 0.5, 0.4), play("fast_approach", 1, 0.4, 0.5, violations=2), runs=1)
     assert not c.passed
     assert "FAIL (fast_approach)" in c.table() and c.as_json()["violations"] == 2
+    assert "FAIL run 1 fast_approach: 2 violation(s)" in c.table()
 
 
 def test_an_empty_campaign_does_not_pass():
