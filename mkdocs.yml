@@ -100,6 +100,7 @@ nav:
       - Soak: measurements/soak.md
       - CAN channel: measurements/can.md
       - SSM productivity: measurements/ssm-productivity.md
+      - Tracker velocity: measurements/tracker-velocity.md
       - Restart interlock: measurements/restart-interlock.md
       - Command start-up: measurements/cli.md
       - The suite's time: measurements/suite-time.md
