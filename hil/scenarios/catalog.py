@@ -212,7 +212,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario(
         "walk_away", "a person walking away from the arm", "cell_walk_away", 5.5,
         ("NORMAL", "REDUCED"), shows=(
-            "A person walks toward slot 0 to 3.4 m, turns and walks straight away: the arm slows as they come and "
+            "A person walks toward slot 0 to 3.0 m, turns and walks straight away: the arm slows as they come and "
             "is back at full speed soon after they walk away (in the directed v_h mode, as soon as the track shows "
             "them leaving).")),
     Scenario(

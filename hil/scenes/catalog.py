@@ -205,9 +205,9 @@ def _cell_door_to_bench(t0: float | None) -> Scene:
 
 
 def _cell_walk_away(t0: float | None) -> Scene:
-    """A person walking at 1.3 m/s from 4.6 m toward slot 0 to 3.4 m, turning there (0.3 s) and walking straight
+    """A person walking at 1.3 m/s from 4.6 m toward slot 0 to 3.0 m, turning there (0.3 s) and walking straight
     away to 6.5 m: near enough to slow the arm, never so near that its slider's ramp could not keep S_p."""
-    walker = Person(Route(_ahead(0, 4.6), [(_ahead(0, 3.4), 1.3, 0.3), (_ahead(0, 6.5), 1.3, 0.0)]), id=0)
+    walker = Person(Route(_ahead(0, 4.6), [(_ahead(0, 3.0), 1.3, 0.3), (_ahead(0, 6.5), 1.3, 0.0)]), id=0)
     return Scene([walker], cell(), name="cell_walk_away", t0=t0, room=CELL_ROOM)
 
 
