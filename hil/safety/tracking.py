@@ -45,8 +45,6 @@ DOPPLER_MIN_POINTS = 8
 #: A new track's velocity standard deviation (m/s): half ISO 13855's walking speed, so that a new track's
 #: approach (two sigmas) starts at the walking speed; a runner shows in the median Doppler at once.
 NEW_TRACK_SIGMA_MPS = 0.8
-
-
 #: A Doppler look is left out when its innovation exceeds this many of its predicted standard deviations.
 DOPPLER_GATE_SIGMAS = 4.0
 
@@ -99,20 +97,16 @@ class Track:
         return [x0 + dt * v0, x1 + dt * v1, v0, v1], p
 
 
-def _scalar_update(x: list[float], p: Matrix, h: tuple[float, ...], z: float, r: float) -> float | None:
-    """Update (x, p) in place by the scalar measurement z = h . x + noise of variance r; returns its innovation
-    over its standard deviation (None: nothing left to learn, the measurement's variance is 0)."""
+def _scalar_update(x: list[float], p: Matrix, h: tuple[float, ...], z: float, r: float) -> None:
+    """Update (x, p) in place by the scalar measurement z = h . x + noise of variance r (> 0)."""
     ph = [sum(p[i][j] * h[j] for j in range(4)) for i in range(4)]
     spread = sum(h[i] * ph[i] for i in range(4)) + r
-    if spread <= 0.0:
-        return None
     innovation = z - sum(h[i] * x[i] for i in range(4))
     for i in range(4):
         gain = ph[i] / spread
         x[i] += gain * innovation
         for j in range(4):
             p[i][j] -= gain * ph[j]
-    return innovation / math.sqrt(spread)
 
 
 def _sigmas_of(p: Matrix, h: tuple[float, ...], r: float) -> float:
