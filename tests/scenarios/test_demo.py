@@ -47,6 +47,18 @@ def test_an_unknown_scenario_is_bad_usage(capsys):
     assert "unknown scenario 'juggling'" in err and "approach_leave" in err
 
 
+@pytest.mark.parametrize(("argv", "says"), [
+    (["--runs", "3"], "--runs goes with --catalog"),
+    (["--catalog", "--runs", "0"], "--runs must be 1 or more"),
+    (["--scenario", "standing", "--scenario", "walk_away"], "several go with --catalog"),
+    (["--catalog", "--mcap", "run.mcap"], "not with --catalog"),
+    (["--catalog", "--scenario", "juggling"], "unknown scenario 'juggling'"),
+])
+def test_a_catalog_option_out_of_place_is_bad_usage_before_anything_starts(argv, says, capsys):
+    assert main(["demo", *argv]) == 2
+    assert says in capsys.readouterr().err
+
+
 def test_a_bench_rig_is_refused_with_the_reason(capsys):
     assert main(["demo", "--rig", str(REPO / "rigs" / "bench.toml")]) == 2
     assert "emulated rig" in capsys.readouterr().err
