@@ -12,7 +12,7 @@ from hypothesis.extra.numpy import arrays
 
 from hil.robot.kinematics import UR10E
 from hil.safety.config import load_safety_config
-from hil.safety.person import PersonDetector, PersonMemory, cluster_labels
+from hil.safety.person import PersonDetector, PersonMemory, cluster_labels, doppler_looks
 from hil.safety.separation import ArmCapsules
 from hil.safety.stitch import PointCloud
 
@@ -340,3 +340,22 @@ def test_an_unconfirmed_candidate_is_dropped_after_the_window():
     assert mem.update(10.3, late, POSE, frames) == () and mem.candidates == late
     again, frames = two_modules((2.0, 0.0, 1.0), 10.37, 10.28, n_a=4)
     assert mem.update(10.37, again, POSE, frames) == again
+
+
+def test_a_bodys_doppler_looks_are_one_per_module_without_the_swinging_limb():
+    rng = np.random.default_rng(5)
+    torso = rng.normal([3.0, 0.0, 1.2], 0.05, (10, 3))
+    radial = np.r_[np.full(8, -1.0), 2.5, 2.6]              # two points of a limb swinging back
+    looks = doppler_looks(np.zeros(10, int), line_of_sight(torso), radial)
+    assert len(looks) == 1 and looks[0].points == 8 and looks[0].radial_mps == pytest.approx(-1.0)
+    assert looks[0].los_xy[0] == pytest.approx(3.0 / np.hypot(3.0, 1.2), abs=0.03)    # the floor part of a unit
+    two = doppler_looks(np.r_[np.zeros(5, int), np.ones(5, int)], line_of_sight(torso), np.full(10, -1.0))
+    assert [look.slot for look in two] == [0, 1]
+    assert doppler_looks(np.r_[np.zeros(8, int), 1, 1], line_of_sight(torso), np.full(10, -1.0))[0].slot == 0
+
+
+def test_the_detector_gives_each_person_its_looks():
+    xyz = np.random.default_rng(6).normal([3.0, 0.0, 1.0], 0.08, (12, 3))
+    det = DETECTOR.detect(cloud(xyz, radial=-1.2), POSE)
+    (person,) = det.persons
+    assert len(person.doppler) == 1 and person.doppler[0].radial_mps == pytest.approx(-1.2)
