@@ -1,7 +1,6 @@
 """The emulated MCU at the report level, as hidapi sees it, and its power model."""
 
 import dataclasses
-import time
 
 import pytest
 
@@ -79,14 +78,18 @@ def test_power_good_timeout_trips_the_switch_and_latches_the_fault():
 
 
 def test_over_current_opens_the_switch():
-    mcu = SequencerEmulator(6)
+    # a rail that rises in 1 s, so the first injection finds it still rising however slow the host (a fresh run
+    # at load 4.4 took longer than the default 10 ms between the reply and the injection)
+    mcu = SequencerEmulator(6, pgood_delay_s=1.0)
     try:
         dev = mcu.device()
         dev.open()
         exchange(dev, p.encode_request(p.Request(p.Command.SET_MASK, 1, p.mask_args(0b11))))
         mcu.inject("over_current", channel=0)                 # still rising: nothing to pull down yet
-        assert mcu.snapshot().fault(0) is p.Fault.NONE
-        time.sleep(0.05)
+        s = mcu.snapshot()
+        assert not s.power_good(0), "the rail rose before the injection: the host stalled for a second"
+        assert s.fault(0) is p.Fault.NONE
+        wait_for(lambda: mcu.snapshot().power_good(1), 5.0, "channel 1's rail to rise")
         mcu.inject("over_current", channel=1)
         s = mcu.snapshot()
         assert s.power_mask == 0b01 and s.fault(1) is p.Fault.OVER_CURRENT
