@@ -31,7 +31,7 @@ filter follows).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,14 +64,6 @@ class Track:
     updates: int = 1
     doppler_looks: int = 0        # looks taken
     doppler_rejected: int = 0     # looks left out by the gate
-
-    @property
-    def position(self) -> np.ndarray:
-        return np.array(self.state[:2])
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return np.array(self.state[2:])
 
     def predicted(self, t: float, q: float) -> tuple[list[float], Matrix]:
         """(state, covariance) predicted to `t` with white-noise acceleration of spectral density `q` (m²/s³):
@@ -125,9 +117,9 @@ class Estimate:
     velocity_sigma_mps: float     # the velocity's standard deviation along `toward`
     directed_mps: float           # velocity toward the arm (+ approaching)
     approach_mps: float           # v_h's measured part: directed + sigmas, at least the median Doppler approach
-    toward: np.ndarray = field(default_factory=lambda: np.zeros(2))   # (2,) unit: from the person toward the arm
-    doppler_looks: int = 0        # Doppler looks the track took so far, and left out
-    doppler_rejected: int = 0
+    toward: np.ndarray            # (2,) unit: from the person toward the arm
+    doppler_looks: int            # Doppler looks the track took so far, and left out
+    doppler_rejected: int
 
     def summary(self) -> dict[str, object]:
         return {"track": self.track, "updates": self.updates, "velocity": np.round(self.velocity, 3).tolist(),
